@@ -1,0 +1,128 @@
+"""Command line: `python -m avlib <command>` (the contract of design.md)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .geometry import InvalidViewpointError, Viewpoint, move, parse_views
+from .objects import ObjectError
+
+
+def _cmd_objects(args: argparse.Namespace) -> int:
+    from .objects import available_objects
+
+    for oid in available_objects():
+        print(oid)
+    return 0
+
+
+def _cmd_capture(args: argparse.Namespace) -> int:
+    from .capture import capture, save_npz, save_rrd
+    from .sim import Scene
+
+    views = parse_views(args.views)
+    for vp in views:  # fail before building the scene
+        from .geometry import check_valid
+
+        check_valid(vp)
+    with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
+        cap = capture(scene, views, renderer=args.renderer)
+    out = save_npz(cap, args.out)
+    msg = {"out": str(out), "object_points": int(len(cap.state.object_points)),
+           "unexplored_points": int(len(cap.state.unexplored_points)),
+           "view_times_s": [round(t, 4) for t in cap.view_times_s]}
+    if args.rrd:
+        msg["rrd"] = str(save_rrd(cap, args.rrd))
+    print(json.dumps(msg))
+    return 0
+
+
+def _cmd_fetch_ycb(args: argparse.Namespace) -> int:
+    from .objects import YCB_ENV, assets_dir
+    from .ycb_fetch import PAPER_OBJECTS, fetch_ycb
+
+    root = Path(args.root) if args.root else assets_dir() / "ycb"
+    objs = args.objects.split(",") if args.objects else list(PAPER_OBJECTS)
+    folders = fetch_ycb(objs, root)
+    print(f"{len(folders)} object(s) under {root}; use them with {YCB_ENV}={root} (or leave them in assets/ycb/)")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .capture import capture, save_npz, save_rrd
+    from .objects import ycb_ids
+    from .sim import Scene
+
+    obj = args.object or ("025_mug" if "025_mug" in ycb_ids() else "prism_10x8x4")
+    out_dir = Path(args.out)
+    start = Viewpoint(180.0, 180.0 / 7.0)
+    views = [start] + [move(start, d) for d in ("NE", "E", "SE")] + [Viewpoint(0.0, 45.0)]
+    print(f"avlib demo: object {obj}, yaw {args.yaw} deg, {len(views)} views, renderer {args.renderer}")
+    with Scene(obj, yaw_deg=args.yaw) as scene:
+        cap = capture(scene, views, renderer=args.renderer)
+        truth = scene.object_vertices_world()
+    npz = save_npz(cap, out_dir / f"demo_{obj}.npz")
+    rrd = save_rrd(cap, out_dir / f"demo_{obj}.rrd")
+    for k, (v, s, t) in enumerate(zip(cap.views, cap.states, cap.view_times_s)):
+        print(f"  view {k} {v.viewpoint}: {t * 1000:6.1f} ms, object points {len(s.object_points):5d}, "
+              f"unexplored {len(s.unexplored_points):6d}")
+    o = cap.state.object_points
+    print(f"  fused cloud extent (cm): {np.round((o.max(0) - o.min(0)) * 100, 1).tolist()}  "
+          f"mesh extent (cm): {np.round((truth.max(0) - truth.min(0)) * 100, 1).tolist()}")
+    print(f"  median view time {np.median(cap.view_times_s) * 1000:.1f} ms")
+    print(f"wrote {npz} and {rrd} (open it with `rerun {rrd}`)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m avlib", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("objects", help="list available object ids (YCB under the YCB root, then procedural)")
+    s.set_defaults(func=_cmd_objects)
+
+    s = sub.add_parser("capture", help="fuse depth views of an object and save the state (.npz)")
+    s.add_argument("--object", required=True)
+    s.add_argument("--yaw", type=float, default=0.0, help="yaw about z, degrees")
+    s.add_argument("--pose", type=int, default=0, help="stable pose index")
+    s.add_argument("--views", required=True, help='"AZIMUTH,POLAR;AZIMUTH,POLAR" in degrees')
+    s.add_argument("--out", required=True, help="output .npz")
+    s.add_argument("--rrd", help="also write a rerun recording to this file")
+    s.add_argument("--renderer", choices=("open3d", "pybullet"), default=None)
+    s.set_defaults(func=_cmd_capture)
+
+    s = sub.add_parser("assets", help="asset management")
+    asub = s.add_subparsers(dest="assets_command", required=True)
+    f = asub.add_parser("fetch-ycb", help="download YCB google_16k meshes from the official YCB site (online)")
+    f.add_argument("--objects", help="comma-separated ids (default: the 12 benchmark objects + 057)")
+    f.add_argument("--root", help="destination YCB root (default: assets/ycb)")
+    f.set_defaults(func=_cmd_fetch_ycb)
+
+    s = sub.add_parser("demo", help="the `make demo` job")
+    s.add_argument("--object", default=None)
+    s.add_argument("--yaw", type=float, default=30.0)
+    s.add_argument("--out", default="results")
+    s.add_argument("--renderer", choices=("open3d", "pybullet"), default=None)
+    s.set_defaults(func=_cmd_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from .perception import PerceptionError
+    from .sim import SettleError
+
+    try:
+        return int(args.func(args) or 0)
+    except (ObjectError, InvalidViewpointError, PerceptionError, SettleError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,109 @@
+"""Viewsphere coordinates, camera poses and the compass moves (original_system.md 1.1-1.5)."""
+import math
+
+import numpy as np
+import pytest
+
+from avlib.config import ViewsphereConfig
+from avlib.geometry import (DIRECTIONS, InvalidViewpointError, Viewpoint, camera_pose, check_valid,
+                            chord_distance, fallback_order, is_valid, move, move_with_fallback, parse_views,
+                            step_arc_length, viewpoint_from_pose)
+
+# reference table of section 1.3: from (az, polar) -> per direction N..NW (az, polar); None = invalid
+MOVE_TABLE = {
+    (180, 45): [(180, 25), (206.11, 33.34), (207.24, 48.36), (196.14, 60.43), (180, 65), (163.86, 60.43),
+                (152.76, 48.36), (153.89, 33.34)],
+    (180, 25.714): [(180, 5.714), (231.87, 17.91), (219.99, 32.15), (201.14, 42.12), (180, 45.71),
+                    (158.87, 42.12), (140.01, 32.15), (128.13, 17.91)],
+    (180, 75): [(180, 55), (195.97, 61.52), (200.65, 75.92), (193.99, 89.45), (180, 95), (166.0, 89.45),
+                (159.35, 75.92), (164.03, 61.52)],
+}
+
+
+@pytest.mark.parametrize("start", list(MOVE_TABLE))
+def test_moves_match_reference_table(start):
+    polar = 180 / 7 if start[1] == 25.714 else start[1]
+    vp = Viewpoint(start[0], polar)
+    for d, (az, pol) in enumerate(MOVE_TABLE[start]):
+        got = move(vp, d)
+        # the table is rounded to 2 decimals: agreement within 0.01 deg (plus half a unit of rounding)
+        assert abs(got.azimuth - az) <= 0.01 + 0.005, (DIRECTIONS[d], got, az)
+        assert abs(got.polar - pol) <= 0.01 + 0.005, (DIRECTIONS[d], got, pol)
+
+
+def test_every_move_is_a_20_degree_great_circle_arc():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        vp = Viewpoint(rng.uniform(0, 360), rng.uniform(0, 85))
+        for d in range(8):
+            a = camera_pose(vp)[:3, 3] - np.array(ViewsphereConfig().centre)
+            b = camera_pose(move(vp, d))[:3, 3] - np.array(ViewsphereConfig().centre)
+            ang = math.degrees(math.acos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1, 1)))
+            assert ang == pytest.approx(20.0, abs=1e-6)
+            assert np.linalg.norm(b) == pytest.approx(0.40, abs=1e-12)
+
+
+def test_pole_moves_use_stored_azimuth():
+    # from exactly the pole, direction d lands at polar 20, azimuth stored + 180 - 45 d
+    vp = Viewpoint(30.0, 0.0)
+    for d in range(8):
+        got = move(vp, d)
+        assert got.polar == pytest.approx(20.0, abs=1e-9)
+        assert (got.azimuth - (30 + 180 - 45 * d)) % 360 == pytest.approx(0.0, abs=1e-6) or \
+            (got.azimuth - (30 + 180 - 45 * d)) % 360 == pytest.approx(360.0, abs=1e-6)
+    # N from polar 5.71 crosses the pole and lands at 14.29 on the other side
+    got = move(Viewpoint(180, 5.714), "N")
+    assert got.polar == pytest.approx(14.286, abs=1e-3)
+    assert min(got.azimuth, 360 - got.azimuth) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_camera_pose_looks_at_centre_with_right_down_forward_axes():
+    cfg = ViewsphereConfig()
+    for vp in [Viewpoint(180, 45), Viewpoint(37, 80), Viewpoint(0, 0), Viewpoint(250, 10)]:
+        T = camera_pose(vp, cfg)
+        R = T[:3, :3]
+        assert np.allclose(R.T @ R, np.eye(3), atol=1e-12) and np.linalg.det(R) == pytest.approx(1.0)
+        to_centre = np.array(cfg.centre) - T[:3, 3]
+        assert np.allclose(R[:, 2], to_centre / np.linalg.norm(to_centre), atol=1e-12)
+        assert np.linalg.norm(to_centre) == pytest.approx(cfg.radius)
+        back = viewpoint_from_pose(T, cfg)
+        if vp.polar > 0:
+            assert back.key(4) == vp.key(4)
+    # image right = increasing azimuth (East), image down = increasing polar (South)
+    T = camera_pose(Viewpoint(180, 45))
+    east = camera_pose(Viewpoint(181, 45))[:3, 3] - T[:3, 3]
+    south = camera_pose(Viewpoint(180, 46))[:3, 3] - T[:3, 3]
+    assert east @ T[:3, 0] > 0 and abs(east @ T[:3, 1]) < 1e-4
+    assert south @ T[:3, 1] > 0 and abs(south @ T[:3, 0]) < 1e-9
+
+
+def test_validity_and_fallback():
+    assert is_valid(Viewpoint(0, 85.0)) and not is_valid(Viewpoint(0, 85.01))
+    with pytest.raises(InvalidViewpointError, match="polar angle must be <= 85"):
+        check_valid(Viewpoint(10, 95))
+    assert fallback_order(0) == [0, 1, 7, 2, 6, 3, 5, 4]
+    assert fallback_order("SE") == [3, 4, 2, 5, 1, 6, 0, 7]
+    vp = Viewpoint(180, 75)
+    nxt, taken = move_with_fallback(vp, "S")  # S (95) invalid, SW (89.45) invalid, SE invalid -> W
+    assert taken == DIRECTIONS.index("W")
+    assert nxt.key(6) == move(vp, "W").key(6)
+    for d in range(8):
+        assert is_valid(move_with_fallback(vp, d)[0])
+
+
+def test_effective_step_lengths():
+    assert step_arc_length() == pytest.approx(0.1396, abs=1e-4)
+    a = Viewpoint(180, 45)
+    assert chord_distance(a, move(a, "NE")) == pytest.approx(0.1389, abs=1e-4)
+
+
+def test_bad_views_and_directions_give_clear_errors():
+    with pytest.raises(ValueError, match="AZIMUTH,POLAR"):
+        parse_views("180;45")
+    with pytest.raises(ValueError, match="no views"):
+        parse_views("  ")
+    with pytest.raises(InvalidViewpointError, match="outside"):
+        Viewpoint(0, 190)
+    with pytest.raises(ValueError, match="unknown direction"):
+        move(Viewpoint(0, 45), "UP")
+    assert [v.key() for v in parse_views("180,25.7; 200,45")] == [(180.0, 25.7), (200.0, 45.0)]

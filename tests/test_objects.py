@@ -1,0 +1,93 @@
+"""Object catalogue: YCB discovery, procedural objects, clear errors."""
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from avlib import objects as ob
+from avlib.objects import ObjectError, available_objects, get_object, load_mesh
+
+
+def test_procedural_objects_are_always_available(monkeypatch, tmp_path):
+    monkeypatch.delenv("AVLIB_YCB_ROOT", raising=False)
+    monkeypatch.setenv("AVLIB_ASSETS", str(tmp_path))
+    ids = available_objects()
+    assert ids[:3] == ["prism_6x6x6", "prism_10x8x4", "prism_20x6x5"]
+    for name in ("cinder_block", "door_handle", "gasket", "lego_2x4_stack", "lego_l_assembly"):
+        assert name in ids
+    spec = get_object("prism_20x6x5")
+    assert len(spec.poses) == 3 and spec.mass == pytest.approx(2.46)
+    mesh = load_mesh(spec)
+    assert np.allclose(mesh.extents, [0.20, 0.06, 0.05], atol=1e-9)
+    assert spec.mesh_path.is_relative_to(tmp_path)
+
+
+def test_ycb_catalogue(ycb_root):
+    ids = ob.ycb_ids(ycb_root)
+    for oid in ob.PAPER12:
+        assert oid in ids
+    spec = get_object("008_pudding_box", ycb_root)
+    assert spec.poses[0].roll == pytest.approx(-1.468) and spec.poses[0].pitch == pytest.approx(1.0788)
+    assert spec.poses[0].yaw_key == "0-179"
+    assert spec.role == "test"
+    assert available_objects(ycb_root)[:len(ids)] == ids  # YCB first, then procedural
+
+
+def test_unknown_id_lists_what_is_available(monkeypatch):
+    monkeypatch.delenv("AVLIB_YCB_ROOT", raising=False)
+    with pytest.raises(ObjectError) as err:
+        get_object("no_such_thing")
+    assert "prism_10x8x4" in str(err.value) and "AVLIB_YCB_ROOT" in str(err.value)
+
+
+def test_ycb_id_without_root_says_how_to_set_it(monkeypatch, tmp_path):
+    monkeypatch.delenv("AVLIB_YCB_ROOT", raising=False)
+    monkeypatch.setenv("AVLIB_ASSETS", str(tmp_path))  # no assets/ycb there
+    with pytest.raises(ObjectError, match="no YCB root is set.*AVLIB_YCB_ROOT.*fetch-ycb"):
+        get_object("025_mug")
+
+
+def test_missing_root_folder_is_reported(monkeypatch, tmp_path):
+    monkeypatch.setenv("AVLIB_YCB_ROOT", str(tmp_path / "nowhere"))
+    with pytest.raises(ObjectError, match="is not a folder"):
+        available_objects()
+
+
+def _write_obj(path: Path, mesh) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    mesh.export(path)
+
+
+def test_other_ycb_objects_stand_as_their_mesh_frame(tmp_path):
+    import trimesh
+
+    _write_obj(tmp_path / "999_widget" / "google_16k" / "textured.obj", trimesh.creation.box((0.05, 0.04, 0.03)))
+    spec = get_object("999_widget", tmp_path)
+    assert spec.source == "ycb" and len(spec.poses) == 1
+    p = spec.poses[0]
+    assert (p.roll, p.pitch, p.yaw_min, p.yaw_max) == (0, 0, 0, 359)
+    assert "999_widget" in available_objects(tmp_path)
+
+
+@pytest.mark.parametrize("content", [b"", b"this is not a mesh\n\x00\x01garbage", b"v 0 0 0\nv 1 nan 0\nf 1 2 3\n"])
+def test_corrupt_mesh_gives_clear_error(tmp_path, content):
+    f = tmp_path / "003_cracker_box" / "google_16k" / "textured.obj"
+    f.parent.mkdir(parents=True)
+    f.write_bytes(content)
+    spec = get_object("003_cracker_box", tmp_path)
+    with pytest.raises(ObjectError, match="fetch-ycb --objects 003_cracker_box"):
+        load_mesh(spec)
+
+
+def test_resolve_object_lists(ycb_root):
+    assert ob.resolve_objects("paper12", ycb_root) == list(ob.PAPER12)
+    assert ob.resolve_objects("train", ycb_root)[0] == "prism_6x6x6"
+    with pytest.raises(ObjectError):
+        ob.resolve_objects("025_mug,bogus", ycb_root)
+
+
+def test_bad_pose_index():
+    spec = get_object("prism_6x6x6")
+    with pytest.raises(ObjectError, match="indices 0..0"):
+        spec.pose(3)

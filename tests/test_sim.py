@@ -1,0 +1,103 @@
+"""Scene construction, settling and the two depth renderers."""
+import math
+
+import numpy as np
+import pytest
+
+from avlib.config import paper
+from avlib.geometry import Viewpoint, camera_pose
+from avlib.perception import depth_to_world
+from avlib.sim import Scene, opengl_projection
+
+
+@pytest.fixture(scope="module")
+def prism_scene():
+    with Scene("prism_10x8x4", yaw_deg=30.0, pose_index=0) as s:
+        yield s
+
+
+def test_prism_settles_on_table_with_requested_pose(prism_scene):
+    s = prism_scene
+    v = s.object_vertices_world()
+    tz = paper().table.centre[2]
+    assert v[:, 2].min() == pytest.approx(tz, abs=0.002)
+    # pose 0 of the 10x8x4 prism is roll 90 deg: the 8 cm side stands vertical
+    assert v[:, 2].max() - v[:, 2].min() == pytest.approx(0.08, abs=0.002)
+    # the 10 cm side keeps the requested yaw of 30 deg about z
+    x_axis = s.object_pose[:3, 0]
+    assert math.degrees(math.atan2(x_axis[1], x_axis[0])) == pytest.approx(30.0, abs=1.0)
+    assert np.allclose(s.object_pose[:3, :3].T @ s.object_pose[:3, :3], np.eye(3), atol=1e-9)
+
+
+def test_object_pose_is_exact_for_rendering(prism_scene):
+    """A top view sees the prism's top face at the depth its pose predicts."""
+    s = prism_scene
+    vp = Viewpoint(0.0, 0.0)
+    depth, T = s.render(vp)
+    top = s.object_vertices_world()[:, 2].max()
+    cam_z = T[2, 3]
+    centre_px = depth[240, 320]  # the ray through (320, 240) passes ~1 mm from the table centre
+    assert centre_px == pytest.approx(cam_z - top, abs=5e-4)
+
+
+def test_renderers_agree_on_object_pixels(prism_scene):
+    s = prism_scene
+    cfg = s.config
+    for vp in (Viewpoint(180, 45), Viewpoint(60, 70)):
+        a, T = s.render(vp, "open3d")
+        b, _ = s.render(vp, "pybullet")
+        both = np.isfinite(a) & np.isfinite(b)
+        pts = depth_to_world(np.where(both, a, np.nan), T, cfg.camera)
+        obj = pts[:, 2] > cfg.table.centre[2] + 0.003
+        diffs = np.abs(a[both] - b[both])[obj]
+        assert obj.sum() > 2000
+        assert np.median(diffs) <= 0.001
+        assert np.mean(np.isfinite(a) != np.isfinite(b)) < 0.01
+
+
+def test_ycb_renderers_agree(ycb_root):
+    with Scene("006_mustard_bottle", yaw_deg=45.0, ycb_root=ycb_root) as s:
+        a, T = s.render(Viewpoint(200, 40), "open3d")
+        b, _ = s.render(Viewpoint(200, 40), "pybullet")
+        both = np.isfinite(a) & np.isfinite(b)
+        pts = depth_to_world(np.where(both, a, np.nan), T, s.config.camera)
+        obj = pts[:, 2] > s.config.table.centre[2] + 0.003
+        assert obj.sum() > 2000
+        assert np.median(np.abs(a[both] - b[both])[obj]) <= 0.001
+
+
+def test_depth_range_is_clipped(prism_scene):
+    depth, _ = prism_scene.render(Viewpoint(180, 85))
+    valid = depth[np.isfinite(depth)]
+    assert valid.min() >= 0.10 and valid.max() <= 3.0
+    assert np.isnan(depth).any()  # beyond the table edge nothing returns
+
+
+def test_projection_matrix_maps_principal_point_to_pixel_centre():
+    cam = paper().camera
+    P = opengl_projection(cam, 0.1, 3.0)
+    # a point on the optical axis (eye frame looks along -z) lands on pixel (cx, cy)
+    clip = P @ np.array([0.0, 0.0, -1.0, 1.0])
+    ndc = clip[:3] / clip[3]
+    u = (ndc[0] + 1) / 2 * cam.width - 0.5
+    v = (1 - ndc[1]) / 2 * cam.height - 0.5
+    assert (u, v) == pytest.approx((cam.cx, cam.cy), abs=1e-9)
+
+
+def test_invalid_viewpoint_rejected(prism_scene):
+    from avlib.geometry import InvalidViewpointError
+
+    with pytest.raises(InvalidViewpointError, match="<= 85"):
+        prism_scene.render(Viewpoint(0, 90))
+
+
+def test_every_procedural_object_settles():
+    from avlib.objects import procedural_ids
+
+    for oid in procedural_ids():
+        from avlib.objects import get_object
+
+        for k in range(len(get_object(oid).poses)):
+            with Scene(oid, yaw_deg=10.0, pose_index=k) as s:
+                v = s.object_vertices_world()
+                assert v[:, 2].min() == pytest.approx(s.table_centre[2], abs=0.003), (oid, k)
