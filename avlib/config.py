@@ -82,6 +82,12 @@ class PerceptionConfig:
     unexplored_min_margin_z: float = 0.25  # m
     unexplored_below_table: float = 0.01  # lattice starts this far below the table-top centre, m
     occlusion_factor: float = 0.99  # a point is occluded iff measured depth <= factor * its depth
+    # the original also deletes the points that project outside LATER views' images (they were never seen);
+    # we keep them (False); True reproduces the original. The first view always bounds the region.
+    delete_outside_image: bool = False
+    # the first view bounds the region (original): lattice points outside its image count as explored. This
+    # includes the top few cm of objects taller than about 19 cm seen from the start view; False keeps them.
+    first_view_bounds: bool = True
     # pass-through crop relative to the table-top centre (m): x, y half widths; z absolute offsets
     crop_half_xy: tuple[float, float] = (0.25, 0.25)
     crop_z: tuple[float, float] = (-0.145, 0.475)

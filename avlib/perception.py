@@ -340,20 +340,26 @@ def lattice_extent(obj_min: np.ndarray, obj_max: np.ndarray, table_centre: np.nd
 
 
 def keep_mask(points: np.ndarray, view: View, table_z: float, cam: CameraConfig,
-              occlusion_factor: float = 0.99) -> np.ndarray:
+              occlusion_factor: float = 0.99, keep_outside: bool = False) -> np.ndarray:
     """Occlusion update of one view (2.7): True for points the view cannot show to be free.
 
     Kept: points below table_z, and points whose pixel holds a valid depth d with near < d <= factor * Z.
-    Deleted: everything else (in front of the measured surface, outside the image, behind the camera, NaN).
+    Deleted: points in front of the measured surface or on a pixel without return (NaN). Points outside the
+    image (or behind the camera) are deleted when keep_outside is False (the original's rule, which we apply
+    to the first view: it bounds the region of interest) and kept otherwise (later views did not see them).
     """
     pc = apply_transform(invert(view.camera_pose), points)
     Z = pc[:, 2]
     keep = points[:, 2] < table_z
     front = Z > 1e-9
+    if keep_outside:
+        keep = keep | ~front
     with np.errstate(divide="ignore", invalid="ignore"):
         u = np.rint(cam.fx * pc[:, 0] / Z + cam.cx)
         v = np.rint(cam.fy * pc[:, 1] / Z + cam.cy)
     inside = front & (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)
+    if keep_outside:
+        keep |= front & ~inside
     idx = np.nonzero(inside & ~keep)[0]
     d = view.depth[v[idx].astype(np.int64), u[idx].astype(np.int64)]
     occluded = (d > cam.near) & (d <= occlusion_factor * Z[idx])  # NaN compares False -> deleted
@@ -375,7 +381,8 @@ def make_lattice(reference: View, config: AvConfig | None = None) -> Lattice:
     shape = tuple(int(max(1, math.ceil((hi[k] - lo[k]) / sp - 1e-9))) for k in range(3))
     lat = Lattice(lo, shape, sp, reference.plane.z0, np.zeros((0, 3)), reference.viewpoint)
     pts = lat.all_points()
-    keep = keep_mask(pts, reference, lat.table_z, cfg.camera, pc.occlusion_factor)
+    keep = keep_mask(pts, reference, lat.table_z, cfg.camera, pc.occlusion_factor,
+                     keep_outside=not pc.first_view_bounds)
     return Lattice(lo, shape, sp, reference.plane.z0, pts[keep], reference.viewpoint)
 
 
@@ -405,7 +412,8 @@ class EnvironmentState:
             return self
         if mask is None:
             mask = keep_mask(self.lattice.candidates, view, self.lattice.table_z, self.config.camera,
-                             self.config.perception.occlusion_factor)
+                             self.config.perception.occlusion_factor,
+                             keep_outside=not self.config.perception.delete_outside_image)
         items = sorted(zip(self.views + (view,), self.masks + (mask,)), key=lambda vm: vm[0].key)
         return EnvironmentState(self.lattice, tuple(v for v, _ in items), tuple(m for _, m in items),
                                 self.config)

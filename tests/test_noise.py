@@ -226,7 +226,7 @@ def test_depth_edges_matches_reference_definition():
     z[50, 60] = np.nan
     e = depth_edges(z)
     assert np.array_equal(e, edge_mask(z))
-    assert e.sum() == 2 * (2 * 20 + 2 * 20) - 0 + 4  # 80 pixels inside + 80 outside the step ring, 4 around the hole
+    assert e.sum() == 76 + 80 + 4  # inner ring of the 20x20 step, outer ring (no corners), 4 around the hole
     assert not e[5:8, 5:8].any()
 
 
@@ -249,7 +249,7 @@ def test_grazing_angles_come_from_the_clean_depth():
 
 
 def test_grazing_drop_rate_on_plane_tilted_80_deg_matches_ramp():
-    z, angle = plane(tilt_x(80.0))  # valid rows see the plane at ~57 .. 87 deg
+    z, angle = plane(tilt_x(80.0))  # valid rows (z < 3 m) see the plane at 57 .. 84 deg
     cfg = NoiseConfig(models=("grazing",), grazing_deg=70.0)
     interior = ~np.isnan(z) & ~edge_mask(z)
     p = np.clip((angle - 70.0) / 20.0, 0, 1)
@@ -258,10 +258,10 @@ def test_grazing_drop_rate_on_plane_tilted_80_deg_matches_ramp():
     assert not dropped[:, interior & (p == 0)].any()  # below 70 deg nothing is lost
     n_int = interior.sum() * 4  # ~ 4 x 195k Bernoulli trials
     se = np.sqrt(np.sum(p[interior] * (1 - p[interior])) * 4) / n_int
-    assert 0.2 < p[interior].mean() < 0.5  # the test is not trivial
+    assert 0.1 < p[interior].mean() < 0.5  # the test is not trivial (~0.17)
     assert abs(dropped[:, interior].mean() - p[interior].mean()) < max(5 * se, 0.005)
     # the ramp itself, per 2-degree bin of the exact angle (each bin holds > 5k trials -> s.e. < 0.7%)
-    for lo in range(70, 86, 2):
+    for lo in range(70, 84, 2):
         sel = interior & (angle >= lo) & (angle < lo + 2)
         assert sel.sum() * 4 > 5000
         assert dropped[:, sel].mean() == pytest.approx(p[sel].mean(), abs=0.035)
@@ -271,11 +271,17 @@ def test_grazing_drops_both_sides_of_a_depth_step_and_nan_neighbours_only():
     d = np.full((H, W), 1.0)
     d[100:200, 250:400] = 0.6  # box face in front of a wall: 40 cm jump
     d[300:320, 100:120] = np.nan  # hole
-    d[400:420, 500:520] = 1.01  # 1 cm step: not a discontinuity
+    d[400:420, 500:520] = 1.01  # 1 cm step: not a discontinuity, but steep to central differences
     out = apply_noise(d, K, NoiseConfig(models=("grazing",)), rng(9))
     expected_lost = np.isnan(d) | edge_mask(d)  # all other pixels are seen at < 37 deg (p = 0)
-    assert np.array_equal(np.isnan(out), expected_lost)
     assert expected_lost[99, 300] and expected_lost[100, 300]  # wall pixel and box pixel at the step
+    # the 1-pixel band either side of the 1 cm step: 1 cm over a 3.6 mm baseline -> ~74 deg -> p ~ 0.2
+    band = np.zeros(d.shape, bool)
+    band[399:421, 499:521] = True
+    band[401:419, 501:519] = False
+    assert not expected_lost[band].any()
+    assert np.array_equal(np.isnan(out)[~band], expected_lost[~band])
+    assert 0.05 < np.isnan(out)[band].mean() < 0.5  # partial loss there (~160 pixels)
 
 
 def test_grazing_uses_given_normals():

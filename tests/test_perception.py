@@ -1,0 +1,185 @@
+"""Perception: clouds, voxel grid, table/object segmentation, unexplored lattice and fused state."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from avlib.capture import capture
+from avlib.config import paper
+from avlib.geometry import Viewpoint, camera_pose, invert, move, transform_points
+from avlib.perception import (EmptyDepthError, EnvironmentState, NoObjectError, PerceptionError, View, VoxelSums,
+                              depth_to_world, fit_table_plane, keep_mask, merge_voxel_sums, observe,
+                              voxel_downsample, voxel_sums)
+from avlib.sim import Open3DRenderer, Scene
+
+START = Viewpoint(180.0, 180.0 / 7.0)
+ALL_AROUND = [START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)] + [Viewpoint(0.0, 0.0)]
+PRISMS = [("prism_6x6x6", 0, (0.06, 0.06, 0.06)), ("prism_10x8x4", 0, (0.10, 0.08, 0.04)),
+          ("prism_10x8x4", 1, (0.10, 0.08, 0.04)), ("prism_20x6x5", 0, (0.20, 0.06, 0.05)),
+          ("prism_20x6x5", 1, (0.20, 0.06, 0.05)), ("prism_20x6x5", 2, (0.20, 0.06, 0.05))]
+
+
+def box_sdf(p: np.ndarray, size) -> np.ndarray:
+    """Signed distance (m) of mesh-frame points to a centred box (negative inside)."""
+    q = np.abs(p) - np.asarray(size) / 2
+    return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+
+
+@pytest.fixture(scope="module", params=PRISMS, ids=[f"{o}-pose{k}" for o, k, _ in PRISMS])
+def prism_capture(request):
+    oid, k, size = request.param
+    with Scene(oid, yaw_deg=30.0, pose_index=k) as scene:
+        cap = capture(scene, ALL_AROUND)
+        yield scene, cap, size
+
+
+def test_fused_prism_has_the_prism_dimensions(prism_capture):
+    scene, cap, size = prism_capture
+    pts = transform_points(invert(scene.object_pose), cap.state.object_points)
+    extent = pts.max(0) - pts.min(0)
+    assert np.all(np.abs(extent - np.asarray(size)) <= 0.01), (extent, size)
+    assert np.mean(np.abs(box_sdf(pts, size)) <= 0.005) >= 0.95
+
+
+def test_points_inside_the_solid_stay_unexplored(prism_capture):
+    """Lattice points >= 6 mm inside the prism (beyond the 1 % depth tolerance at 0.4-0.6 m) and inside the
+    first view's image (the first view bounds the region) are never removed, whatever the later views."""
+    scene, cap, size = prism_capture
+    lat = cap.states[0].lattice
+    cfg = scene.config
+    pts = lat.all_points()
+    inside = pts[box_sdf(transform_points(invert(scene.object_pose), pts), size) < -0.006]
+    first = cap.views[0]
+    pc = transform_points(invert(first.camera_pose), inside)
+    u = np.rint(cfg.camera.fx * pc[:, 0] / pc[:, 2] + cfg.camera.cx)
+    v = np.rint(cfg.camera.fy * pc[:, 1] / pc[:, 2] + cfg.camera.cy)
+    in_image = (u >= 0) & (u < cfg.camera.width) & (v >= 0) & (v < cfg.camera.height)
+    inside = inside[in_image]
+    assert len(inside) > 50
+    for state in cap.states:
+        unexp = {tuple(p) for p in np.round(state.unexplored_points, 6)}
+        missing = [p for p in np.round(inside, 6) if tuple(p) not in unexp]
+        assert not missing, f"{len(missing)} interior points left the unexplored set"
+
+
+def test_inside_points_all_kept_when_first_view_does_not_bound(tmp_path):
+    cfg = paper()
+    cfg = cfg.with_(perception=replace(cfg.perception, first_view_bounds=False))
+    size = (0.20, 0.06, 0.05)
+    with Scene("prism_20x6x5", yaw_deg=30.0, pose_index=2, config=cfg) as scene:  # stands 20 cm tall
+        cap = capture(scene, ALL_AROUND[:4], config=cfg)
+    pts = cap.state.lattice.all_points()
+    inside = pts[box_sdf(transform_points(invert(scene.object_pose), pts), size) < -0.006]
+    unexp = {tuple(p) for p in np.round(cap.state.unexplored_points, 6)}
+    assert len(inside) > 500 and all(tuple(p) in unexp for p in np.round(inside, 6))
+
+
+def test_seen_free_space_is_removed(prism_capture):
+    scene, cap, size = prism_capture
+    st0 = cap.states[0]
+    top = scene.object_vertices_world()[:, 2].max()
+    # the start view looks down on the object: nothing above its top can be hidden from it
+    assert not np.any(st0.unexplored_points[:, 2] > top + 0.01)
+    # after views all around, no unexplored point lies 2 cm away from the prism and 2 cm above the table
+    st = cap.state
+    d = box_sdf(transform_points(invert(scene.object_pose), st.unexplored_points), size)
+    assert not np.any((d > 0.02) & (st.unexplored_points[:, 2] > st.table_height + 0.02))
+    # the layers below the table top are never removed
+    lat = st.lattice
+    below = lat.all_points()
+    below = below[below[:, 2] < lat.table_z]
+    assert len(below) > 0 and np.all(np.isin(np.round(below, 6).view([("", float)] * 3),
+                                             np.round(st.unexplored_points, 6).view([("", float)] * 3)))
+
+
+def test_unexplored_never_grows(prism_capture):
+    _, cap, _ = prism_capture
+    for a, b in zip(cap.states, cap.states[1:]):
+        assert not np.any(b.unexplored_mask & ~a.unexplored_mask)
+        assert len(b.object_points) >= len(a.object_points)
+
+
+def test_view_order_does_not_change_the_state():
+    with Scene("prism_10x8x4", yaw_deg=75.0) as scene:
+        views = {}
+        for vp in [START, move(START, "NE"), move(START, "W"), Viewpoint(0, 45)]:
+            depth, T = scene.render(vp)
+            views[vp] = observe(depth, T, vp)
+    a, b, c, d = views.values()
+    s1 = EnvironmentState.start(a).add(b).add(c).add(d)
+    s2 = EnvironmentState.start(a).add(d).add(c).add(b)
+    s3 = EnvironmentState.start(a).add(c).add(b).add(d).add(b)  # repeated views change nothing
+    assert s1.same_as(s2) and s1.same_as(s3)
+    assert s1.viewpoints == s2.viewpoints
+    assert not s1.same_as(EnvironmentState.start(a).add(b))
+
+
+def test_voxel_grid_is_pcl_style():
+    leaf = 0.01
+    pts = np.array([[0.001, 0.001, 0.001], [0.009, 0.009, 0.009], [0.011, 0.0, 0.0], [-0.001, 0.0, 0.0]])
+    out = voxel_downsample(pts, leaf)
+    expected = np.array([[-0.001, 0.0, 0.0], [0.005, 0.005, 0.005], [0.011, 0.0, 0.0]])
+    assert np.allclose(np.sort(out, axis=0), np.sort(expected, axis=0))
+    rng = np.random.default_rng(1)
+    cloud = rng.uniform(-0.1, 0.1, (5000, 3))
+    parts = [voxel_sums(cloud[:2000], leaf), voxel_sums(cloud[2000:], leaf)]
+    merged = merge_voxel_sums(parts)
+    assert np.allclose(merged.centroids, voxel_sums(cloud, leaf).centroids)  # union voxelised once
+    assert len(VoxelSums.empty().centroids) == 0
+
+
+@pytest.mark.parametrize("method", ["histogram", "ransac"])
+def test_table_plane_found(method):
+    cfg = replace(paper().perception, table_method=method)
+    rng = np.random.default_rng(3)
+    table = np.column_stack([rng.uniform(0.3, 0.6, 20000), rng.uniform(-0.2, 0.2, 20000),
+                             0.125 + 0.0005 * rng.standard_normal(20000)])
+    box = rng.uniform([0.42, -0.03, 0.125], [0.48, 0.03, 0.185], (4000, 3))
+    plane = fit_table_plane(np.vstack([table, box]), 0.125, cfg)
+    assert plane.z0 == pytest.approx(0.125, abs=0.0005) and plane.tilt_deg < 0.5
+    with pytest.raises(PerceptionError, match="no table plane"):
+        fit_table_plane(box + [0, 0, 0.1], 0.125, cfg)
+
+
+def test_empty_depth_and_no_object_errors():
+    cfg = paper()
+    T = camera_pose(START)
+    with pytest.raises(EmptyDepthError, match="no valid pixel"):
+        observe(np.full((480, 640), np.nan, np.float32), T, START)
+    with Scene("prism_6x6x6") as scene:
+        table_only = Open3DRenderer([scene.table_mesh_world()], cfg.camera)
+        view = observe(table_only.render(T), T, START)
+    assert view.n_object_points == 0
+    with pytest.raises(NoObjectError, match="sees no object points"):
+        EnvironmentState.start(view)
+
+
+def test_depth_to_world_inverts_projection():
+    cfg = paper()
+    T = camera_pose(Viewpoint(123, 37))
+    depth = np.full((480, 640), np.nan, np.float32)
+    depth[100, 200] = 0.5
+    p = depth_to_world(depth, T, cfg.camera)
+    assert p.shape == (1, 3)
+    pc = transform_points(invert(T), p)[0]
+    assert cfg.camera.fx * pc[0] / pc[2] + cfg.camera.cx == pytest.approx(200, abs=1e-6)
+    assert cfg.camera.fy * pc[1] / pc[2] + cfg.camera.cy == pytest.approx(100, abs=1e-6)
+    assert pc[2] == pytest.approx(0.5, abs=1e-6)
+    with pytest.raises(ValueError, match="480x640"):
+        depth_to_world(np.zeros((10, 10)), T, cfg.camera)
+
+
+def test_keep_mask_rules():
+    """Hand-made depth: a wall at 0.5 m. Points in front are free, behind it hidden, below the table kept."""
+    cfg = paper()
+    T = np.eye(4)
+    depth = np.full((480, 640), 0.5, np.float32)
+    view = View(START, T, depth, None, VoxelSums.empty(), 0)
+    pts = np.array([[0, 0, 0.3], [0, 0, 0.7], [0, 0, 0.5], [10.0, 0, 0.7], [0, 0, -1.0]])
+    table_z = -10.0
+    m = keep_mask(pts, view, table_z, cfg.camera)
+    assert m.tolist() == [False, True, False, False, False]
+    m2 = keep_mask(pts, view, table_z, cfg.camera, keep_outside=True)
+    assert m2.tolist() == [False, True, False, True, True]  # outside the image / behind: not seen, kept
+    m3 = keep_mask(pts, view, 0.6, cfg.camera)
+    assert m3.tolist() == [True, True, True, False, True]
