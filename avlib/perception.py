@@ -284,18 +284,32 @@ def observe(depth: np.ndarray, T_wc: np.ndarray, viewpoint: Viewpoint, config: A
                               f"{cfg.camera.near}-{cfg.camera.far} m): check the viewpoint aims at the table")
     tc = np.asarray(cfg.table.centre, float)
     T = np.asarray(T_wc, float)
-    pts_c = depth_to_camera(depth, cfg.camera)
-    # world height first (one row of T): most pixels are table, only a strided sample of them is needed
-    zw = T[2, 0] * pts_c[:, 0] + T[2, 1] * pts_c[:, 1] + T[2, 2] * pts_c[:, 2] + T[2, 3]
-    band = np.abs(zw - tc[2]) <= pc.table_search
-    table_idx = np.flatnonzero(band)
-    table_pts = apply_transform(T, pts_c[table_idx[:: max(1, len(table_idx) // 20000)]])
+    cam = cfg.camera
+    if depth.shape != (cam.height, cam.width):
+        raise ValueError(f"depth image must be {cam.height}x{cam.width}, got {depth.shape}")
+    flat = depth.reshape(-1)
+    xf, yf = _pixel_factors(cam)
+
+    def world(idx: np.ndarray) -> np.ndarray:
+        z = flat[idx].astype(np.float64)
+        return apply_transform(T, np.stack([xf[idx] * z, yf[idx] * z, z], axis=1))
+
+    # world height of every pixel first (one row of T); most pixels are table and only a strided sample of
+    # them is needed for the plane, and only pixels above it become points
+    with np.errstate(invalid="ignore"):
+        zw = flat * (T[2, 0] * xf + T[2, 1] * yf + T[2, 2]) + T[2, 3]
+        table_idx = np.flatnonzero(np.abs(zw - tc[2]) <= pc.table_search)
+    table_pts = world(table_idx[:: max(1, len(table_idx) // 20000)])
     table_pts = table_pts[crop_box(table_pts, tc, pc.crop_half_xy, pc.crop_z)]
     plane = fit_table_plane(table_pts, float(tc[2]), pc)
-    plane = TablePlane(plane.a, plane.b, plane.c, plane.z0, int(plane.n_inliers * len(table_idx)
-                                                                  / max(1, len(table_pts))))
-    above = zw > plane.c - math.tan(math.radians(pc.ransac_max_tilt_deg)) * 0.5  # generous; exact test below
-    pts = apply_transform(T, pts_c[above])
+    plane = TablePlane(plane.a, plane.b, plane.c, plane.z0,
+                       int(plane.n_inliers * len(table_idx) / max(1, len(table_pts))))
+    # lowest plane height over the crop, so that the pre-selection by world z keeps every object point
+    reach = (abs(plane.a) + abs(plane.b)) * (max(pc.crop_half_xy) + np.abs(tc[:2]).max())
+    z_floor = plane.c + plane.a * tc[0] + plane.b * tc[1] - reach + pc.object_min_height
+    with np.errstate(invalid="ignore"):
+        obj_idx = np.flatnonzero(zw > z_floor - 1e-6)
+    pts = world(obj_idx)
     pts = pts[crop_box(pts, tc, pc.crop_half_xy, pc.crop_z)]
     obj = extract_object(pts, plane, tc, pc, table_pts)
     return View(viewpoint, np.asarray(T_wc, float), depth, plane, voxel_sums(obj, pc.voxel), len(obj),

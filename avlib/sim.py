@@ -39,33 +39,125 @@ def clip_depth(depth: np.ndarray, cam: CameraConfig) -> np.ndarray:
 
 
 class Open3DRenderer:
-    """Depth by ray casting (open3d RaycastingScene / Embree) against the scene's triangle meshes."""
+    """Depth by ray casting (open3d RaycastingScene / Embree) against the scene's triangle meshes.
+
+    Fast path when the scene is an axis-aligned box (the table) plus meshes: every pixel's depth is first the
+    analytic ray-box hit, then only the pixels inside the image rectangle that bounds the projected mesh AABB
+    are cast through Embree (against box + meshes, so occlusion stays exact). Rays outside that rectangle
+    cannot meet the meshes, so the result equals casting every ray (`render_full`).
+    """
 
     name = "open3d"
 
-    def __init__(self, meshes: list[tuple[np.ndarray, np.ndarray]], cam: CameraConfig, nthreads: int = 1):
+    def __init__(self, meshes: list[tuple[np.ndarray, np.ndarray]], cam: CameraConfig, nthreads: int = 1,
+                 box: tuple[np.ndarray, np.ndarray] | None = None):
         import open3d as o3d
 
         self._o3d = o3d
         self.cam = cam
         self.nthreads = nthreads  # 1: one core per worker process (the benchmark runs one scene per core)
         self.scene = o3d.t.geometry.RaycastingScene()
-        for verts, faces in meshes:
+        all_meshes = list(meshes)
+        self.box = None
+        if box is not None:
+            import trimesh
+
+            lo, hi = (np.asarray(b, float) for b in box)
+            tb = trimesh.creation.box(extents=hi - lo)
+            tb.apply_translation((lo + hi) / 2)
+            all_meshes.append((np.asarray(tb.vertices), np.asarray(tb.faces)))
+            self.box = (lo.astype(np.float32), hi.astype(np.float32))
+        for verts, faces in all_meshes:
             self.scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(verts, np.float32)),
                                      o3d.core.Tensor(np.ascontiguousarray(faces, np.uint32)))
+        if meshes:
+            v = np.concatenate([np.asarray(m[0], float) for m in meshes])
+            lo, hi = v.min(0), v.max(0)
+            self._corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                                      for z in (lo[2], hi[2])])
+        else:
+            self._corners = None
         self._dirs = camera_rays(cam).reshape(-1, 3).astype(np.float32)
-        self._rays = np.empty((self._dirs.shape[0], 6), np.float32)
+
+    def _cast(self, origin: np.ndarray, dirs_w: np.ndarray) -> np.ndarray:
+        rays = np.empty((len(dirs_w), 6), np.float32)
+        rays[:, :3] = origin
+        rays[:, 3:] = dirs_w
+        hit = self.scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays), nthreads=self.nthreads)
+        return hit["t_hit"].numpy()
+
+    def _world_dirs(self, R: np.ndarray, d: np.ndarray) -> np.ndarray:
+        out = np.empty_like(d)
+        for k in range(3):
+            out[:, k] = R[k, 0] * d[:, 0] + R[k, 1] * d[:, 1] + R[k, 2] * d[:, 2]
+        return out
+
+    def render_full(self, T_wc: np.ndarray) -> np.ndarray:
+        """(H, W) float32 z-depth, every ray cast through Embree (reference path)."""
+        R = np.asarray(T_wc[:3, :3], np.float32)
+        depth = self._cast(np.asarray(T_wc[:3, 3], np.float32), self._world_dirs(R, self._dirs))
+        return clip_depth(depth.reshape(self.cam.height, self.cam.width), self.cam)
 
     def render(self, T_wc: np.ndarray) -> np.ndarray:
         """(H, W) float32 z-depth for a world-from-camera pose."""
+        cam = self.cam
+        if self.box is None or self._corners is None:
+            return self.render_full(T_wc)
+        Tinv = invert(T_wc)
+        pc = self._corners @ Tinv[:3, :3].T + Tinv[:3, 3]
+        if pc[:, 2].min() <= 1e-3:  # mesh box reaches behind the camera: no bounding rectangle
+            return self.render_full(T_wc)
+        u = cam.fx * pc[:, 0] / pc[:, 2] + cam.cx
+        v = cam.fy * pc[:, 1] / pc[:, 2] + cam.cy
+        u0, u1 = max(0, int(np.floor(u.min())) - 1), min(cam.width - 1, int(np.ceil(u.max())) + 1)
+        v0, v1 = max(0, int(np.floor(v.min())) - 1), min(cam.height - 1, int(np.ceil(v.max())) + 1)
         R = np.asarray(T_wc[:3, :3], np.float32)
-        rays, d = self._rays, self._dirs
-        rays[:, :3] = np.asarray(T_wc[:3, 3], np.float32)
+        o = np.asarray(T_wc[:3, 3], np.float32)
+        cx_, cy_ = self._dirs[:, 0], self._dirs[:, 1]  # camera z component is 1
+        dw = [R[k, 0] * cx_ + R[k, 1] * cy_ + R[k, 2] for k in range(3)]
+        depth = _ray_box_top_first(o, dw, *self.box)
+        if u0 <= u1 and v0 <= v1:
+            img = depth.reshape(cam.height, cam.width)
+            sub = np.stack([d.reshape(cam.height, cam.width)[v0:v1 + 1, u0:u1 + 1].reshape(-1) for d in dw], 1)
+            img[v0:v1 + 1, u0:u1 + 1] = self._cast(o, sub).reshape(v1 - v0 + 1, u1 - u0 + 1)
+        return clip_depth(depth.reshape(cam.height, cam.width), cam)
+
+
+def _ray_box_top_first(o: np.ndarray, dw: list[np.ndarray], lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Ray-box entry distance with a fast path for rays from above entering through the top face."""
+    dx, dy, dz = dw
+    depth = np.full(dx.shape, np.inf, np.float32)
+    if o[2] > hi[2]:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (hi[2] - o[2]) / dz
+        x = o[0] + t * dx
+        y = o[1] + t * dy
+        top = (t > 0) & (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1])
+        depth[top] = t[top]
+        rest = np.flatnonzero(~top & (dz < 0))  # from above, a ray going up meets nothing
+        if lo[0] <= o[0] <= hi[0] and lo[1] <= o[1] <= hi[1]:
+            rest = rest[:0]  # straight above the box: only the top face can be hit
+    else:
+        rest = np.arange(dx.shape[0])
+    if len(rest):
+        d = np.stack([dx[rest], dy[rest], dz[rest]], axis=1)
+        depth[rest] = _ray_box(o, d, lo, hi)
+    return depth
+
+
+def _ray_box(o: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Entry distance (units of d) of rays o + t d into an axis-aligned box; inf on a miss (float32)."""
+    tmin = np.zeros(len(d), np.float32)
+    tmax = np.full(len(d), np.inf, np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
         for k in range(3):
-            rays[:, 3 + k] = R[k, 0] * d[:, 0] + R[k, 1] * d[:, 1] + R[k, 2] * d[:, 2]
-        hit = self.scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays), nthreads=self.nthreads)
-        depth = hit["t_hit"].numpy().reshape(self.cam.height, self.cam.width)
-        return clip_depth(depth, self.cam)
+            inv = 1.0 / d[:, k]
+            t1 = (lo[k] - o[k]) * inv
+            t2 = (hi[k] - o[k]) * inv
+            np.maximum(tmin, np.fmin(t1, t2), out=tmin)
+            np.minimum(tmax, np.fmax(t1, t2), out=tmax)
+    hit = (tmax >= tmin) & (tmin > 0)
+    return np.where(hit, tmin, np.float32(np.inf)).astype(np.float32)
 
 
 def opengl_projection(cam: CameraConfig, near: float, far: float) -> np.ndarray:
@@ -235,8 +327,11 @@ class Scene:
         if name not in self._renderers:
             cam = self.config.camera
             if name == "open3d":
+                top = self.table_centre
+                box = (top - np.array([*self.table_half_extents[:2], 2 * self.table_half_extents[2]]),
+                       top + np.array([*self.table_half_extents[:2], 0.0]))
                 self._renderers[name] = Open3DRenderer(
-                    [self.table_mesh_world(), (self.object_vertices_world(), np.asarray(self.mesh.faces))], cam)
+                    [(self.object_vertices_world(), np.asarray(self.mesh.faces))], cam, box=box)
             elif name == "pybullet":
                 self._renderers[name] = PybulletRenderer(self.client, cam)
             else:
@@ -244,10 +339,23 @@ class Scene:
         return self._renderers[name]
 
     def render(self, vp: Viewpoint, renderer: str | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Depth image (H, W) in m and the world-from-camera pose for a valid viewpoint."""
+        """Depth image (H, W) in m and the world-from-camera pose for a valid viewpoint.
+
+        With noise models configured (config.noise.models) the depth is corrupted reproducibly: the noise
+        generator is seeded from (noise seed, object yaw, viewpoint), so a view rendered twice is identical.
+        """
         check_valid(vp, self.config.viewsphere)
         T = camera_pose(vp, self.config.viewsphere)
-        return self.renderer(renderer).render(T), T
+        depth = self.renderer(renderer).render(T)
+        ncfg = self.config.noise
+        if ncfg.models and any(m != "none" for m in ncfg.models):
+            from .noise import apply_noise
+
+            az, pol = vp.key(4)
+            rng = np.random.default_rng([ncfg.seed, int(round(self.yaw_deg * 1e4)) % (2**32),
+                                         int(az * 1e4), int(pol * 1e4)])
+            depth = clip_depth(apply_noise(depth, self.config.camera.K, ncfg, rng), self.config.camera)
+        return depth, T
 
     def close(self) -> None:
         """Disconnect the pybullet client (idempotent)."""

@@ -101,3 +101,29 @@ def test_every_procedural_object_settles():
             with Scene(oid, yaw_deg=10.0, pose_index=k) as s:
                 v = s.object_vertices_world()
                 assert v[:, 2].min() == pytest.approx(s.table_centre[2], abs=0.003), (oid, k)
+
+
+def test_fast_open3d_path_equals_casting_every_ray(prism_scene):
+    r = prism_scene.renderer("open3d")
+    for vp in (Viewpoint(180, 45), Viewpoint(0, 0), Viewpoint(33, 85), Viewpoint(270, 60), Viewpoint(95, 12)):
+        T = camera_pose(vp)
+        fast, full = r.render(T), r.render_full(T)
+        assert np.array_equal(np.isfinite(fast), np.isfinite(full))
+        assert np.nanmax(np.abs(fast - full)) < 1e-6
+
+
+def test_noise_models_corrupt_depth_reproducibly():
+    from dataclasses import replace
+
+    cfg = paper()
+    noisy_cfg = cfg.with_(noise=replace(cfg.noise, models=("gaussian", "grazing"), gaussian_percent=1.0))
+    vp = Viewpoint(150, 60)
+    with Scene("prism_10x8x4", yaw_deg=20.0) as clean, Scene("prism_10x8x4", yaw_deg=20.0, config=noisy_cfg) as noisy:
+        a, _ = clean.render(vp)
+        b, _ = noisy.render(vp)
+        b2, _ = noisy.render(vp)
+    assert np.array_equal(b, b2, equal_nan=True)  # same scene, same view: same noise
+    both = np.isfinite(a) & np.isfinite(b)
+    rel = np.abs(b[both] - a[both]) / a[both]
+    assert rel.max() <= 0.01 + 1e-6 and rel.mean() > 0.002  # clipped at one sigma = 1 % of depth
+    assert np.isnan(b).sum() > np.isnan(a).sum()  # grazing pixels and silhouette edges dropped
