@@ -48,7 +48,7 @@ def _cmd_fetch_ycb(args: argparse.Namespace) -> int:
 
     root = Path(args.root) if args.root else assets_dir() / "ycb"
     objs = args.objects.split(",") if args.objects else list(PAPER_OBJECTS)
-    folders = fetch_ycb(objs, root)
+    folders = fetch_ycb(objs, root, **({"base_url": args.base_url} if args.base_url else {}))
     print(f"{len(folders)} object(s) under {root}; use them with {YCB_ENV}={root} (or leave them in assets/ycb/)")
     return 0
 
@@ -101,6 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     f = asub.add_parser("fetch-ycb", help="download YCB google_16k meshes from the official YCB site (online)")
     f.add_argument("--objects", help="comma-separated ids (default: the 12 benchmark objects + 057)")
     f.add_argument("--root", help="destination YCB root (default: assets/ycb)")
+    f.add_argument("--base-url", help="a mirror of the YCB site's data/ folder (default: the official site)")
     f.set_defaults(func=_cmd_fetch_ycb)
 
     s = sub.add_parser("demo", help="the `make demo` job")
@@ -119,7 +120,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         return int(args.func(args) or 0)
-    except (ObjectError, InvalidViewpointError, PerceptionError, SettleError, ValueError) as exc:
+    except (ObjectError, InvalidViewpointError, PerceptionError, SettleError, ValueError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -244,8 +244,10 @@ def extract_object(points: np.ndarray, plane: TablePlane, table_centre: np.ndarr
         sub = inl[:: max(1, len(inl) // 2000), :2]
         try:
             hull = ConvexHull(sub)
-            eq = hull.equations  # a x + b y + c <= 0 inside
-            inside = (cand[:, :2] @ eq[:, :2].T + eq[:, 2]).max(axis=1) <= 1e-9
+            x, y = cand[:, 0], cand[:, 1]
+            inside = np.ones(len(cand), bool)
+            for a, b, c in hull.equations:  # a x + b y + c <= 0 inside
+                inside &= a * x + b * y + c <= 1e-9
             cand = cand[inside]
         except QhullError:
             pass  # degenerate table view: keep the crop result
