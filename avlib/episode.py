@@ -1,0 +1,186 @@
+"""One active-vision episode: capture, fuse, synthesise; while no grasp and fewer than 5 moves, ask the policy
+for a direction (invalid moves go through the fallback order), move, capture again.
+
+Records hold success, steps (moves made), the path (start first), the grasp, per-stage timings and the seed.
+A failed episode is a record too (success False); metrics count failures as 6 steps (original_system.md 6.3).
+"""
+from __future__ import annotations
+
+import json
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from .config import AvConfig, paper
+from .geometry import Viewpoint, check_valid, chord_distance, move_with_fallback, step_arc_length
+from .perception import EnvironmentState, View, keep_mask, observe
+
+MAX_MOVES = 5
+
+
+class ViewCache:
+    """Renders and perceives each viewpoint of one scene once; builds states from sets of cached views.
+
+    The lattice comes from the first view requested through `start_state` (the episode's start view), and
+    each later view's keep mask over it is computed once, so any set of views composes into a state cheaply.
+    """
+
+    def __init__(self, scene, config: AvConfig | None = None, renderer: str | None = None):
+        self.scene = scene
+        self.config = config or scene.config
+        self.renderer = renderer
+        self.views: dict[tuple[float, float], View] = {}
+        self.render_s: dict[tuple[float, float], float] = {}
+        self.masks: dict[tuple[float, float], np.ndarray] = {}
+        self.base: EnvironmentState | None = None
+
+    def view(self, vp: Viewpoint) -> View:
+        """The View of a viewpoint (rendered and perceived on first use)."""
+        k = vp.key()
+        if k not in self.views:
+            t0 = time.perf_counter()
+            depth, T = self.scene.render(vp, self.renderer)
+            self.render_s[k] = time.perf_counter() - t0
+            self.views[k] = observe(depth, T, vp, self.config)
+        return self.views[k]
+
+    def start_state(self, start: Viewpoint) -> EnvironmentState:
+        """The state after the start view alone (defines the lattice)."""
+        if self.base is None or self.base.lattice.reference.key() != start.key():
+            self.base = EnvironmentState.start(self.view(start), self.config)
+            self.masks = {start.key(): self.base.masks[0]}
+        return self.base
+
+    def add(self, state: EnvironmentState, vp: Viewpoint) -> EnvironmentState:
+        """`state` plus the view at `vp`, reusing the view's cached keep mask."""
+        v = self.view(vp)
+        k = vp.key()
+        if k not in self.masks:
+            pc = self.config.perception
+            self.masks[k] = keep_mask(state.lattice.candidates, v, state.lattice.table_z, self.config.camera,
+                                      pc.occlusion_factor, keep_outside=not pc.delete_outside_image)
+        return state.add(v, self.masks[k])
+
+
+@dataclass
+class EpisodeRecord:
+    """The outcome of one episode (angles in degrees, poses world-from-X 4x4)."""
+
+    object: str
+    yaw_deg: float
+    pose_index: int
+    policy: str
+    seed: int
+    success: bool
+    steps: int  # moves made
+    path: list[Viewpoint]
+    grasp: Any = None  # avlib.grasp.Grasp or None
+    object_pose: np.ndarray | None = None
+    mesh_path: str = ""
+    timings: dict[str, list[float]] = field(default_factory=lambda: {"render_s": [], "perception_s": [],
+                                                                     "grasp_s": [], "policy_s": []})
+    effective_steps: float = 0.0
+    error: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+    final_state: Any = field(default=None, repr=False)  # EnvironmentState at the end (not serialised)
+
+    def to_json(self) -> dict:
+        """The `python -m avlib episode --json` object of design.md."""
+        return {
+            "object": self.object, "yaw_deg": self.yaw_deg, "pose_index": self.pose_index, "policy": self.policy,
+            "seed": self.seed, "success": bool(self.success), "steps": int(self.steps),
+            "path": [[float(v.azimuth), float(v.polar)] for v in self.path],
+            "grasp": None if self.grasp is None else self.grasp.to_json(),
+            "object_pose": None if self.object_pose is None else np.asarray(self.object_pose).tolist(),
+            "mesh_path": self.mesh_path,
+            "timings": {k: [float(t) for t in v] for k, v in self.timings.items()},
+            "effective_steps": float(self.effective_steps), "error": self.error, **self.extra,
+        }
+
+
+def effective_steps(path: Sequence[Viewpoint], config: AvConfig | None = None) -> float:
+    """Sum of chord distances between consecutive viewpoints / one step's arc length (Table 1's nEffSteps)."""
+    cfg = (config or paper()).viewsphere
+    d = sum(chord_distance(a, b, cfg.radius) for a, b in zip(path, path[1:]))
+    return d / step_arc_length(cfg)
+
+
+def _synthesize(state, config):
+    from .grasp import synthesize
+
+    return synthesize(state, config) if config is not None else synthesize(state)
+
+
+def run_episode(scene, policy, seed: int = 0, config: AvConfig | None = None, *, start: Viewpoint | None = None,
+                max_moves: int = MAX_MOVES, grasp_config=None, renderer: str | None = None,
+                cache: ViewCache | None = None) -> EpisodeRecord:
+    """Run one episode of `policy` (avlib.policies.Policy) in `scene` from the start viewpoint."""
+    cfg = config or scene.config
+    start = start or Viewpoint(*cfg.viewsphere.start)
+    cache = cache or ViewCache(scene, cfg, renderer)
+    policy.reset(seed)
+    rec = EpisodeRecord(scene.spec.id, scene.yaw_deg, scene.pose_index, policy.name, seed, False, 0, [start],
+                        object_pose=scene.object_pose.copy(), mesh_path=str(scene.spec.mesh_path))
+    tm = rec.timings
+
+    def capture(state: EnvironmentState | None, vp: Viewpoint) -> EnvironmentState:
+        cached = vp.key() in cache.views
+        t0 = time.perf_counter()
+        st = cache.start_state(vp) if state is None else cache.add(state, vp)
+        st.object_points, st.unexplored_points
+        total = time.perf_counter() - t0
+        render = 0.0 if cached else cache.render_s[vp.key()]
+        tm["render_s"].append(render)
+        tm["perception_s"].append(total - render)
+        return st
+
+    def grasp_of(st: EnvironmentState):
+        t0 = time.perf_counter()
+        g = _synthesize(st, grasp_config)
+        tm["grasp_s"].append(time.perf_counter() - t0)
+        return g
+
+    state = capture(None, start)
+    grasp = grasp_of(state)
+    while grasp is None and rec.steps < max_moves:
+        t0 = time.perf_counter()
+        decision = policy.choose(state, list(rec.path))
+        tm["policy_s"].append(time.perf_counter() - t0)
+        if isinstance(decision, Viewpoint):
+            nxt = check_valid(decision, cfg.viewsphere)
+        else:
+            nxt, _ = move_with_fallback(rec.path[-1], int(decision), cfg.viewsphere)
+        rec.path.append(nxt)
+        rec.steps += 1
+        state = capture(state, nxt)
+        grasp = grasp_of(state)
+    rec.success = grasp is not None
+    rec.grasp = grasp
+    rec.effective_steps = effective_steps(rec.path, cfg)
+    rec.final_state = state
+    return rec
+
+
+def record_to_row(rec: EpisodeRecord) -> dict:
+    """Flat row for the benchmark table (lists stay lists; the grasp as its main numbers + JSON)."""
+    g = rec.grasp
+    return {
+        "object": rec.object, "pose_index": rec.pose_index, "yaw_deg": float(rec.yaw_deg), "policy": rec.policy,
+        "seed": int(rec.seed), "success": bool(rec.success), "steps": int(rec.steps),
+        "path": json.dumps([[round(v.azimuth, 6), round(v.polar, 6)] for v in rec.path]),
+        "grasp_quality": float(g.quality) if g is not None else float("nan"),
+        "grasp_width": float(g.width) if g is not None else float("nan"),
+        "grasp": json.dumps(g.to_json()) if g is not None else "",
+        "effective_steps": float(rec.effective_steps),
+        **{k: [float(t) for t in v] for k, v in rec.timings.items()},
+        "error": rec.error or "",
+    }
+
+
+def failure_row(task, exc: BaseException) -> dict:
+    """Row of an episode that raised: success False, steps 6 (a failure), the error text."""
+    return {"success": False, "steps": MAX_MOVES + 1, "error": f"{type(exc).__name__}: {exc}",
+            "traceback": "".join(traceback.format_exception(exc))[-2000:]}
