@@ -42,6 +42,72 @@ def _cmd_capture(args: argparse.Namespace) -> int:
     return 0
 
 
+def _episode_rrd(rec, path: str) -> str:
+    from .viz import RrdBox, RrdView, write_views_rrd
+
+    cam = rec.states[0].config.camera
+    views = [RrdView(label=f"step {k} {v.viewpoint}", camera_pose=v.camera_pose, K=cam.K, width=cam.width,
+                     height=cam.height, depth=v.depth, object_points=s.object_points,
+                     unexplored_points=s.unexplored_points)
+             for k, (v, s) in enumerate(zip(rec.views, rec.states))]
+    boxes = []
+    if rec.grasp is not None:
+        from .grasp import gripper_boxes
+
+        boxes = [RrdBox(name, T, np.asarray(lo), np.asarray(hi)) for name, T, lo, hi in gripper_boxes(rec.grasp)]
+    return str(write_views_rrd(path, views, boxes=boxes))
+
+
+def _cmd_episode(args: argparse.Namespace) -> int:
+    from .sim import Scene
+
+    with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
+        if args.policy == "bfs":
+            from .bfs import run_bfs_episode
+
+            rec = run_bfs_episode(scene, seed=args.seed)
+            if args.rrd:  # replay the optimal path for the recording
+                from .episode import run_episode
+                from .policies.replay import ReplayPolicy
+
+                replay = run_episode(scene, ReplayPolicy(rec.path), seed=args.seed)
+                _episode_rrd(replay, args.rrd)
+        else:
+            from .episode import run_episode
+            from .policies import make_policy
+
+            rec = run_episode(scene, make_policy(args.policy, scene.config), seed=args.seed)
+            if args.rrd:
+                _episode_rrd(rec, args.rrd)
+    print(json.dumps(rec.to_json()))
+    return 0
+
+
+def _cmd_grasp(args: argparse.Namespace) -> int:
+    import time
+
+    from .capture import capture
+    from .grasp import synthesize
+    from .sim import Scene
+
+    views = parse_views(args.views)
+    with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
+        cap = capture(scene, views)
+        t0 = time.perf_counter()
+        g = synthesize(cap.state)
+        out = {"grasp": None if g is None else g.to_json(), "object_pose": scene.object_pose.tolist(),
+               "mesh_path": str(scene.spec.mesh_path), "grasp_s": time.perf_counter() - t0}
+        if args.trial:
+            from .trial import try_grasp
+
+            if g is None:
+                out["trial"] = {"lift": False, "rotate": False, "shake": False, "reason": "no grasp found"}
+            else:
+                out["trial"] = try_grasp(scene, g, seed=args.seed).to_json()
+    print(json.dumps(out))
+    return 0
+
+
 def _cmd_fetch_ycb(args: argparse.Namespace) -> int:
     from .objects import YCB_ENV, assets_dir
     from .ycb_fetch import PAPER_OBJECTS, fetch_ycb
@@ -95,6 +161,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rrd", help="also write a rerun recording to this file")
     s.add_argument("--renderer", choices=("open3d", "pybullet"), default=None)
     s.set_defaults(func=_cmd_capture)
+
+    s = sub.add_parser("grasp", help="fuse views, synthesise a grasp, optionally try it in physics")
+    s.add_argument("--object", required=True)
+    s.add_argument("--yaw", type=float, default=0.0)
+    s.add_argument("--pose", type=int, default=0)
+    s.add_argument("--views", required=True, help='"AZIMUTH,POLAR;AZIMUTH,POLAR" in degrees')
+    s.add_argument("--trial", action="store_true", help="run the physics grasp trial (lift, rotate, shake)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
+    s.set_defaults(func=_cmd_grasp)
+
+    s = sub.add_parser("episode", help="run one active-vision episode and print its record")
+    s.add_argument("--object", required=True)
+    s.add_argument("--yaw", type=float, default=0.0)
+    s.add_argument("--pose", type=int, default=0)
+    s.add_argument("--policy", required=True)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--rrd", help="write a rerun recording of the episode")
+    s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
+    s.set_defaults(func=_cmd_episode)
 
     s = sub.add_parser("assets", help="asset management")
     asub = s.add_subparsers(dest="assets_command", required=True)

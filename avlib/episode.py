@@ -10,7 +10,7 @@ import json
 import time
 import traceback
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -86,6 +86,8 @@ class EpisodeRecord:
     error: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     final_state: Any = field(default=None, repr=False)  # EnvironmentState at the end (not serialised)
+    states: list = field(default_factory=list, repr=False)  # state after each view (not serialised)
+    views: list = field(default_factory=list, repr=False)  # the View of each path entry (not serialised)
 
     def to_json(self) -> dict:
         """The `python -m avlib episode --json` object of design.md."""
@@ -108,16 +110,22 @@ def effective_steps(path: Sequence[Viewpoint], config: AvConfig | None = None) -
     return d / step_arc_length(cfg)
 
 
-def _synthesize(state, config):
+def default_synthesizer(grasp_config=None) -> Callable[[EnvironmentState], Any]:
+    """avlib.grasp.synthesize with a fixed config, as a one-argument function of the state."""
     from .grasp import synthesize
 
-    return synthesize(state, config) if config is not None else synthesize(state)
+    if grasp_config is None:
+        return synthesize
+    return lambda state: synthesize(state, grasp_config)
 
 
 def run_episode(scene, policy, seed: int = 0, config: AvConfig | None = None, *, start: Viewpoint | None = None,
                 max_moves: int = MAX_MOVES, grasp_config=None, renderer: str | None = None,
-                cache: ViewCache | None = None) -> EpisodeRecord:
-    """Run one episode of `policy` (avlib.policies.Policy) in `scene` from the start viewpoint."""
+                cache: ViewCache | None = None, synthesizer: Callable | None = None) -> EpisodeRecord:
+    """Run one episode of `policy` (avlib.policies.Policy) in `scene` from the start viewpoint.
+
+    `synthesizer(state) -> grasp or None` defaults to avlib.grasp.synthesize with `grasp_config`."""
+    synth = synthesizer or default_synthesizer(grasp_config)
     cfg = config or scene.config
     start = start or Viewpoint(*cfg.viewsphere.start)
     cache = cache or ViewCache(scene, cfg, renderer)
@@ -135,11 +143,13 @@ def run_episode(scene, policy, seed: int = 0, config: AvConfig | None = None, *,
         render = 0.0 if cached else cache.render_s[vp.key()]
         tm["render_s"].append(render)
         tm["perception_s"].append(total - render)
+        rec.states.append(st)
+        rec.views.append(cache.view(vp))
         return st
 
     def grasp_of(st: EnvironmentState):
         t0 = time.perf_counter()
-        g = _synthesize(st, grasp_config)
+        g = synth(st)
         tm["grasp_s"].append(time.perf_counter() - t0)
         return g
 

@@ -95,6 +95,10 @@ class PandaReach:
                           if pb.getJointInfo(self.robot, j, physicsClientId=c)[2] != pb.JOINT_FIXED)
         self._pairs = [(a, b) for a in (-1,) + _COLLIDE_LINKS for b in _COLLIDE_LINKS
                        if a < b and (a, b) not in _ADJACENT]
+        extra = self._n_dof - 7  # the two finger joints
+        self._ll = LOWER.tolist() + [0.0] * extra
+        self._ul = UPPER.tolist() + [0.04] * extra
+        self._jr = (UPPER - LOWER).tolist() + [0.04] * extra
         self.last_q: np.ndarray | None = None
         self.last_reason = ""
 
@@ -128,21 +132,24 @@ class PandaReach:
         return ""
 
     def _solve_from(self, q0: np.ndarray, T: np.ndarray, tol_pos: float, tol_rot: float):
+        """pybullet null-space IK (joint limits, rest pose = the seed), iterated from seed q0; best (q, ep, er)."""
         pb, c = self._pb, self.client
         pos, quat = T[:3, 3].tolist(), _quat(T[:3, :3])
         q = np.clip(q0, LOWER, UPPER)
-        best = (math.inf, None)
+        best = (math.inf, q, math.inf, math.inf)
         for _ in range(6):
             self.set_q(q)
-            sol = pb.calculateInverseKinematics(self.robot, HAND_LINK, pos, quat, maxNumIterations=100,
-                                                residualThreshold=1e-6, physicsClientId=c)
+            sol = pb.calculateInverseKinematics(self.robot, HAND_LINK, pos, quat, lowerLimits=self._ll,
+                                                upperLimits=self._ul, jointRanges=self._jr,
+                                                restPoses=list(q) + [0.04] * (self._n_dof - 7),
+                                                maxNumIterations=100, residualThreshold=1e-6, physicsClientId=c)
             q = np.clip(np.asarray(sol[:7], float), LOWER, UPPER)
             Tq = self.fk(q)
             ep, er = float(np.linalg.norm(Tq[:3, 3] - T[:3, 3])), _rot_err_deg(Tq[:3, :3], T[:3, :3])
             score = ep / tol_pos + er / tol_rot
             if score < best[0]:
                 best = (score, q.copy(), ep, er)
-            if ep <= tol_pos * 0.2 and er <= tol_rot * 0.2:
+            if ep <= tol_pos * 0.1 and er <= tol_rot * 0.1:
                 break
         _, q, ep, er = best
         return q, ep, er

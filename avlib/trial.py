@@ -62,6 +62,7 @@ OPEN_MARGIN = 0.02  # m, opening = width + margin (capped)
 PREGRASP_BACKOFF = 0.10  # m along the approach
 SLIP_TOL = 0.02  # m
 PUSH_TOL = 0.02  # m, object pushed on approach
+BLOCK_TOL = 0.01  # m, hand lagging behind its scripted approach (blocked)
 HAND_MAX_FORCE = 500.0  # N, the fixed constraint that carries the hand
 
 # V-HACD parameters (V-HACD's own defaults except the voxel resolution, pybullet's default 1e6 is ~5x slower)
@@ -442,6 +443,10 @@ class _Trial:
         pts = self.pb.getClosestPoints(self.hand, self.table, distance, physicsClientId=self.c)
         return {int(p[3]) for p in pts}
 
+    def _obj_part(self) -> str:
+        links = {int(p[3]) for p in self.pb.getContactPoints(self.hand, self.obj, physicsClientId=self.c)}
+        return self._part_name(links) if links else "hand"
+
     @staticmethod
     def _part_name(links: set[int]) -> str:
         return "fingers" if links and all(k in (LEFT, RIGHT) for k in links) else "hand"
@@ -459,7 +464,9 @@ class _Trial:
             pb.performCollisionDetection(physicsClientId=c)
             hit = self.table_contacts()
             if hit:
-                raise _Abort("start", f"{self._part_name(hit)} inside the table at the pre-grasp pose "
+                part = self._part_name(hit)
+                raise _Abort("start", f"{part} {'intersect' if part == 'fingers' else 'intersects'} the table at "
+                             f"the pre-grasp pose "
                              f"({PREGRASP_BACKOFF * 100:.0f} cm back along the approach): the approach goes "
                              "through the table")
             if pb.getClosestPoints(self.hand, self.obj, 0.0, physicsClientId=c):
@@ -472,7 +479,8 @@ class _Trial:
             # approach at 0.1 m/s
             n = int(round(PREGRASP_BACKOFF / 0.1 / DT))
             for i in range(1, n + 1):
-                self._move(self.T_grasp @ _trans([0, 0, -PREGRASP_BACKOFF * (1 - i / n)]))
+                target = self.T_grasp @ _trans([0, 0, -PREGRASP_BACKOFF * (1 - i / n)])
+                self._move(target)
                 self.step("approach")
                 hit = {int(p[3]) for p in pb.getContactPoints(self.hand, self.table, physicsClientId=c)}
                 if hit:
@@ -480,13 +488,19 @@ class _Trial:
                                  f"({(1 - i / n) * PREGRASP_BACKOFF * 100:.1f} cm before the grasp pose)")
                 moved = float(np.linalg.norm(self.obj_pos() - self.obj_start))
                 if moved > PUSH_TOL:
-                    raise _Abort("approach", f"hand pushed the object on approach (moved {moved * 100:.1f} cm)")
+                    raise _Abort("approach", f"{self._obj_part()} pushed the object on approach "
+                                 f"(moved {moved * 100:.1f} cm)")
+                lag = float(np.linalg.norm(self.hand_T()[:3, 3] - target[:3, 3]))
+                if lag > BLOCK_TOL:
+                    raise _Abort("approach", f"{self._obj_part()} collided with the object on approach (blocked "
+                                 f"{(1 - i / n) * PREGRASP_BACKOFF * 100 + lag * 100:.1f} cm before the grasp pose)")
             for _ in range(12):
                 self.step("approach")
             err = float(np.linalg.norm(self.hand_T()[:3, 3] - self.T_grasp[:3, 3]))
             d["approach_error"] = err
-            if err > 0.01:
-                raise _Abort("approach", f"hand could not reach the grasp pose (blocked {err * 100:.1f} cm short)")
+            if err > BLOCK_TOL:
+                raise _Abort("approach", f"{self._obj_part()} collided with the object on approach (blocked "
+                             f"{err * 100:.1f} cm short of the grasp pose)")
 
             # close with force
             self._fingers_squeeze()

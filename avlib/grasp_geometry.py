@@ -1,0 +1,369 @@
+"""Geometry helpers of the antipodal grasp synthesiser (original_system.md 3.1, 3.3, 3.6, 3.7).
+
+Everything is in metres, world frame (z up, robot base at the origin) unless a name says otherwise.
+Nothing here knows about candidates or sorting; `avlib.grasp` builds on these functions.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def kdtree(points: np.ndarray) -> cKDTree:
+    """cKDTree built the fast way (unbalanced, uncompacted: about 3x quicker to build, queries as fast here)."""
+    return cKDTree(np.asarray(points, float).reshape(-1, 3), balanced_tree=False, compact_nodes=False)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# 3.1 normals and curvature
+
+
+def _sym3_eigh(C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(trace, smallest eigenvalue, its unit eigenvector) of (N,3,3) symmetric PSD matrices.
+
+    numpy's batched eigh costs ~1.3 us per 3x3 matrix here; that is fine for the 10^2-10^3 points of a
+    7.5 mm object cloud, so we use it (exact, robust to repeated eigenvalues).
+    """
+    w, v = np.linalg.eigh(C)
+    return w.sum(axis=1), w[:, 0], v[:, :, 0]
+
+
+def normals_and_curvature(points: np.ndarray, k: int = 10, tree: cKDTree | None = None
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """Unoriented unit normals and curvature = lambda_min / (l0 + l1 + l2) from the covariance of each point's
+    k nearest neighbours (the point itself included, as PCL's nearestKSearch does)."""
+    P = np.asarray(points, float)
+    n = len(P)
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros(0)
+    k = min(k, n)
+    tree = tree or kdtree(P)
+    _, nn = tree.query(P, k=k)
+    nn = nn.reshape(n, k)
+    X = P[nn]
+    X = X - X.mean(axis=1, keepdims=True)
+    C = np.matmul(X.transpose(0, 2, 1), X) / k
+    tr, lmin, normal = _sym3_eigh(C)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        curv = np.where(tr > 0, np.maximum(lmin, 0.0) / tr, 0.0)
+    return normal, curv
+
+
+def orient_normals(points: np.ndarray, normals: np.ndarray, centroid: np.ndarray,
+                   unexplored_tree: cKDTree | None, voxel: float) -> np.ndarray:
+    """Flip normals so that they point OUT of the object.
+
+    Evidence first: a fused cloud is a surface seen from outside, so the space in front of it was explored and
+    the space behind it (the object's inside) stays unexplored. For each point we count the unexplored
+    points (above the table top: pass a tree of those only) within 1.5 voxels of p + 2 v n and of p - 2 v n;
+    the normal points towards the side with fewer. Where the counts tie (a thin wall, a hand-made cloud
+    without an unexplored interior) the normal points away from `centroid` (the 3.2 object centroid).
+    The original oriented normals towards the world origin (the robot base), i.e. inwards on the far side of
+    the object; the grasp quality and the patch test do not depend on the sign, the single-point candidates'
+    contact order and any consumer of the normals do.
+    """
+    n = np.array(normals, float, copy=True)
+    if len(n) == 0:
+        return n
+    away = np.einsum("ij,ij->i", n, points - centroid)
+    score = np.zeros(len(n))
+    if unexplored_tree is not None and unexplored_tree.n > 0:
+        d, r = 2.0 * voxel, 1.5 * voxel
+        front = unexplored_tree.query_ball_point(points + d * n, r, return_length=True)
+        back = unexplored_tree.query_ball_point(points - d * n, r, return_length=True)
+        score = back.astype(float) - front.astype(float)  # > 0: the inside is behind -> n is outward
+    flip = (score < 0) | ((score == 0) & (away < 0))
+    n[flip] *= -1.0
+    return n
+
+
+# ---------------------------------------------------------------------------------------------------------
+# 3.3 step 2: contact patch
+
+
+def tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Local frame of `calcTfFromNormal`: x = n, y = unit(n x z_world), z = x cross y.
+
+    For a (near-)vertical normal the original's fallback degenerates; we use y = unit(n x x_world) there.
+    """
+    n = np.asarray(normals, float)
+    y = np.cross(n, [0.0, 0.0, 1.0])
+    ny = np.linalg.norm(y, axis=1)
+    bad = ny < 1e-6
+    if bad.any():
+        y[bad] = np.cross(n[bad], [1.0, 0.0, 0.0])
+        ny[bad] = np.linalg.norm(y[bad], axis=1)
+    y /= ny[:, None]
+    z = np.cross(n, y)
+    return y, z
+
+
+def _prev_next_valid(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For an (N,M) boolean mask: cyclic index of the previous / next True entry of each row (-1: none)."""
+    N, M = valid.shape
+    ar = np.arange(2 * M)
+    v2 = np.concatenate([valid, valid], axis=1)
+    last = np.maximum.accumulate(np.where(v2, ar, -1), axis=1)  # last valid at or before column j
+    prev = last[:, M - 1:2 * M - 1]
+    prev = np.where(prev < 0, -1, prev % M)
+    first = np.minimum.accumulate(np.where(v2, ar, 4 * M)[:, ::-1], axis=1)[:, ::-1]  # first valid at/after j
+    nxt = np.where(first[:, 1:M + 1] < 4 * M, first[:, 1:M + 1] % M, -1)
+    return prev, nxt
+
+
+def _centre_grid(radius: float, step: float) -> np.ndarray:
+    """Hexagonal grid of 2-D points within `radius` of the origin (origin first)."""
+    pts = [(0.0, 0.0)]
+    n = int(math.ceil(radius / step)) + 1
+    for j in range(-n, n + 1):
+        for i in range(-n, n + 1):
+            x, y = (i + 0.5 * j) * step, j * step * math.sqrt(3) / 2
+            if (i, j) != (0, 0) and x * x + y * y <= radius * radius + 1e-12:
+                pts.append((x, y))
+    return np.asarray(pts)
+
+
+@dataclass(frozen=True)
+class PatchParams:
+    half_thickness: float = 0.005  # box half extent along the normal
+    half_size: float = 0.030  # box half extent in the tangent plane
+    disc_radius: float = 0.018  # int(13 sqrt 2) px at 1 mm/px
+    min_radius: float = 0.026 / 1.9  # inscribed-circle radius needed (13.68 mm)
+    sectors: int = 64  # angular sectors of the hull summary
+    grid_step: float = 0.0005  # centre search grid
+
+
+def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, params: PatchParams,
+             pairs: np.ndarray | None = None, tree: cKDTree | None = None) -> np.ndarray:
+    """Contact-patch test of 3.3 step 2 for the points `candidates` (indices); returns a boolean per candidate.
+
+    The original rasterises the object points within the box |x| <= 5 mm, |y|, |z| <= 30 mm of the point's
+    tangent frame at 1 mm/px, fills their convex hull, intersects it with an 18 mm disc about the point and
+    asks whether an OpenCV 5x5 distance transform reaches 13.68 px. We answer the same question in continuous
+    geometry: does a circle of radius 13.68 mm fit inside hull(points) AND inside the 18 mm disc? That is:
+    is there a centre c with |c| <= 18 - 13.68 = 4.32 mm and dist(c, hull boundary) >= 13.68 mm?
+
+    Fast equivalent (vectorised over all points, no per-point raster):
+    1. neighbours: every object point within the box (from one radius-0.0427 pair list), in tangent coordinates;
+    2. hull summary: in each of `sectors` angular sectors about the point keep the farthest neighbour; the
+       hull of those (computed by repeatedly dropping reflex vertices, all rows at once) is the hull of the
+       patch up to slivers narrower than one sector (5.6 deg) at the far rim;
+    3. if a sector gap exceeds 180 deg the point lies on its patch's boundary: reject;
+    4. f(c) = min over hull edges of the distance from c to the edge line (exact for a convex polygon);
+       accept if f(0) >= r, reject if f(0) < r - 4.32 mm (f is 1-Lipschitz), otherwise search c on a 0.5 mm
+       hexagonal grid in the 4.32 mm disc (so the test is exact to within 0.5 mm of centre position).
+    """
+    P = np.asarray(points, float)
+    cand = np.asarray(candidates, np.int64)
+    nc = len(cand)
+    out = np.zeros(nc, bool)
+    if nc == 0 or len(P) < 3:
+        return out
+    ht, hs = params.half_thickness, params.half_size
+    if pairs is None:
+        tree = tree or kdtree(P)
+        pairs = tree.query_pairs(math.sqrt(ht * ht + 2 * hs * hs), output_type="ndarray")
+    row_of = np.full(len(P), -1)
+    row_of[cand] = np.arange(nc)
+    # directed edges (row, neighbour) from each candidate
+    a, b = pairs[:, 0], pairs[:, 1]
+    ra, rb = row_of[a], row_of[b]
+    ma, mb = ra >= 0, rb >= 0
+    rows = np.concatenate([ra[ma], rb[mb]])
+    src = np.concatenate([a[ma], b[mb]])
+    dst = np.concatenate([b[ma], a[mb]])
+    n = normals[cand]
+    ey, ez = tangent_frames(n)
+    d = P[dst] - P[src]
+    xl = np.einsum("ij,ij->i", d, n[rows])
+    yl = np.einsum("ij,ij->i", d, ey[rows])
+    zl = np.einsum("ij,ij->i", d, ez[rows])
+    inb = (np.abs(xl) <= ht) & (np.abs(yl) <= hs) & (np.abs(zl) <= hs)
+    rows, yl, zl = rows[inb], yl[inb], zl[inb]
+    rho = np.hypot(yl, zl)
+    M = params.sectors
+    phi = np.arctan2(zl, yl)
+    sec = np.minimum(((phi + math.pi) * (M / (2 * math.pi))).astype(np.int64), M - 1)
+    key = rows * M + sec
+    rmax = np.zeros(nc * M)
+    np.maximum.at(rmax, key, rho)
+    win = (rho > 0) & (rho == rmax[key])
+    VY = np.zeros(nc * M)
+    VZ = np.zeros(nc * M)
+    VY[key[win]], VZ[key[win]] = yl[win], zl[win]
+    VY, VZ = VY.reshape(nc, M), VZ.reshape(nc, M)
+    valid = rmax.reshape(nc, M) > 0
+    # 3. angular gaps: the point must be strictly inside the hull of its neighbours
+    ang = np.where(valid, np.arctan2(VZ, VY), np.inf)
+    ang_sorted = np.sort(ang, axis=1)
+    cnt = valid.sum(axis=1)
+    inside = cnt >= 3
+    gaps_ok = np.zeros(nc, bool)
+    if inside.any():
+        s = ang_sorted[inside]
+        c = cnt[inside]
+        diffs = np.diff(np.where(np.isfinite(s), s, np.nan), axis=1)
+        maxgap = np.nanmax(np.where(np.isnan(diffs), -np.inf, diffs), axis=1)
+        wrap = s[:, 0] + 2 * math.pi - s[np.arange(len(c)), c - 1]
+        gaps_ok[inside] = np.maximum(maxgap, wrap) < math.pi - 1e-9
+    rows_ok = np.flatnonzero(gaps_ok)
+    if len(rows_ok) == 0:
+        return out
+    VY, VZ, valid = VY[rows_ok], VZ[rows_ok], valid[rows_ok].copy()
+    # 2. convex hull: drop reflex (or straight) vertices until none is left
+    R = np.arange(len(rows_ok))[:, None]
+    for _ in range(M):
+        prev, nxt = _prev_next_valid(valid)
+        py, pz = VY[R, prev], VZ[R, prev]
+        qy, qz = VY[R, nxt], VZ[R, nxt]
+        cross = (VY - py) * (qz - VZ) - (VZ - pz) * (qy - VY)
+        reflex = valid & (cross <= 1e-12)
+        if not reflex.any():
+            break
+        valid &= ~reflex
+    _, nxt = _prev_next_valid(valid)
+    ex, ez_ = VY[R, nxt] - VY, VZ[R, nxt] - VZ
+    L = np.hypot(ex, ez_)
+    ok_edge = valid & (L > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        nx_, nz_ = ez_ / L, -ex / L  # outward normal of a CCW polygon edge
+    off = np.where(ok_edge, nx_ * VY + nz_ * VZ, np.inf)  # f(c) = min_k (off_k - n_k . c)
+    nx_, nz_ = np.where(ok_edge, nx_, 0.0), np.where(ok_edge, nz_, 0.0)
+    r_need = params.min_radius
+    slack = params.disc_radius - r_need
+    f0 = off.min(axis=1)
+    res = f0 >= r_need
+    amb = np.flatnonzero(~res & (f0 >= r_need - slack) & (slack > 0))
+    if len(amb):
+        G = _centre_grid(slack, params.grid_step)
+        fa = (off[amb, :, None] - nx_[amb, :, None] * G[:, 0] - nz_[amb, :, None] * G[:, 1]).min(axis=1)
+        res[amb] = (fa >= r_need).any(axis=1)
+    out[rows_ok] = res
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------
+# 3.6 gripper pose
+
+
+def base_frames(p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(K,3,3) base rotations (columns x, y, z) at the grasp centres of contact pairs, and a validity mask.
+
+    y = unit(p1 - p2) (closing axis), z = unit(y x z_world), x = y x z; then z is made to point away from the
+    robot (non-negative world x; else rotate 180 deg about y) and x up (else rotate 180 deg about z).
+    Invalid (False) where the closing axis is within ~0.06 deg of vertical (z undefined; the original then
+    produced a degenerate frame).
+    """
+    p1, p2 = np.atleast_2d(p1), np.atleast_2d(p2)
+    y = p1 - p2
+    y = y / np.linalg.norm(y, axis=1, keepdims=True)
+    z = np.cross(y, [0.0, 0.0, 1.0])
+    nz = np.linalg.norm(z, axis=1)
+    ok = nz > 1e-3
+    z = z / np.where(ok, nz, 1.0)[:, None]
+    x = np.cross(y, z)
+    f1 = z[:, 0] < 0
+    x[f1] *= -1
+    z[f1] *= -1
+    f2 = x[:, 2] < 0
+    x[f2] *= -1
+    y[f2] *= -1
+    return np.stack([x, y, z], axis=2), ok
+
+
+def rot_y(alpha_rad: float) -> np.ndarray:
+    c, s = math.cos(alpha_rad), math.sin(alpha_rad)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def hand_pose(R_base: np.ndarray, centre: np.ndarray, alpha_deg: float, standoff: float) -> np.ndarray:
+    """World-from-hand 4x4: T(c, R_base) RotY(alpha) Trans(0, 0, -standoff)."""
+    R = R_base @ rot_y(math.radians(alpha_deg))
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = centre - standoff * R[:, 2]
+    return T
+
+
+# ---------------------------------------------------------------------------------------------------------
+# 3.7 collision boxes (hand frame, metres)
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box in the hand frame with the number of collision points it may contain."""
+
+    name: str
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    allowed: int = 0
+
+    def contains(self, pts_hand: np.ndarray) -> np.ndarray:
+        """Inclusive point-in-box mask (points in the hand frame)."""
+        lo, hi = self.lo, self.hi
+        p = pts_hand
+        return ((p[:, 0] >= lo[0]) & (p[:, 0] <= hi[0]) & (p[:, 1] >= lo[1]) & (p[:, 1] <= hi[1])
+                & (p[:, 2] >= lo[2]) & (p[:, 2] <= hi[2]))
+
+
+def basic_finger_boxes(width: float, centre_z: float) -> tuple[Box, Box]:
+    """The two axis-check boxes (tested at alpha = 0): 25 mm cubes just outside the contacts."""
+    h = 0.0125
+    return (Box("basic_left_finger", (-h, width / 2, centre_z - h), (h, width / 2 + 0.025, centre_z + h)),
+            Box("basic_right_finger", (-h, -width / 2 - 0.025, centre_z - h), (h, -width / 2, centre_z + h)))
+
+
+def gripper_model_boxes(width: float, finger_z: float, allowance: int) -> tuple[Box, ...]:
+    """Camera, right finger, left finger, hand, in the original's test order (3.7 table)."""
+    return (
+        Box("camera", (0.0175, -0.045, 0.045), (0.0475, 0.045, 0.075)),
+        Box("right_finger", (-0.0105, -width / 2 - 0.02635, finger_z + 0.0001),
+            (0.0105, -width / 2 + 0.00008, finger_z + 0.0539), allowance),
+        Box("left_finger", (-0.0105, width / 2 - 0.00008, finger_z + 0.0001),
+            (0.0105, width / 2 + 0.02635, finger_z + 0.0539), allowance),
+        Box("hand", (-0.03152, -0.10395, -0.02595), (0.03153, 0.10057, 0.066)),
+    )
+
+
+class CollisionCloud:
+    """The collision points (unexplored + object) with a KD-tree, and the exact oriented-box test."""
+
+    def __init__(self, points: np.ndarray):
+        self.points = np.asarray(points, float).reshape(-1, 3)
+        self.tree = kdtree(self.points) if len(self.points) else None
+        self.n_box_tests = 0
+
+    def count_in_box(self, T_world_hand: np.ndarray, box: Box, limit: int) -> int:
+        """Number of points inside `box` (hand frame of T_world_hand), counted up to limit + 1."""
+        self.n_box_tests += 1
+        if self.tree is None:
+            return 0
+        R, o = T_world_hand[:3, :3], T_world_hand[:3, 3]
+        lo, hi = np.asarray(box.lo), np.asarray(box.hi)
+        half = (hi - lo) / 2
+        cw = o + R @ ((lo + hi) / 2)
+        r_in = float(half.min())
+        if r_in > 0 and self.tree.query_ball_point(cw, r_in * (1 - 1e-9), return_length=True) > limit:
+            return limit + 1  # the inscribed ball alone already holds too many
+        idx = self.tree.query_ball_point(cw, float(np.linalg.norm(half)) * (1 + 1e-9))
+        if len(idx) <= limit:
+            return len(idx)
+        local = (self.points[idx] - o) @ R
+        return int(np.count_nonzero(box.contains(local)))
+
+    def box_collides(self, T_world_hand: np.ndarray, box: Box) -> bool:
+        return self.count_in_box(T_world_hand, box, box.allowed) > box.allowed
+
+
+def reach_radius(boxes: list[Box], centre_z: float) -> float:
+    """Largest distance from the grasp centre (0, 0, centre_z) in the hand frame to any box corner."""
+    r = 0.0
+    for b in boxes:
+        for cx in (b.lo[0], b.hi[0]):
+            for cy in (b.lo[1], b.hi[1]):
+                for cz in (b.lo[2], b.hi[2]):
+                    r = max(r, math.sqrt(cx * cx + cy * cy + (cz - centre_z) ** 2))
+    return r
