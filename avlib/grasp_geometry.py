@@ -114,18 +114,6 @@ def _prev_next_valid(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return prev, nxt
 
 
-def _centre_grid(radius: float, step: float) -> np.ndarray:
-    """Hexagonal grid of 2-D points within `radius` of the origin (origin first)."""
-    pts = [(0.0, 0.0)]
-    n = int(math.ceil(radius / step)) + 1
-    for j in range(-n, n + 1):
-        for i in range(-n, n + 1):
-            x, y = (i + 0.5 * j) * step, j * step * math.sqrt(3) / 2
-            if (i, j) != (0, 0) and x * x + y * y <= radius * radius + 1e-12:
-                pts.append((x, y))
-    return np.asarray(pts)
-
-
 @dataclass(frozen=True)
 class PatchParams:
     half_thickness: float = 0.005  # box half extent along the normal
@@ -133,7 +121,50 @@ class PatchParams:
     disc_radius: float = 0.018  # int(13 sqrt 2) px at 1 mm/px
     min_radius: float = 0.026 / 1.9  # inscribed-circle radius needed (13.68 mm)
     sectors: int = 64  # angular sectors of the hull summary
-    grid_step: float = 0.0005  # centre search grid
+
+
+def _segment_distance(ay, az, by, bz) -> np.ndarray:
+    """Distance from the origin to the segments a-b (arrays of any common shape)."""
+    dy, dz = by - ay, bz - az
+    L2 = dy * dy + dz * dz
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.clip(np.where(L2 > 0, -(ay * dy + az * dz) / L2, 0.0), 0.0, 1.0)
+    return np.hypot(ay + t * dy, az + t * dz)
+
+
+def _disc_meets_eroded(off: np.ndarray, ny: np.ndarray, nz: np.ndarray, r: float, s: float,
+                       max_edges: int = 16) -> np.ndarray:
+    """Per row: is there a c with |c| <= s and off_k - n_k . c >= r for every edge k (inf off = no edge)?
+
+    Exact: only edges with off_k < r + s can bind inside the disc; the point of the eroded polygon
+    {c: n_k . c <= off_k - r} closest to the origin is the projection of the origin on one of its lines or the
+    intersection of two of them, so we test those candidates (feasible ones) for |c| <= s.
+    """
+    order = np.argsort(off, axis=1)[:, :max_edges]
+    R = np.arange(len(off))[:, None]
+    b, ny, nz = off[R, order], ny[R, order], nz[R, order]
+    rel = b < r + s
+    e = np.where(rel, b - r, np.inf)
+    ny, nz = np.where(rel, ny, 0.0), np.where(rel, nz, 0.0)
+    H = b.shape[1]
+    cy = [e * ny]  # projections of the origin on each eroded line
+    cz = [e * nz]
+    if H >= 2:
+        k, l = np.triu_indices(H, 1)
+        det = ny[:, k] * nz[:, l] - nz[:, k] * ny[:, l]
+        ok = np.abs(det) > 1e-12
+        with np.errstate(invalid="ignore", divide="ignore"):
+            iy = np.where(ok, (nz[:, l] * e[:, k] - nz[:, k] * e[:, l]) / det, np.inf)
+            iz = np.where(ok, (ny[:, k] * e[:, l] - ny[:, l] * e[:, k]) / det, np.inf)
+        cy.append(iy)
+        cz.append(iz)
+    cy, cz = np.concatenate(cy, axis=1), np.concatenate(cz, axis=1)  # (n, C)
+    with np.errstate(invalid="ignore"):
+        viol = (ny[:, None, :] * cy[:, :, None] + nz[:, None, :] * cz[:, :, None]
+                - np.where(rel, e, np.inf)[:, None, :])
+    feas = np.all(np.nan_to_num(viol, nan=np.inf, posinf=-np.inf) <= 1e-12, axis=2) & np.isfinite(cy)
+    dist = np.where(feas, np.hypot(cy, cz), np.inf)
+    return dist.min(axis=1) <= s + 1e-12
 
 
 def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, params: PatchParams,
@@ -146,15 +177,17 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
     geometry: does a circle of radius 13.68 mm fit inside hull(points) AND inside the 18 mm disc? That is:
     is there a centre c with |c| <= 18 - 13.68 = 4.32 mm and dist(c, hull boundary) >= 13.68 mm?
 
-    Fast equivalent (vectorised over all points, no per-point raster):
+    Fast equivalent (vectorised over all points, no raster, no per-point Python):
     1. neighbours: every object point within the box (from one radius-0.0427 pair list), in tangent coordinates;
-    2. hull summary: in each of `sectors` angular sectors about the point keep the farthest neighbour; the
-       hull of those (computed by repeatedly dropping reflex vertices, all rows at once) is the hull of the
-       patch up to slivers narrower than one sector (5.6 deg) at the far rim;
-    3. if a sector gap exceeds 180 deg the point lies on its patch's boundary: reject;
-    4. f(c) = min over hull edges of the distance from c to the edge line (exact for a convex polygon);
-       accept if f(0) >= r, reject if f(0) < r - 4.32 mm (f is 1-Lipschitz), otherwise search c on a 0.5 mm
-       hexagonal grid in the 4.32 mm disc (so the test is exact to within 0.5 mm of centre position).
+    2. hull summary: in each of `sectors` angular sectors about the point keep the farthest neighbour (the hull
+       of those is the patch hull up to slivers within one 5.6 deg sector at the far rim);
+    3. a sector gap over 180 deg means the point is on its patch's boundary: reject;
+    4. the star polygon through those points (in angular order) lies inside the hull: if the origin is
+       >= 13.68 mm from it, accept (most points of flat faces stop here);
+    5. otherwise take the exact hull (drop reflex vertices until none is left, all rows at once);
+       f(c) = min over hull edges of the distance from c to the edge line; accept if f(0) >= r, reject if
+       f(0) < r - 4.32 mm (f is 1-Lipschitz), else decide exactly whether the hull eroded by r meets the
+       4.32 mm disc (`_disc_meets_eroded`).
     """
     P = np.asarray(points, float)
     cand = np.asarray(candidates, np.int64)
@@ -163,12 +196,16 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
     if nc == 0 or len(P) < 3:
         return out
     ht, hs = params.half_thickness, params.half_size
+    r_need = params.min_radius
+    slack = params.disc_radius - r_need
+    if slack < 0:
+        return out
     if pairs is None:
         tree = tree or kdtree(P)
         pairs = tree.query_pairs(math.sqrt(ht * ht + 2 * hs * hs), output_type="ndarray")
     row_of = np.full(len(P), -1)
     row_of[cand] = np.arange(nc)
-    # directed edges (row, neighbour) from each candidate
+    # 1. directed edges (row, neighbour) from each candidate
     a, b = pairs[:, 0], pairs[:, 1]
     ra, rb = row_of[a], row_of[b]
     ma, mb = ra >= 0, rb >= 0
@@ -183,10 +220,10 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
     zl = np.einsum("ij,ij->i", d, ez[rows])
     inb = (np.abs(xl) <= ht) & (np.abs(yl) <= hs) & (np.abs(zl) <= hs)
     rows, yl, zl = rows[inb], yl[inb], zl[inb]
+    # 2. farthest neighbour per sector
     rho = np.hypot(yl, zl)
     M = params.sectors
-    phi = np.arctan2(zl, yl)
-    sec = np.minimum(((phi + math.pi) * (M / (2 * math.pi))).astype(np.int64), M - 1)
+    sec = np.minimum(((np.arctan2(zl, yl) + math.pi) * (M / (2 * math.pi))).astype(np.int64), M - 1)
     key = rows * M + sec
     rmax = np.zeros(nc * M)
     np.maximum.at(rmax, key, rho)
@@ -196,51 +233,53 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
     VY[key[win]], VZ[key[win]] = yl[win], zl[win]
     VY, VZ = VY.reshape(nc, M), VZ.reshape(nc, M)
     valid = rmax.reshape(nc, M) > 0
-    # 3. angular gaps: the point must be strictly inside the hull of its neighbours
-    ang = np.where(valid, np.arctan2(VZ, VY), np.inf)
-    ang_sorted = np.sort(ang, axis=1)
+    # 3. angular gaps (sectors are in angular order; a gap is measured between actual point angles)
     cnt = valid.sum(axis=1)
-    inside = cnt >= 3
-    gaps_ok = np.zeros(nc, bool)
-    if inside.any():
-        s = ang_sorted[inside]
-        c = cnt[inside]
-        diffs = np.diff(np.where(np.isfinite(s), s, np.nan), axis=1)
-        maxgap = np.nanmax(np.where(np.isnan(diffs), -np.inf, diffs), axis=1)
-        wrap = s[:, 0] + 2 * math.pi - s[np.arange(len(c)), c - 1]
-        gaps_ok[inside] = np.maximum(maxgap, wrap) < math.pi - 1e-9
-    rows_ok = np.flatnonzero(gaps_ok)
+    rows_ok = np.flatnonzero(cnt >= 3)
     if len(rows_ok) == 0:
         return out
-    VY, VZ, valid = VY[rows_ok], VZ[rows_ok], valid[rows_ok].copy()
-    # 2. convex hull: drop reflex (or straight) vertices until none is left
+    VY, VZ, valid = VY[rows_ok], VZ[rows_ok], valid[rows_ok]
     R = np.arange(len(rows_ok))[:, None]
+    ang = np.arctan2(VZ, VY)
+    _, nxt = _prev_next_valid(valid)
+    gap = np.where(valid, (ang[R, nxt] - ang) % (2 * math.pi), 0.0)
+    gap = np.where(valid & (nxt == np.arange(M)), 2 * math.pi, gap)
+    keep = gap.max(axis=1) < math.pi - 1e-9
+    rows_ok, VY, VZ, valid, nxt = rows_ok[keep], VY[keep], VZ[keep], valid[keep], nxt[keep]
+    if len(rows_ok) == 0:
+        return out
+    R = np.arange(len(rows_ok))[:, None]
+    # 4. star polygon fast accept
+    dstar = np.where(valid, _segment_distance(VY, VZ, VY[R, nxt], VZ[R, nxt]), np.inf).min(axis=1)
+    acc = dstar >= r_need
+    out[rows_ok[acc]] = True
+    rest = ~acc
+    rows_ok, VY, VZ, valid = rows_ok[rest], VY[rest], VZ[rest], valid[rest].copy()
+    if len(rows_ok) == 0:
+        return out
+    R = np.arange(len(rows_ok))[:, None]
+    # 5. exact hull: drop reflex (or straight) vertices until none is left
     for _ in range(M):
         prev, nxt = _prev_next_valid(valid)
         py, pz = VY[R, prev], VZ[R, prev]
         qy, qz = VY[R, nxt], VZ[R, nxt]
         cross = (VY - py) * (qz - VZ) - (VZ - pz) * (qy - VY)
-        reflex = valid & (cross <= 1e-12)
+        reflex = valid & (cross <= 1e-14)
         if not reflex.any():
             break
         valid &= ~reflex
     _, nxt = _prev_next_valid(valid)
-    ex, ez_ = VY[R, nxt] - VY, VZ[R, nxt] - VZ
-    L = np.hypot(ex, ez_)
+    ey_, ez_ = VY[R, nxt] - VY, VZ[R, nxt] - VZ
+    L = np.hypot(ey_, ez_)
     ok_edge = valid & (L > 0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        nx_, nz_ = ez_ / L, -ex / L  # outward normal of a CCW polygon edge
-    off = np.where(ok_edge, nx_ * VY + nz_ * VZ, np.inf)  # f(c) = min_k (off_k - n_k . c)
-    nx_, nz_ = np.where(ok_edge, nx_, 0.0), np.where(ok_edge, nz_, 0.0)
-    r_need = params.min_radius
-    slack = params.disc_radius - r_need
+        ny_, nz_ = np.where(ok_edge, ez_ / L, 0.0), np.where(ok_edge, -ey_ / L, 0.0)  # outward (CCW)
+    off = np.where(ok_edge, ny_ * VY + nz_ * VZ, np.inf)  # f(c) = min_k (off_k - n_k . c)
     f0 = off.min(axis=1)
     res = f0 >= r_need
-    amb = np.flatnonzero(~res & (f0 >= r_need - slack) & (slack > 0))
+    amb = np.flatnonzero(~res & (f0 >= r_need - slack))
     if len(amb):
-        G = _centre_grid(slack, params.grid_step)
-        fa = (off[amb, :, None] - nx_[amb, :, None] * G[:, 0] - nz_[amb, :, None] * G[:, 1]).min(axis=1)
-        res[amb] = (fa >= r_need).any(axis=1)
+        res[amb] = _disc_meets_eroded(off[amb], ny_[amb], nz_[amb], r_need, slack)
     out[rows_ok] = res
     return out
 

@@ -381,3 +381,10 @@ def _quat_from_matrix(R: np.ndarray) -> list[float]:
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_matrix(R).as_quat().tolist()
+
+
+def try_grasp(scene: "Scene", grasp, seed: int = 0, **kwargs):
+    """Physics grasp trial (lift, rotate, shake) of `grasp` on the scene's object; see avlib.trial.try_grasp."""
+    from .trial import try_grasp as _try
+
+    return _try(scene, grasp, seed=seed, **kwargs)

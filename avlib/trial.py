@@ -64,6 +64,7 @@ SLIP_TOL = 0.02  # m
 PUSH_TOL = 0.02  # m, object pushed on approach
 BLOCK_TOL = 0.01  # m, hand lagging behind its scripted approach (blocked)
 HAND_MAX_FORCE = 500.0  # N, the fixed constraint that carries the hand
+MAX_SIM_SECONDS = 60.0  # hard cap on simulated time per trial (the default script uses ~7.5-9 s)
 
 # V-HACD parameters (V-HACD's own defaults except the voxel resolution, pybullet's default 1e6 is ~5x slower)
 VHACD_PARAMS: dict = dict(resolution=100_000, depth=20, concavity=0.0025, planeDownsampling=4,
@@ -320,12 +321,15 @@ class _Trial:
 
         self.pb, self.scene, self.gui = pb, scene, gui
         self.T_grasp = _check_grasp(grasp)
-        self.width = float(getattr(grasp, "width", MAX_OPENING))
+        width = getattr(grasp, "width", None)
+        self.width = MAX_OPENING if width is None or not math.isfinite(float(width)) else float(width)
         self.force = float(force)
         self.steps = 0
         rng = np.random.default_rng(seed)
         self.friction_scale = 1.0 if seed == 0 else float(rng.uniform(0.9, 1.1))
         self.c = pb.connect(pb.GUI if gui else pb.DIRECT)
+        if self.c < 0:
+            raise RuntimeError("could not start a pybullet client" + (" (gui=True needs a display)" if gui else ""))
         try:
             self._build()
         except BaseException:
@@ -408,6 +412,8 @@ class _Trial:
     def step(self, stage: str) -> None:
         self.pb.stepSimulation(physicsClientId=self.c)
         self.steps += 1
+        if self.steps * DT > MAX_SIM_SECONDS:
+            raise _Abort("sim", f"step cap reached during {stage} ({MAX_SIM_SECONDS:.0f} s of simulated time)")
         if self.gui:
             time.sleep(DT)
         if self.steps % 8 == 0:

@@ -1,0 +1,287 @@
+"""Visibility of unexplored points from a candidate camera (3-D heuristic and information gain,
+original_system.md 4.5.1-4.5.2), by ray casting instead of the original's image patches.
+
+World frame, metres. A `VisibilityModel` is built once per decision from the fused state and answers
+"which of these unexplored points would a camera at C see?" for any number of candidate cameras:
+
+* Stage 1, the object surface: every object point carries a small square patch (side `patch` voxels,
+  default 2.5 v = 1.875 cm) in its tangent plane (k = 10 covariance normal). The patches overlap into a
+  closed local surface with a silhouette about 1.25 v wider than the points. A point P is object-clear
+  iff the segment from P to the camera centre meets no patch (Embree any-hit query, one open3d
+  RaycastingScene per decision). The original instead collected the object points whose tangent disc
+  (radius 2.5 v) the same segment meets and tested whether the convex hull of their projections covers
+  >= 33 % of a disc of radius 1.1 v around P's projection; at a silhouette that counts points up to about
+  1.4 v outside the edge as occluded, which the patch half-size of 1.25 v mimics.
+* Stage 2, mutual occlusion: P is hidden by its own unexplored neighbourhood iff the first `slab` voxels
+  (default 2.5 v, the original's slab length) of its line of sight leave P's voxel through another
+  occupied voxel (a voxel of the lattice holding an unexplored or object point). Exact voxel traversal
+  (Amanatides-Woo), vectorised over rays. So only the camera-facing boundary layer of the unexplored volume
+  counts, as in the original (whose slab test asks whether points within 2 v of the line of sight, in front
+  of P, cover half of P's disc).
+
+No frustum test by default (the original counts points outside the candidate image too, 9.15).
+`zbuffer_visible` is a plain image-based reference (z-buffer of splatted object points) used by the tests.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..config import CameraConfig
+from ..geometry import invert
+
+try:  # shared with grasp synthesis (avlib/grasp_geometry.py): k-NN covariance normals, calcTfFromNormal frames
+    from ..grasp_geometry import kdtree, normals_and_curvature, tangent_frames
+except ImportError:  # pragma: no cover - only while that module is missing
+    from scipy.spatial import cKDTree
+
+    def kdtree(points):
+        return cKDTree(np.asarray(points, float).reshape(-1, 3), balanced_tree=False, compact_nodes=False)
+
+    def normals_and_curvature(points, k=10, tree=None):
+        P = np.asarray(points, float)
+        if len(P) == 0:
+            return np.zeros((0, 3)), np.zeros(0)
+        k = min(k, len(P))
+        _, nn = (tree or kdtree(P)).query(P, k=k)
+        X = P[nn.reshape(len(P), k)]
+        X = X - X.mean(axis=1, keepdims=True)
+        w, v = np.linalg.eigh(np.matmul(X.transpose(0, 2, 1), X) / k)
+        return v[:, :, 0], np.where(w.sum(1) > 0, np.maximum(w[:, 0], 0) / np.maximum(w.sum(1), 1e-300), 0.0)
+
+    def tangent_frames(normals):
+        n = np.asarray(normals, float)
+        y = np.cross(n, [0.0, 0.0, 1.0])
+        bad = np.linalg.norm(y, axis=1) < 1e-6
+        y[bad] = np.cross(n[bad], [1.0, 0.0, 0.0])
+        y /= np.linalg.norm(y, axis=1)[:, None]
+        return y, np.cross(n, y)
+
+
+def estimate_normals(points: np.ndarray, k: int = 10) -> np.ndarray:
+    """Unoriented unit normals from the covariance of each point's k nearest neighbours (itself included).
+
+    The sign does not matter to the heuristics (boxes and patches are symmetric about the surface)."""
+    return normals_and_curvature(np.asarray(points, float).reshape(-1, 3), k=k)[0]
+
+
+def round_half_up(x):
+    """C++ std::round for non-negative values (numpy's rint rounds halves to even)."""
+    return np.floor(np.asarray(x, float) + 0.5)
+
+
+def sample_stride(n: int, target: int) -> int:
+    """The original's subsampling stride max(1, round(n / target)) (halves round up, as C++ round)."""
+    return max(1, int(round_half_up(n / target)))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# 4.5.1 useful unexplored points
+
+
+def useful_unexplored(object_points: np.ndarray, normals: np.ndarray, unexplored: np.ndarray,
+                      table_height: float, half_extents: tuple[float, float, float] = (0.08, 0.015, 0.015),
+                      table_margin: float = 0.01, segments: int = 6) -> np.ndarray:
+    """Boolean mask over `unexplored`: inside at least one object point's box and z >= table + margin.
+
+    The box of object point p has its frame from `tangent_frames` (x = normal, y = unit(n x z), z = x cross y)
+    and extents x in [-hx, hx], y in [-hy, hy], z in [-hz, hz] (default 2 x 8 cm gripper width, 3 x 3 cm).
+    Candidates come from ball queries around `segments` centres along each box axis (balls that cover the
+    box), then the exact box test.
+    """
+    U = np.asarray(unexplored, float).reshape(-1, 3)
+    P = np.asarray(object_points, float).reshape(-1, 3)
+    mask = np.zeros(len(U), bool)
+    if len(U) == 0 or len(P) == 0:
+        return mask
+    hx, hy, hz = (float(h) for h in half_extents)
+    reach = math.sqrt(hx * hx + hy * hy + hz * hz)
+    lo, hi = P.min(0) - reach, P.max(0) + reach
+    cand = np.flatnonzero((U[:, 2] >= table_height + table_margin) & np.all((U >= lo) & (U <= hi), axis=1))
+    if len(cand) == 0:
+        return mask
+    N = np.asarray(normals, float).reshape(-1, 3)
+    e1, e2 = tangent_frames(N)
+    seg = hx / segments
+    radius = math.sqrt(seg * seg + hy * hy + hz * hz) * (1 + 1e-9) + 1e-12
+    t = -hx + seg * (2 * np.arange(segments) + 1)  # segment centres along the normal
+    centres = (P[:, None, :] + t[None, :, None] * N[:, None, :]).reshape(-1, 3)
+    Uc = U[cand]
+    hits = kdtree(Uc).query_ball_point(centres, radius, return_sorted=False)
+    lens = np.fromiter((len(h) for h in hits), np.int64, len(hits))
+    if lens.sum() == 0:
+        return mask
+    j = np.concatenate([np.asarray(h, np.int64) for h in hits if h])
+    i = np.repeat(np.arange(len(centres)) // segments, lens)
+    d = Uc[j] - P[i]
+    inside = ((np.abs(np.einsum("ij,ij->i", d, N[i])) <= hx)
+              & (np.abs(np.einsum("ij,ij->i", d, e1[i])) <= hy)
+              & (np.abs(np.einsum("ij,ij->i", d, e2[i])) <= hz))
+    mask[cand[j[inside]]] = True
+    return mask
+
+
+# ---------------------------------------------------------------------------------------------------------
+# 4.5.2 visibility
+
+
+class _VoxelOccupancy:
+    """Voxels of edge `v` whose centres are the unexplored lattice points (anchored at `anchor`)."""
+
+    def __init__(self, points: np.ndarray, anchor: np.ndarray, v: float):
+        self.anchor, self.v = np.asarray(anchor, float), float(v)
+        idx = self.index(points)
+        if len(idx) == 0:
+            self.lo = np.zeros(3, np.int64)
+            self.grid = np.zeros((1, 1, 1), bool)
+            return
+        self.lo = idx.min(0)
+        shape = tuple(int(s) for s in idx.max(0) - self.lo + 1)
+        if np.prod(shape, dtype=np.float64) > 64e6:
+            raise ValueError(f"occupancy grid {shape} too large: are the points in metres and the voxel "
+                             f"({v} m) right?")
+        self.grid = np.zeros(shape, bool)
+        k = idx - self.lo
+        self.grid[k[:, 0], k[:, 1], k[:, 2]] = True
+
+    def index(self, points: np.ndarray) -> np.ndarray:
+        return np.floor((np.asarray(points, float).reshape(-1, 3) - self.anchor) / self.v + 0.5).astype(np.int64)
+
+    def occupied(self, cells: np.ndarray) -> np.ndarray:
+        k = cells - self.lo
+        ok = np.all((k >= 0) & (k < self.grid.shape), axis=1)
+        out = np.zeros(len(cells), bool)
+        kk = k[ok]
+        out[ok] = self.grid[kk[:, 0], kk[:, 1], kk[:, 2]]
+        return out
+
+    def blocked(self, points: np.ndarray, dirs: np.ndarray, length: float) -> np.ndarray:
+        """True where the segment points + s dirs, 0 < s <= length (dirs unit), enters an occupied voxel
+        other than the start voxel (exact traversal)."""
+        n = len(points)
+        out = np.zeros(n, bool)
+        if n == 0 or length <= 0:
+            return out
+        x = (np.asarray(points, float) - self.anchor) / self.v + 0.5  # voxel k spans [k, k+1)
+        L = length / self.v
+        cell = np.floor(x).astype(np.int64)
+        d = np.asarray(dirs, float)
+        step = np.where(d > 0, 1, -1).astype(np.int64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(d != 0, 1.0 / np.abs(d), np.inf)
+            t_max = np.where(d > 0, cell + 1 - x, x - cell) * inv
+        t_max = np.where(d != 0, t_max, np.inf)
+        rows = np.arange(n)
+        active = np.ones(n, bool)
+        for _ in range(int(math.ceil(L * math.sqrt(3))) + 3):
+            axis = np.argmin(t_max, axis=1)
+            t = t_max[rows, axis]
+            active &= t <= L
+            if not active.any():
+                break
+            cell[rows, axis] += np.where(active, step[rows, axis], 0)
+            out |= active & self.occupied(cell)
+            active &= ~out
+            t_max[rows, axis] += inv[rows, axis]
+        return out
+
+
+class VisibilityModel:
+    """Stage-1 object-surface patches (one RaycastingScene) + stage-2 voxel occupancy, built once per decision.
+
+    object_points (N,3), normals (N,3) (unoriented is fine), unexplored (M,3) = the FULL unexplored set
+    (mutual occlusion uses all of it, including the layers below the table); voxel = lattice spacing.
+    """
+
+    def __init__(self, object_points: np.ndarray, normals: np.ndarray, unexplored: np.ndarray, voxel: float,
+                 patch: float = 2.5, slab: float = 2.5, nthreads: int = 1):
+        import open3d as o3d
+
+        self._o3d = o3d
+        self.voxel, self.slab, self.nthreads = float(voxel), float(slab) * voxel, nthreads
+        P = np.asarray(object_points, float).reshape(-1, 3)
+        U = np.asarray(unexplored, float).reshape(-1, 3)
+        self.scene = None
+        if len(P) and patch > 0:
+            e1, e2 = tangent_frames(np.asarray(normals, float).reshape(-1, 3))
+            h = 0.5 * patch * voxel
+            corners = np.stack([P + h * (a * e1 + b * e2) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))], 1)
+            base = 4 * np.arange(len(P), dtype=np.uint32)[:, None]
+            tris = np.concatenate([base + np.array([0, 1, 2], np.uint32), base + np.array([0, 2, 3], np.uint32)])
+            self.scene = o3d.t.geometry.RaycastingScene()
+            self.scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(corners.reshape(-1, 3), np.float32)),
+                                     o3d.core.Tensor(np.ascontiguousarray(tris, np.uint32)))
+        anchor = U[0] if len(U) else (P[0] if len(P) else np.zeros(3))
+        self.occupancy = _VoxelOccupancy(np.concatenate([U, P]), anchor, voxel) if self.slab > 0 else None
+
+    def object_clear(self, points: np.ndarray, camera: np.ndarray) -> np.ndarray:
+        """Stage 1: True where the segment from the point to the camera centre meets no object patch."""
+        pts = np.asarray(points, float).reshape(-1, 3)
+        if self.scene is None or len(pts) == 0:
+            return np.ones(len(pts), bool)
+        rays = np.empty((len(pts), 6), np.float32)
+        rays[:, :3] = pts
+        rays[:, 3:] = np.asarray(camera, float) - pts  # unnormalised: t = 1 at the camera
+        occ = self.scene.test_occlusions(self._o3d.core.Tensor.from_numpy(rays), tnear=0.0, tfar=1.0,
+                                         nthreads=self.nthreads)
+        return ~occ.numpy().astype(bool)
+
+    def boundary(self, points: np.ndarray, camera: np.ndarray) -> np.ndarray:
+        """Stage 2: True where the first `slab` metres of the line of sight cross no other occupied voxel."""
+        pts = np.asarray(points, float).reshape(-1, 3)
+        if self.occupancy is None or len(pts) == 0:
+            return np.ones(len(pts), bool)
+        d = np.asarray(camera, float) - pts
+        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+        return ~self.occupancy.blocked(pts, d, self.slab)
+
+    def visible(self, points: np.ndarray, camera: np.ndarray, frustum: tuple[np.ndarray, CameraConfig] | None = None
+                ) -> np.ndarray:
+        """Stage 1 and stage 2 (and, if `frustum` = (world-from-camera pose, camera) is given, inside the image)."""
+        pts = np.asarray(points, float).reshape(-1, 3)
+        vis = self.object_clear(pts, camera)
+        if frustum is not None:
+            vis &= in_image(pts, *frustum)
+        idx = np.flatnonzero(vis)
+        vis[idx] = self.boundary(pts[idx], camera)
+        return vis
+
+
+def in_image(points: np.ndarray, T_wc: np.ndarray, cam: CameraConfig) -> np.ndarray:
+    """True where the point projects inside the image (pixel centres at integers, u = fx X / Z + cx)."""
+    Tcw = invert(T_wc)
+    pc = np.asarray(points, float).reshape(-1, 3) @ Tcw[:3, :3].T + Tcw[:3, 3]
+    Z = pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = round_half_up(cam.fx * pc[:, 0] / Z + cam.cx)
+        v = round_half_up(cam.fy * pc[:, 1] / Z + cam.cy)
+    return (Z > 1e-9) & (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)
+
+
+def zbuffer_visible(points: np.ndarray, object_points: np.ndarray, T_wc: np.ndarray, cam: CameraConfig,
+                    half_size: float) -> np.ndarray:
+    """Image-based reference for stage 1: splat every object point as a camera-facing square of half-size
+    `half_size` m into a z-buffer (nearest depth per pixel); a point is visible iff its pixel is empty or
+    nearer than the z-buffer there. Points outside the image count as visible (no frustum test)."""
+    Tcw = invert(T_wc)
+    O = np.asarray(object_points, float).reshape(-1, 3) @ Tcw[:3, :3].T + Tcw[:3, 3]
+    Q = np.asarray(points, float).reshape(-1, 3) @ Tcw[:3, :3].T + Tcw[:3, 3]
+    zbuf = np.full((cam.height, cam.width), np.inf)
+    for X, Y, Z in O[O[:, 2] > 1e-9]:
+        u0, u1 = cam.fx * (X - half_size) / Z + cam.cx, cam.fx * (X + half_size) / Z + cam.cx
+        v0, v1 = cam.fy * (Y - half_size) / Z + cam.cy, cam.fy * (Y + half_size) / Z + cam.cy
+        cu0, cu1 = max(0, int(math.ceil(u0))), min(cam.width - 1, int(math.floor(u1)))
+        cv0, cv1 = max(0, int(math.ceil(v0))), min(cam.height - 1, int(math.floor(v1)))
+        if cu0 <= cu1 and cv0 <= cv1:
+            np.minimum(zbuf[cv0:cv1 + 1, cu0:cu1 + 1], Z, out=zbuf[cv0:cv1 + 1, cu0:cu1 + 1])
+    vis = np.ones(len(Q), bool)
+    Z = Q[:, 2]
+    ok = Z > 1e-9
+    u = np.full(len(Q), -1)
+    v = np.full(len(Q), -1)
+    u[ok] = round_half_up(cam.fx * Q[ok, 0] / Z[ok] + cam.cx).astype(int)
+    v[ok] = round_half_up(cam.fy * Q[ok, 1] / Z[ok] + cam.cy).astype(int)
+    inside = ok & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+    vis[inside] = zbuf[v[inside], u[inside]] >= Z[inside]
+    return vis

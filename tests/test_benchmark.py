@@ -1,0 +1,324 @@
+"""Benchmark: pose sets, task grid, resumable crash-safe store, executors, manifest (fake episode functions)."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+import _fake_episode as fe
+from avlib import benchmark as bm
+from avlib.benchmark import (DuplicateResultsError, IncompatibleResultsError, ResultsLockedError, Task, load_results,
+                             make_tasks, pose_set, progress_summary, run_benchmark)
+from avlib.config import ViewsphereConfig, paper
+from avlib.objects import PROCEDURAL_POSES
+
+ROOT = Path(__file__).resolve().parents[1]
+TESTS = Path(__file__).resolve().parent
+
+
+def _tasks(n=6, policies="random,brick"):
+    return make_tasks("prism_6x6x6,prism_20x6x5", n, policies)
+
+
+def _parts(d):
+    return sorted(Path(d).glob("part-*.parquet"))
+
+
+# ------------------------------------------------------------------------------------------------ pose sets
+@pytest.mark.parametrize("oid", list(PROCEDURAL_POSES))
+def test_pose_set_counts_grid_first_then_random_in_range(oid):
+    ps = pose_set(oid, 100)
+    poses = PROCEDURAL_POSES[oid][0]
+    assert len(ps) == 100 and [p.pose_number for p in ps] == list(range(100))
+    shares = [sum(p.pose_index == i for p in ps) for i in range(len(poses))]
+    assert shares == bm.pose_shares(len(poses), 100) and sum(shares) == 100 and max(shares) - min(shares) <= 1
+    for i, sp in enumerate(poses):
+        yaws = [p.yaw_deg for p in ps if p.pose_index == i]
+        grid = list(range(int(sp.yaw_min), int(sp.yaw_max), 45))
+        assert yaws[:len(grid)] == grid
+        assert all(y == int(y) and sp.yaw_min <= y <= sp.yaw_max for y in yaws)
+        assert len(set(yaws[len(grid):])) > 5  # random part
+
+
+def test_pose_set_examples_and_small_n():
+    ps = pose_set("prism_6x6x6", 100)  # 0-89: 0, 45, then 98 random integers in [0, 89]
+    assert [p.yaw_deg for p in ps[:2]] == [0.0, 45.0]
+    assert min(p.yaw_deg for p in ps[2:]) >= 0 and max(p.yaw_deg for p in ps[2:]) <= 89
+    assert bm.pose_shares(3, 100) == [34, 33, 33] and bm.pose_shares(2, 5) == [3, 2] and bm.pose_shares(3, 1) == [1, 0, 0]
+    p3 = pose_set("prism_20x6x5", 100)
+    assert [p.yaw_deg for p in p3[:5]] == [0, 45, 90, 135, p3[4].yaw_deg] and p3[34].pose_index == 1
+    assert [p.yaw_deg for p in p3[34:38]] == [0, 45, 90, 135]
+    assert [(p.pose_index, p.yaw_deg) for p in pose_set("prism_20x6x5", 4)] == [(0, 0), (0, 45), (1, 0), (2, 0)]
+    assert pose_set("prism_6x6x6", 0) == []
+    with pytest.raises(ValueError):
+        pose_set("prism_6x6x6", 5, seed=-1)
+    with pytest.raises(Exception, match="unknown object"):
+        pose_set("no_such_object", 5)
+
+
+def test_pose_set_reproducible_seeded_and_policy_independent():
+    assert pose_set("door_handle", 50, seed=3) == pose_set("door_handle", 50, seed=3)
+    a, b = pose_set("door_handle", 50, seed=0), pose_set("door_handle", 50, seed=1)
+    assert a[:8] == b[:8] and [p.yaw_deg for p in a[8:]] != [p.yaw_deg for p in b[8:]]  # grid equal, rest differs
+    assert pose_set("gasket", 20)[4:] != pose_set("cinder_block", 20)[4:]
+    tasks = make_tasks(["prism_10x8x4"], 10, ["random", "brick", "bfs"], seed=2)
+    by_policy = {p: [(t.object, t.pose_index, t.pose_number, t.yaw_deg) for t in tasks if t.policy == p]
+                 for p in ("random", "brick", "bfs")}
+    assert by_policy["random"] == by_policy["brick"] == by_policy["bfs"]
+    assert by_policy["random"] == [(p.object, p.pose_index, p.pose_number, p.yaw_deg)
+                                   for p in pose_set("prism_10x8x4", 10, seed=2)]
+
+
+def test_task_grid_keys_and_seeds():
+    tasks = _tasks(6)
+    assert len(tasks) == 2 * 6 * 2 and len({t.key for t in tasks}) == len(tasks)
+    assert tasks[0].key == "prism_6x6x6|0|random" and tasks[1].key == "prism_6x6x6|0|brick"
+    assert len({t.seed for t in tasks}) == len(tasks) and all(0 <= t.seed < 2 ** 63 for t in tasks)
+    assert tasks == _tasks(6) and [t.seed for t in make_tasks("prism_6x6x6", 6, "random", seed=1)] != \
+        [t.seed for t in tasks if t.object == "prism_6x6x6" and t.policy == "random"]
+    assert tasks[0].seed == bm.episode_seed(0, "prism_6x6x6", 0, "random")
+    assert len(make_tasks(["prism_6x6x6", "prism_6x6x6"], 3, "random,random")) == 3  # de-duplicated
+    with pytest.raises(ValueError):
+        make_tasks("prism_6x6x6", 3, "a|b")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        tasks[0].seed = 1
+
+
+# ------------------------------------------------------------------------------------------------ runner, store
+def test_rows_task_fields_json_columns_and_summary(tmp_path):
+    tasks = _tasks(4)
+    df = run_benchmark(tasks, tmp_path, episode_fn=fe.fake_episode, progress=False)
+    assert len(df) == len(tasks) and list(df.columns[:7]) == list(bm.TASK_COLUMNS)
+    assert list(df[["object", "pose_number", "policy"]].itertuples(index=False)) == \
+        sorted((t.object, t.pose_number, t.policy) for t in tasks)
+    t = tasks[5]
+    r = df[df.key == t.key].iloc[0]
+    assert (r.object, r.pose_index, r.pose_number, r.yaw_deg, r.policy, r.seed) == \
+        (t.object, t.pose_index, t.pose_number, t.yaw_deg, t.policy, t.seed)
+    exp = fe.fake_episode(t, paper())
+    assert r.path == exp["path"] and r.render_s == pytest.approx(list(exp["render_s"])) and r.versions == {"fake": "1"}
+    assert r.steps == exp["steps"] and r.n_views == len(exp["path"]) and r.error == "" and r.radius == 0.4
+    raw = load_results(tmp_path, decode=False)
+    assert isinstance(raw.path[0], str) and json.loads(raw.path[0]) == df.path[0]
+    s = progress_summary(df, tasks + make_tasks("prism_6x6x6", 4, "heuristic2d"))
+    assert s.loc["random", "done"] == 8 and s.loc["random", "success"] == df[df.policy == "random"].success.sum()
+    assert s.loc["heuristic2d", "remaining"] == 4 and s.loc["brick", "remaining"] == 0
+    assert progress_summary(load_results(tmp_path / "empty")).empty
+
+
+def test_resume_subset_then_all_runs_only_missing(tmp_path):
+    tasks, calls = _tasks(6), []
+
+    def counting(task, config):
+        calls.append(task.key)
+        return fe.fake_episode(task, config)
+
+    run_benchmark(tasks[::3], tmp_path, episode_fn=counting, progress=False, chunk_size=2)
+    first = load_results(tmp_path)
+    assert len(calls) == len(tasks[::3]) and len(_parts(tmp_path)) == 1  # merged at the end
+    df = run_benchmark(tasks, tmp_path, episode_fn=counting, progress=False, chunk_size=2)
+    assert len(calls) == len(tasks) and sorted(calls) == sorted(t.key for t in tasks)
+    assert len(df) == len(tasks) and df.key.is_unique and set(df.key) == {t.key for t in tasks}
+    pd.testing.assert_frame_equal(df[df.key.isin(first.key)].reset_index(drop=True), first)
+    run_benchmark(tasks, tmp_path, episode_fn=counting, progress=False)  # nothing left to do
+    assert len(calls) == len(tasks) and bm.pending_tasks(tasks, tmp_path) == []
+    assert len(bm.read_manifest(tmp_path)["runs"]) == 3
+
+
+def test_raising_episode_gives_failure_rows_and_the_run_carries_on(tmp_path):
+    tasks = _tasks(6)
+    df = run_benchmark(tasks, tmp_path, episode_fn=fe.flaky_episode, progress=False)
+    assert len(df) == len(tasks)
+    bad = df[df.pose_number % 3 == 0]
+    assert len(bad) == 8 and not bad.success.any() and (bad.steps == 6).all()
+    assert all(e == f"ValueError: boom on {k}" for e, k in zip(bad.error, bad.key))
+    assert all("Traceback" in tb for tb in bad.traceback)
+    good = df[df.pose_number % 3 != 0]
+    assert (good.error == "").all() and list(good.steps) == [fe.fake_episode(t, paper())["steps"]
+                                                              for t in sorted((t for t in tasks if t.pose_number % 3),
+                                                              key=lambda t: (t.object, t.pose_number, t.policy))]
+    assert progress_summary(df).loc["random", "errors"] == 4
+    df2 = run_benchmark(tasks[:2], tmp_path / "nd", episode_fn=fe.not_a_dict, progress=False)
+    assert df2.error.str.startswith("TypeError: the episode function returned int").all()
+
+
+def test_serial_and_process_give_identical_tables(tmp_path):
+    tasks = _tasks(5)
+    a = run_benchmark(tasks, tmp_path / "s", episode_fn=fe.flaky_episode, progress=False)
+    b = run_benchmark(tasks, tmp_path / "p", episode_fn=fe.flaky_episode, executor="process", workers=2,
+                      progress=False, chunk_size=3)
+    pd.testing.assert_frame_equal(a.drop(columns="traceback"), b.drop(columns="traceback"))
+
+
+def test_process_workers_reuse_state_with_one_thread(tmp_path):
+    tasks = make_tasks("prism_6x6x6", 12, "random")
+    df = run_benchmark(tasks, tmp_path, episode_fn=fe.pid_episode, executor="process", workers=2, progress=False)
+    assert df.pid.nunique() <= 2 and df.calls.max() >= 6 and (df.omp == "1").all() and os.getpid() not in set(df.pid)
+    assert "OMP_NUM_THREADS" not in os.environ or os.environ["OMP_NUM_THREADS"] != "" # parent env restored
+    with pytest.raises(ValueError, match="module-level"):
+        run_benchmark(tasks, tmp_path / "x", episode_fn=lambda t, c: {}, executor="process", progress=False)
+    with pytest.raises(ValueError, match="unknown executor"):
+        run_benchmark(tasks, tmp_path / "x", episode_fn=fe.fake_episode, executor="threads", progress=False)
+
+
+def test_worker_crash_is_isolated_and_recorded(tmp_path):
+    tasks = make_tasks("prism_6x6x6", 6, "random,brick")
+    df = run_benchmark(tasks, tmp_path, episode_fn=fe.crash_episode, executor="process", workers=2, progress=False)
+    assert len(df) == len(tasks) and df.key.is_unique
+    crashed = df[df.error.str.startswith("WorkerCrash")]
+    assert set(crashed.pose_number) == {1} and len(crashed) == 2 and (crashed.steps == 6).all()
+    ok = df[df.pose_number != 1].reset_index(drop=True)
+    clean = run_benchmark([t for t in tasks if t.pose_number != 1], tmp_path / "c", episode_fn=fe.fake_episode,
+                          progress=False)
+    pd.testing.assert_frame_equal(ok.drop(columns=[c for c in ok if c not in clean]), clean, check_dtype=False)
+
+
+KILL_DRIVER = """
+import sys
+import _fake_episode as fe
+from avlib.benchmark import make_tasks, run_benchmark
+tasks = make_tasks("prism_6x6x6,prism_20x6x5", 12, "random,brick")
+run_benchmark(tasks, sys.argv[1], executor="process", workers=2, episode_fn=fe.slow_episode, chunk_size=3,
+              flush_s=0.5, progress=False)
+"""
+
+
+def test_kill_and_resume_gives_exactly_one_row_per_task(tmp_path):
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), str(ROOT)]), "AVLIB_FAKE_SLEEP": "0.12"}
+    cmd = [sys.executable, "-c", KILL_DRIVER, str(out)]
+    for kill_at in (2, 4):  # SIGKILL the whole process group once `kill_at` chunks exist, twice in a row
+        p = subprocess.Popen(cmd, env=env, start_new_session=True, stderr=subprocess.PIPE)
+        t0 = time.monotonic()
+        while len(_parts(out)) < kill_at and p.poll() is None and time.monotonic() - t0 < 30:
+            time.sleep(0.01)
+        assert p.poll() is None, p.stderr.read().decode()[-2000:]
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+        p.stderr.close()
+        assert kill_at <= len(load_results(out)) < 48
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    tasks = make_tasks("prism_6x6x6,prism_20x6x5", 12, "random,brick")
+    df = load_results(out)
+    assert len(df) == len(tasks) and df.key.is_unique and set(df.key) == {t.key for t in tasks}
+    clean = run_benchmark(tasks, tmp_path / "clean", episode_fn=fe.fake_episode, progress=False)
+    pd.testing.assert_frame_equal(df, clean)
+    assert not list(out.glob(".*.tmp")) and len(_parts(out)) == 1
+    runs = bm.read_manifest(out)["runs"]
+    assert len(runs) == 3 and runs[0]["finished"] is None and runs[-1]["status"] == "complete"
+
+
+def test_load_results_dedupes_defensively(tmp_path):
+    tasks = _tasks(3)
+    run_benchmark(tasks, tmp_path, episode_fn=fe.fake_episode, progress=False)
+    (part,) = _parts(tmp_path)
+    shutil.copy(part, tmp_path / "part-copy.parquet")  # an exact duplicate chunk
+    with pytest.warns(UserWarning, match="exact duplicate"):
+        df = load_results(tmp_path)
+    assert len(df) == len(tasks) and df.key.is_unique
+    (tmp_path / "part-copy.parquet").unlink()
+    row = {**fe.fake_episode(tasks[0], paper()), **tasks[0].fields(), "steps": 99}
+    bm._write_table(tmp_path, bm._rows_table([bm.run_one(lambda t, c: row, paper(), tasks[0])]))
+    with pytest.raises(DuplicateResultsError, match="differing rows"):
+        load_results(tmp_path)
+    with pytest.warns(UserWarning, match="keeping the first"):
+        assert load_results(tmp_path, strict=False).key.is_unique
+
+
+def test_merge_killed_before_cleanup_cannot_duplicate(tmp_path, monkeypatch):
+    tasks = _tasks(4)
+    run_benchmark(tasks, tmp_path, episode_fn=fe.fake_episode, progress=False, chunk_size=2, compact_at_end=False)
+    n = len(_parts(tmp_path))
+    assert n == len(tasks) // 2
+    monkeypatch.setattr(bm, "_cleanup", lambda d: None)  # "killed" after writing the merged file
+    bm.compact(tmp_path)
+    monkeypatch.undo()
+    assert len(_parts(tmp_path)) == n + 1
+    df = load_results(tmp_path)  # no duplicate warning: the superseded chunks are ignored
+    assert len(df) == len(tasks) and df.key.is_unique
+    run_benchmark(tasks, tmp_path, episode_fn=fe.fake_episode, progress=False)  # restart cleans up
+    assert len(_parts(tmp_path)) == 1 and len(load_results(tmp_path)) == len(tasks)
+
+
+def test_manifest_and_refusal_to_mix(tmp_path):
+    tasks = _tasks(3)
+    run_benchmark(tasks, tmp_path, episode_fn=fe.fake_episode, progress=False)
+    man = json.loads((tmp_path / "manifest.json").read_text())
+    assert man["config"] == json.loads(json.dumps(dataclasses.asdict(paper())))
+    assert man["grid"] == {"seed": 0, "n_poses": 3, "objects": ["prism_6x6x6", "prism_20x6x5"],
+                           "policies": ["random", "brick"]}
+    assert man["code_version"]["avlib"] and man["code_version"]["git"]
+    assert set(man["packages"]) >= {"numpy", "pandas", "pyarrow", "pybullet", "open3d"}
+    assert man["packages"]["numpy"] and man["host"]["cpu_count"] >= 1 and man["started"] <= man["finished"]
+    assert man["episode_fn"] == "_fake_episode:fake_episode" and man["runs"][0]["status"] == "complete"
+    other = paper().with_(viewsphere=ViewsphereConfig(radius=0.5))
+    with pytest.raises(IncompatibleResultsError, match="new --out folder"):
+        run_benchmark(tasks, tmp_path, config=other, episode_fn=fe.fake_episode, progress=False)
+    with pytest.raises(IncompatibleResultsError, match="grid seed"):
+        run_benchmark(make_tasks("prism_6x6x6", 3, "random", seed=1), tmp_path, episode_fn=fe.fake_episode,
+                      progress=False)
+    with pytest.raises(IncompatibleResultsError, match="n_poses"):
+        run_benchmark(make_tasks("prism_6x6x6", 4, "random"), tmp_path, episode_fn=fe.fake_episode, progress=False)
+    with pytest.raises(IncompatibleResultsError, match="episode function"):
+        run_benchmark(tasks, tmp_path, episode_fn=fe.flaky_episode, progress=False)
+    moved = [dataclasses.replace(tasks[0], yaw_deg=7.0)]  # e.g. the pose-set code changed
+    with pytest.raises(IncompatibleResultsError, match="different fields"):
+        run_benchmark(moved, tmp_path, episode_fn=fe.fake_episode, progress=False)
+    assert len(load_results(tmp_path)) == len(tasks)  # nothing was written
+    df = run_benchmark(make_tasks("prism_6x6x6", 3, "random,dqn"), tmp_path, episode_fn=fe.fake_episode,
+                       progress=False)  # a new policy, same grid: allowed
+    assert len(df) == len(tasks) + 3 and bm.read_manifest(tmp_path)["grid"]["policies"] == ["random", "brick", "dqn"]
+    df = run_benchmark(make_tasks("gasket", 3, "random"), tmp_path, config=other, episode_fn=fe.fake_episode,
+                       progress=False, force=True)
+    assert len(df) == len(tasks) + 6 and bm.read_manifest(tmp_path)["runs"][-1]["forced"]
+    shutil.copy(_parts(tmp_path)[0], tmp_path / "orphan")
+    (tmp_path / "m2").mkdir()
+    shutil.copy(tmp_path / "orphan", tmp_path / "m2" / "part-x.parquet")
+    with pytest.raises(IncompatibleResultsError, match="no manifest"):
+        run_benchmark(tasks, tmp_path / "m2", episode_fn=fe.fake_episode, progress=False)
+
+
+def test_lock_refuses_a_concurrent_run(tmp_path):
+    with bm._locked(tmp_path):
+        with pytest.raises(ResultsLockedError, match="another avlib bench run"):
+            run_benchmark(_tasks(2), tmp_path, episode_fn=fe.fake_episode, progress=False)
+
+
+def test_progress_bar_on_and_off(tmp_path, capsys):
+    run_benchmark(_tasks(2), tmp_path / "a", episode_fn=fe.fake_episode, progress=False)
+    cap = capsys.readouterr()
+    assert cap.err == "" and cap.out == ""
+    run_benchmark(_tasks(3)[:5], tmp_path / "b", episode_fn=fe.fake_episode, progress=True)
+    assert "5/5" in capsys.readouterr().err
+    run_benchmark(_tasks(3), tmp_path / "b", episode_fn=fe.fake_episode, progress=True)
+    err = capsys.readouterr().err
+    assert "5/12" in err and "12/12" in err  # resumed: the bar starts at the rows already done
+
+
+def test_ray_missing_gives_install_hint(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(bm.BenchmarkError, match=r"pip install 'avlib\[ray\]'"):
+        run_benchmark(_tasks(2), tmp_path, episode_fn=fe.fake_episode, executor="ray", progress=False)
+
+
+def test_ray_executor_matches_serial(tmp_path):
+    pytest.importorskip("ray")
+    tasks = _tasks(2)
+    a = run_benchmark(tasks, tmp_path / "s", episode_fn=fe.fake_episode, progress=False)
+    b = run_benchmark(tasks, tmp_path / "r", episode_fn=fe.fake_episode, executor="ray", workers=2, progress=False)
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_task_is_hashable_and_keyed():
+    t = Task("prism_6x6x6", 0, 3, 45.0, "random", 7)
+    assert t.key == "prism_6x6x6|3|random" and {t: 1}[t] == 1 and t.fields()["seed"] == 7

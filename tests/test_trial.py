@@ -1,0 +1,190 @@
+"""Physics grasp trials (avlib.trial): a free-floating Panda hand grasps, lifts, rotates and shakes objects."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from avlib import trial as tr
+from avlib.sim import Scene
+from avlib.trial import TrialResult, try_grasp
+
+
+@dataclass
+class Grasp:
+    """Minimal stand-in for avlib.grasp's grasp: hand_pose, width, contacts, centre."""
+
+    hand_pose: np.ndarray
+    width: float
+    contacts: np.ndarray
+    centre: np.ndarray
+
+
+def make_grasp(centre, approach, closing, contact_distance) -> Grasp:
+    """Hand frame: z = approach, y = closing axis (made orthogonal to z), origin 0.1031 m behind the centre."""
+    z = np.asarray(approach, float)
+    z = z / np.linalg.norm(z)
+    y = np.asarray(closing, float)
+    y = y - z * (y @ z)
+    y = y / np.linalg.norm(y)
+    x = np.cross(y, z)
+    c = np.asarray(centre, float)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, z])
+    T[:3, 3] = c - tr.GRASP_CENTRE_Z * z
+    contacts = np.stack([c + y * contact_distance / 2, c - y * contact_distance / 2])
+    return Grasp(T, contact_distance + 0.0075, contacts, c)
+
+
+@pytest.fixture(scope="module")
+def cube():
+    with Scene("prism_6x6x6", yaw_deg=20.0) as s:
+        yield s
+
+
+def cube_centre(scene) -> np.ndarray:
+    v = scene.object_vertices_world()
+    return (v.min(0) + v.max(0)) / 2
+
+
+def topdown_cube(scene, offset=(0.0, 0.0, 0.0)) -> Grasp:
+    """Top-down grasp across two 6 cm faces (closing along the cube's own x axis), centre at mid-height."""
+    return make_grasp(cube_centre(scene) + np.asarray(offset), [0, 0, -1], scene.object_pose[:3, 0], 0.06)
+
+
+@pytest.fixture(scope="module")
+def cube_result(cube) -> TrialResult:
+    return try_grasp(cube, topdown_cube(cube), seed=3)
+
+
+def test_topdown_cube_passes_all_stages(cube, cube_result):
+    r = cube_result
+    assert (r.lift, r.rotate, r.shake) == (True, True, True), r
+    assert r.reason == "ok" and r.failed_stage is None and r.success
+    assert r.object_displacement < 0.01
+    assert 5.0 < r.sim_seconds < 12.0
+    assert r.to_json() == {"lift": True, "rotate": True, "shake": True, "reason": "ok"}
+    assert abs(r.details["closed_width"] - 0.06) < 0.006  # fingers stopped on the faces (pybullet margins ~1 mm)
+
+
+def test_same_seed_same_result(cube, cube_result):
+    again = try_grasp(cube, topdown_cube(cube), seed=3)
+    assert again == cube_result  # dataclass equality: every field and detail, bit for bit
+    assert cube_result.details["friction_scale"] != 1.0  # non-zero seeds perturb the object's friction
+
+
+def test_grasp_beside_the_object_closes_on_nothing(cube):
+    # centre 5 cm beside the cube's face, along the hand x axis (the fingers straddle empty table)
+    g = topdown_cube(cube)
+    g = topdown_cube(cube, offset=g.hand_pose[:3, 0] * (0.03 + 0.05))
+    r = try_grasp(cube, g)
+    assert not (r.lift or r.rotate or r.shake)
+    assert r.failed_stage in ("close", "lift")
+    assert "no contact" in r.reason
+    assert r.to_json()["reason"] == r.reason
+
+
+def test_approach_into_the_table_fails_cleanly(cube):
+    # top-down onto an empty part of the table with the centre 3 mm above it: the fingertips (9.2 mm beyond the
+    # centre) hit the table on the way in
+    c = cube_centre(cube)
+    spot = np.array([c[0] - 0.12, c[1] + 0.15, cube.table_centre[2] + 0.003])
+    t0 = time.perf_counter()
+    r = try_grasp(cube, make_grasp(spot, [0, 0, -1], [1, 0, 0], 0.05))
+    assert time.perf_counter() - t0 < 5
+    assert r.failed_stage == "approach" and not r.lift
+    assert r.reason.startswith("fingers collided with the table on approach"), r.reason
+    assert r.object_displacement < 0.005
+    # approach from below: the pre-grasp pose is inside the table
+    r = try_grasp(cube, make_grasp(c, [0, 0, 1], [1, 0, 0], 0.06))
+    assert r.failed_stage == "start" and not r.lift
+    assert "table" in r.reason and "through the table" in r.reason
+
+
+def test_scene_client_untouched(cube):
+    import pybullet as pb
+
+    before = pb.getBasePositionAndOrientation(cube.object_id, physicsClientId=cube.client)
+    pose = cube.object_pose.copy()
+    try_grasp(cube, topdown_cube(cube), lift=0.02, rotate_deg=10, shake_s=0.25)
+    assert pb.getBasePositionAndOrientation(cube.object_id, physicsClientId=cube.client) == before
+    assert np.array_equal(cube.object_pose, pose)
+    assert pb.getNumBodies(physicsClientId=cube.client) == 2
+
+
+def test_bad_hand_pose_raises(cube):
+    g = topdown_cube(cube)
+    g.hand_pose = g.hand_pose.copy()
+    g.hand_pose[:3, :3] *= 2
+    with pytest.raises(ValueError, match="rotation"):
+        try_grasp(cube, g)
+
+
+def test_hand_urdf_frame_matches_our_hand_frame():
+    import pybullet as pb
+
+    c = pb.connect(pb.DIRECT)
+    try:
+        hand = pb.loadURDF(str(tr.hand_urdf()), [0, 0, 0], [0, 0, 0, 1], physicsClientId=c)
+        assert pb.getNumJoints(hand, physicsClientId=c) == 2
+        assert pb.getBasePositionAndOrientation(hand, physicsClientId=c)[0] == (0.0, 0.0, 0.0)  # inertial = link
+        lows = {}
+        for q in (0.0, 0.0337):
+            for j in (tr.LEFT, tr.RIGHT):
+                pb.resetJointState(hand, j, q, physicsClientId=c)
+            for j, sign in ((tr.LEFT, 1), (tr.RIGHT, -1)):  # finger frames at (0, +-q, 0.0584), axes = hand axes
+                pos, orn = pb.getLinkState(hand, j, computeForwardKinematics=True, physicsClientId=c)[4:6]
+                assert np.allclose(pos, [0.0, sign * q, tr.FINGER_BASE_Z], atol=1e-9)
+            pb.performCollisionDetection(physicsClientId=c)
+            lo_l, hi_l = map(np.asarray, pb.getAABB(hand, tr.LEFT, physicsClientId=c))
+            lo_r, hi_r = map(np.asarray, pb.getAABB(hand, tr.RIGHT, physicsClientId=c))
+            lows[q] = (lo_l[1], hi_r[1])
+            # left finger on +y, right (mesh turned 180 deg about z) on -y; pads span z 0.0584..0.1123
+            # (pybullet AABBs carry a ~4 mm margin)
+            assert abs(lo_l[1] - q) < 0.005 and abs(hi_r[1] + q) < 0.005
+            assert abs(lo_l[2] - tr.FINGER_BASE_Z) < 0.005 and abs(hi_l[2] - tr.FINGERTIP_Z) < 0.005
+            assert abs(hi_l[0]) < 0.016 and abs(lo_r[0]) < 0.016
+        assert np.allclose(np.subtract(lows[0.0337], lows[0.0]), [0.0337, -0.0337])  # opening width = 2 q
+        lo, hi = map(np.asarray, pb.getAABB(hand, -1, physicsClientId=c))
+        assert abs(hi[2] - 0.066) < 0.005  # palm face at z 0.066, just behind the finger bases (0.0584)
+    finally:
+        pb.disconnect(physicsClientId=c)
+
+
+def test_procedural_objects_use_their_convex_parts(cube):
+    files = tr.collision_files(cube.spec)
+    assert files == [p for p in cube.spec.part_paths] and files
+
+
+def test_vhacd_cache(ycb_root, tmp_path, monkeypatch):
+    from avlib.objects import get_object
+
+    monkeypatch.setenv("AVLIB_ASSETS", str(tmp_path))
+    spec = get_object("005_tomato_soup_can", ycb_root)
+    out = tr.vhacd_decomposition(spec)
+    assert out == tmp_path / "vhacd" / "005_tomato_soup_can.obj" and out.stat().st_size > 0
+    assert any(line.startswith("o ") for line in out.read_text().splitlines())
+    mtime = out.stat().st_mtime_ns
+    time.sleep(0.01)
+    t0 = time.perf_counter()
+    assert tr.vhacd_decomposition(spec) == out
+    assert time.perf_counter() - t0 < 0.5
+    assert out.stat().st_mtime_ns == mtime  # not recomputed
+    # other parameters -> another key -> recomputed
+    tr.vhacd_decomposition(spec, params=dict(tr.VHACD_PARAMS, resolution=50_000))
+    assert out.stat().st_mtime_ns != mtime
+
+
+def test_tomato_soup_can_topdown_side_walls_lift(ycb_root):
+    with Scene("005_tomato_soup_can", yaw_deg=30.0, ycb_root=ycb_root) as s:
+        v = s.object_vertices_world()
+        top = v[:, 2].max()
+        band = v[(v[:, 2] > top - 0.035) & (v[:, 2] < top - 0.01)]
+        ctr = (band.min(0) + band.max(0)) / 2
+        diam = float((band.max(0) - band.min(0))[1])
+        g = make_grasp([ctr[0], ctr[1], top - 0.02], [0, 0, -1], [0, 1, 0], diam)
+        r = try_grasp(s, g)
+        assert r.lift, r
+        assert r.details["closed_width"] > 0.06
