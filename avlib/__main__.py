@@ -108,6 +108,24 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .benchmark import make_tasks, progress_summary, run_benchmark
+    from .objects import resolve_objects
+
+    objects = resolve_objects(args.objects)
+    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
+    from .policies import make_policy
+
+    for p in policies:  # fail early, with the clear error, on unknown or unavailable policies
+        if p != "bfs":
+            make_policy(p)
+    tasks = make_tasks(objects, args.poses, policies, seed=args.seed)
+    df = run_benchmark(tasks, args.out, executor=args.executor, workers=args.workers, force=args.force)
+    print(progress_summary(df, tasks).to_string())
+    print(f"results: {args.out} ({len(df)} rows)")
+    return 0
+
+
 def _cmd_fetch_ycb(args: argparse.Namespace) -> int:
     from .objects import YCB_ENV, assets_dir
     from .ycb_fetch import PAPER_OBJECTS, fetch_ycb
@@ -182,6 +200,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
     s.set_defaults(func=_cmd_episode)
 
+    s = sub.add_parser("bench", help="run the benchmark grid (objects x poses x policies), resumable")
+    s.add_argument("--objects", required=True, help="comma-separated ids, or paper12 / train / all")
+    s.add_argument("--poses", type=int, required=True, help="poses per object")
+    s.add_argument("--policies", required=True, help="comma-separated policy names")
+    s.add_argument("--workers", type=int, default=1)
+    s.add_argument("--executor", choices=("serial", "process", "ray"), default=None,
+                   help="default: serial for 1 worker, process otherwise")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True, help="results folder (parquet chunks + manifest.json)")
+    s.add_argument("--force", action="store_true", help="allow mixing with results of another configuration")
+    s.set_defaults(func=_cmd_bench)
+
     s = sub.add_parser("assets", help="asset management")
     asub = s.add_subparsers(dest="assets_command", required=True)
     f = asub.add_parser("fetch-ycb", help="download YCB google_16k meshes from the official YCB site (online)")
@@ -201,6 +231,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "command", None) == "bench" and args.executor is None:
+        args.executor = "serial" if args.workers <= 1 else "process"
     from .perception import PerceptionError
     from .sim import SettleError
 

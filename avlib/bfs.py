@@ -93,18 +93,20 @@ def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES, g
 
 def run_bfs_episode(scene, seed: int = 0, config: AvConfig | None = None, *, start: Viewpoint | None = None,
                     max_moves: int = MAX_MOVES, grasp_config=None, renderer: str | None = None,
-                    max_evaluations: int | None = 20000, synthesizer: Callable | None = None) -> EpisodeRecord:
+                    max_evaluations: int | None = 20000, synthesizer: Callable | None = None,
+                    cache: ViewCache | None = None) -> EpisodeRecord:
     """BFS as an episode record (policy "bfs"): steps = the optimum, path = one optimal path."""
     cfg = config or scene.config
     start = start or Viewpoint(*cfg.viewsphere.start)
-    cache = ViewCache(scene, cfg, renderer)
+    cache = cache or ViewCache(scene, cfg, renderer)
+    n_views0 = len(cache.views)
     res = bfs_search(cache, start, max_moves, grasp_config, max_evaluations, synthesizer)
     rec = EpisodeRecord(scene.spec.id, scene.yaw_deg, scene.pose_index, "bfs", seed, res.success,
                         res.steps if res.success else max_moves, res.path, res.grasp,
                         object_pose=scene.object_pose.copy(), mesh_path=str(scene.spec.mesh_path))
-    rec.timings = {"render_s": [sum(cache.render_s.values())], "perception_s": [], "grasp_s": [],
-                   "policy_s": [res.time_s]}
+    rec.timings = {"render_s": [], "perception_s": [], "grasp_s": [], "policy_s": [res.time_s]}
     rec.effective_steps = effective_steps(rec.path, cfg)
     rec.extra = {"bfs_evaluations": res.evaluations, "bfs_views": res.views,
+                 "bfs_new_views": res.views - n_views0,
                  "bfs_budget_exhausted": res.budget_exhausted}
     return rec

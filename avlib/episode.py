@@ -6,7 +6,6 @@ A failed episode is a record too (success False); metrics count failures as 6 st
 """
 from __future__ import annotations
 
-import json
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -180,14 +179,45 @@ def record_to_row(rec: EpisodeRecord) -> dict:
     return {
         "object": rec.object, "pose_index": rec.pose_index, "yaw_deg": float(rec.yaw_deg), "policy": rec.policy,
         "seed": int(rec.seed), "success": bool(rec.success), "steps": int(rec.steps),
-        "path": json.dumps([[round(v.azimuth, 6), round(v.polar, 6)] for v in rec.path]),
+        "path": [[round(v.azimuth, 6), round(v.polar, 6)] for v in rec.path],
         "grasp_quality": float(g.quality) if g is not None else float("nan"),
         "grasp_width": float(g.width) if g is not None else float("nan"),
-        "grasp": json.dumps(g.to_json()) if g is not None else "",
+        "grasp": g.to_json() if g is not None else None,
         "effective_steps": float(rec.effective_steps),
         **{k: [float(t) for t in v] for k, v in rec.timings.items()},
         "error": rec.error or "",
+        **{k: v for k, v in rec.extra.items() if isinstance(v, (bool, int, float, str))},
     }
+
+
+def run_task(task, config: AvConfig | None = None) -> dict:
+    """One benchmark task (avlib.benchmark.Task) -> one flat row. The scene and its view cache are kept in
+    the worker's cache while consecutive tasks share (object, stable pose, yaw), so every policy run on a
+    pose reuses the same rendered views."""
+    from .benchmark import worker_cache
+    from .sim import Scene
+
+    cfg = config or paper()
+    wc = worker_cache()
+    key = (task.object, task.pose_index, round(float(task.yaw_deg), 6), id(cfg))
+    if wc.get("scene_key") != key:
+        old = wc.pop("scene", None)
+        if old is not None:
+            old.close()
+        wc["scene_key"] = None
+        wc["scene"] = Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index, config=cfg)
+        wc["view_cache"] = ViewCache(wc["scene"], cfg)
+        wc["scene_key"] = key
+    scene, cache = wc["scene"], wc["view_cache"]
+    if task.policy == "bfs":
+        from .bfs import run_bfs_episode
+
+        rec = run_bfs_episode(scene, seed=task.seed, config=cfg, cache=cache)
+    else:
+        from .policies import make_policy
+
+        rec = run_episode(scene, make_policy(task.policy, cfg), seed=task.seed, config=cfg, cache=cache)
+    return record_to_row(rec)
 
 
 def failure_row(task, exc: BaseException) -> dict:

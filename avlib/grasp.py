@@ -22,7 +22,7 @@ from typing import Callable, Literal, NamedTuple, Protocol, Sequence
 
 import numpy as np
 
-from .grasp_geometry import (Box, CollisionCloud, PatchParams, base_frames, basic_finger_boxes,
+from .grasp_geometry import (Box, GripperChecker, PatchParams, base_frames, basic_finger_boxes,
                              gripper_model_boxes, hand_pose, kdtree, normals_and_curvature, orient_normals,
                              patch_ok, reach_radius)
 
@@ -189,10 +189,31 @@ def sort_candidates(line_distance: np.ndarray, z: np.ndarray, distance: np.ndarr
     inv = _before_vec(Ls[1:], Zs[1:], Ds[1:], Qs[1:], Ls[:-1], Zs[:-1], Ds[:-1], Qs[:-1], lt, zt, dt)
     if not inv.any():
         return pre
-    items = [Candidate(float(a), float(b), float(c), float(d), int(i))
-             for a, b, c, d, i in zip(Ls, Zs, Ds, Qs, pre)]
-    key = cmp_to_key(lambda a, b: compare_candidates(a, b, lt, zt, dt))
-    return np.fromiter((c.index for c in sorted(items, key=key)), np.int64, n)
+    return np.fromiter(sorted(pre.tolist(), key=_index_key(Ls, Zs, Ds, Qs, pre, lt, zt, dt)), np.int64, n)
+
+
+def _index_key(Ls, Zs, Ds, Qs, pre, lt, zt, dt):
+    """cmp_to_key over candidate indices: the comparator of `grasp_before`, inlined (one call per comparison)."""
+    n = len(pre)
+    L, Z, D, Q = ([0.0] * n for _ in range(4))
+    for col, vals in zip((L, Z, D, Q), (Ls, Zs, Ds, Qs)):
+        for i, v in zip(pre.tolist(), vals.tolist()):
+            col[i] = v
+
+    def cmp(i: int, j: int) -> int:
+        li, lj = L[i], L[j]
+        if abs(li - lj) <= lt:
+            zi, zj = Z[i], Z[j]
+            if abs(zi - zj) <= zt:
+                di, dj = D[i], D[j]
+                if abs(di - dj) <= dt:
+                    qi, qj = Q[i], Q[j]
+                    return -1 if qi > qj else (1 if qj > qi else 0)
+                return -1 if di < dj else (1 if dj < di else 0)
+            return -1 if zi > zj else (1 if zj > zi else 0)
+        return -1 if li < lj else (1 if lj < li else 0)
+
+    return cmp_to_key(cmp)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -324,49 +345,30 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
         return None
 
     # 3.6-3.7
-    grasp = _first_collision_free(P, U, p1s, p2s, ws, qs, cfg, accept, info)
+    grasp = _first_collision_free(P, U, p1s, p2s, ws, qs, cfg, accept, info, th)
     t5 = time.perf_counter()
     info.update(t_collision=t5 - t4, t_total=t5 - t0)
     return grasp
 
 
-def _first_collision_free(P, U, p1s, p2s, ws, qs, cfg: GraspConfig, accept, info: dict) -> Grasp | None:
+def _first_collision_free(P, U, p1s, p2s, ws, qs, cfg: GraspConfig, accept, info: dict,
+                          low_z: float) -> Grasp | None:
     n_cand = len(qs)
     centres = 0.5 * (p1s + p2s)
-    sz = cfg.standoff
-    fz = cfg.finger_z_offset
+    sz, fz = cfg.standoff, cfg.finger_z_offset
     reach = reach_radius(list(basic_finger_boxes(cfg.max_width, sz)) +
                          list(gripper_model_boxes(cfg.max_width, fz, 0)), sz) + 1e-6
     cloud = np.concatenate([U, P])
     lo, hi = centres.min(axis=0) - reach, centres.max(axis=0) + reach
     cloud = cloud[np.all((cloud >= lo) & (cloud <= hi), axis=1)]
-    cc = CollisionCloud(cloud)
+    checker = GripperChecker(cloud, sz, fz, cfg.finger_allowance, cfg.approach_pitches_deg, low_z)
     R_all, valid = base_frames(p1s, p2s)
-    # vectorised pre-rejection: a point within 12.5 mm of a basic box's centre lies inside that box
-    o0 = centres - sz * R_all[:, :, 2]
-    hits = np.zeros(n_cand, bool)
-    if cc.tree is not None:
-        for sign in (1.0, -1.0):
-            cy = sign * (ws / 2 + 0.0125)
-            cw = o0 + R_all[:, :, 1] * cy[:, None] + R_all[:, :, 2] * sz
-            hits |= cc.tree.query_ball_point(cw, 0.0125 * (1 - 1e-9), return_length=True) > 0
-    checked = 0
-    for k in np.flatnonzero(valid & ~hits):
-        checked += 1
-        Rb, c, w = R_all[k], centres[k], float(ws[k])
-        T0 = hand_pose(Rb, c, 0.0, sz)
-        if any(cc.box_collides(T0, b) for b in basic_finger_boxes(w, sz)):
-            continue
-        boxes = gripper_model_boxes(w, fz, cfg.finger_allowance)
-        for alpha in cfg.approach_pitches_deg:
-            T = hand_pose(Rb, c, float(alpha), sz)
-            if any(cc.box_collides(T, b) for b in boxes):
-                continue
-            g = Grasp(np.stack([p1s[k], p2s[k]]), w, float(qs[k]), float(alpha), T, c.copy(), n_cand, int(k))
-            if accept is None or accept(g):
-                info.update(n_checked=checked, rank=int(k), n_box_tests=cc.n_box_tests)
-                return g
-    info.update(n_checked=checked, n_box_tests=cc.n_box_tests)
+    for k, alpha, T in checker.iter_free(R_all, centres, ws, np.flatnonzero(valid)):
+        g = Grasp(np.stack([p1s[k], p2s[k]]), float(ws[k]), float(qs[k]), alpha, T, centres[k].copy(), n_cand, k)
+        if accept is None or accept(g):
+            info.update(rank=k, n_checked=checker.n_exact, n_box_tests=checker.cloud.n_box_tests)
+            return g
+    info.update(n_checked=checker.n_exact, n_box_tests=checker.cloud.n_box_tests)
     return None
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -120,7 +121,7 @@ class PatchParams:
     half_size: float = 0.030  # box half extent in the tangent plane
     disc_radius: float = 0.018  # int(13 sqrt 2) px at 1 mm/px
     min_radius: float = 0.026 / 1.9  # inscribed-circle radius needed (13.68 mm)
-    sectors: int = 64  # angular sectors of the hull summary
+    sectors: int = 64  # angular sectors of the hull summary (5.6 deg)
 
 
 def _segment_distance(ay, az, by, bz) -> np.ndarray:
@@ -140,29 +141,26 @@ def _disc_meets_eroded(off: np.ndarray, ny: np.ndarray, nz: np.ndarray, r: float
     {c: n_k . c <= off_k - r} closest to the origin is the projection of the origin on one of its lines or the
     intersection of two of them, so we test those candidates (feasible ones) for |c| <= s.
     """
-    order = np.argsort(off, axis=1)[:, :max_edges]
+    n_rel = int((off < r + s).sum(axis=1).max()) if len(off) else 0
+    order = np.argsort(off, axis=1)[:, :max(1, min(max_edges, n_rel))]
     R = np.arange(len(off))[:, None]
     b, ny, nz = off[R, order], ny[R, order], nz[R, order]
     rel = b < r + s
-    e = np.where(rel, b - r, np.inf)
+    e = np.where(rel, b - r, 1e9)  # irrelevant edges: n = 0, e huge -> never violated
     ny, nz = np.where(rel, ny, 0.0), np.where(rel, nz, 0.0)
     H = b.shape[1]
-    cy = [e * ny]  # projections of the origin on each eroded line
-    cz = [e * nz]
+    cy, cz, cv = [e * ny], [e * nz], [rel]  # projections of the origin on each eroded line
     if H >= 2:
         k, l = np.triu_indices(H, 1)
         det = ny[:, k] * nz[:, l] - nz[:, k] * ny[:, l]
-        ok = np.abs(det) > 1e-12
-        with np.errstate(invalid="ignore", divide="ignore"):
-            iy = np.where(ok, (nz[:, l] * e[:, k] - nz[:, k] * e[:, l]) / det, np.inf)
-            iz = np.where(ok, (ny[:, k] * e[:, l] - ny[:, l] * e[:, k]) / det, np.inf)
-        cy.append(iy)
-        cz.append(iz)
-    cy, cz = np.concatenate(cy, axis=1), np.concatenate(cz, axis=1)  # (n, C)
-    with np.errstate(invalid="ignore"):
-        viol = (ny[:, None, :] * cy[:, :, None] + nz[:, None, :] * cz[:, :, None]
-                - np.where(rel, e, np.inf)[:, None, :])
-    feas = np.all(np.nan_to_num(viol, nan=np.inf, posinf=-np.inf) <= 1e-12, axis=2) & np.isfinite(cy)
+        ok = rel[:, k] & rel[:, l] & (np.abs(det) > 1e-12)
+        det = np.where(ok, det, 1.0)
+        cy.append(np.where(ok, (nz[:, l] * e[:, k] - nz[:, k] * e[:, l]) / det, 0.0))
+        cz.append(np.where(ok, (ny[:, k] * e[:, l] - ny[:, l] * e[:, k]) / det, 0.0))
+        cv.append(ok)
+    cy, cz, cv = (np.concatenate(x, axis=1) for x in (cy, cz, cv))  # (n, C)
+    viol = ny[:, None, :] * cy[:, :, None] + nz[:, None, :] * cz[:, :, None] - e[:, None, :]
+    feas = cv & np.all(viol <= 1e-12, axis=2)
     dist = np.where(feas, np.hypot(cy, cz), np.inf)
     return dist.min(axis=1) <= s + 1e-12
 
@@ -205,21 +203,29 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
         pairs = tree.query_pairs(math.sqrt(ht * ht + 2 * hs * hs), output_type="ndarray")
     row_of = np.full(len(P), -1)
     row_of[cand] = np.arange(nc)
-    # 1. directed edges (row, neighbour) from each candidate
-    a, b = pairs[:, 0], pairs[:, 1]
-    ra, rb = row_of[a], row_of[b]
+    # 1. directed edges (row, neighbour) from each candidate, in the candidate's tangent frame
+    pa, pb = pairs[:, 0], pairs[:, 1]
+    ra, rb = np.take(row_of, pa), np.take(row_of, pb)
     ma, mb = ra >= 0, rb >= 0
     rows = np.concatenate([ra[ma], rb[mb]])
-    src = np.concatenate([a[ma], b[mb]])
-    dst = np.concatenate([b[ma], a[mb]])
-    n = normals[cand]
+    dst = np.concatenate([pb[ma], pa[mb]])
+    n = np.asarray(normals, float)[cand]
     ey, ez = tangent_frames(n)
-    d = P[dst] - P[src]
-    xl = np.einsum("ij,ij->i", d, n[rows])
-    yl = np.einsum("ij,ij->i", d, ey[rows])
-    zl = np.einsum("ij,ij->i", d, ez[rows])
-    inb = (np.abs(xl) <= ht) & (np.abs(yl) <= hs) & (np.abs(zl) <= hs)
-    rows, yl, zl = rows[inb], yl[inb], zl[inb]
+    Pc = P[cand]
+    d = [np.take(np.ascontiguousarray(P[:, k]), dst) - np.take(np.ascontiguousarray(Pc[:, k]), rows)
+         for k in range(3)]
+
+    def dot(frame: np.ndarray, r: np.ndarray, dd: list[np.ndarray]) -> np.ndarray:
+        f = frame.T
+        return dd[0] * np.take(f[0], r) + dd[1] * np.take(f[1], r) + dd[2] * np.take(f[2], r)
+
+    nT, eyT, ezT = np.ascontiguousarray(n), np.ascontiguousarray(ey), np.ascontiguousarray(ez)
+    keep = np.abs(dot(nT, rows, d)) <= ht
+    rows = rows[keep]
+    d = [x[keep] for x in d]
+    yl, zl = dot(eyT, rows, d), dot(ezT, rows, d)
+    keep = (np.abs(yl) <= hs) & (np.abs(zl) <= hs)
+    rows, yl, zl = rows[keep], yl[keep], zl[keep]
     # 2. farthest neighbour per sector
     rho = np.hypot(yl, zl)
     M = params.sectors
@@ -227,7 +233,7 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
     key = rows * M + sec
     rmax = np.zeros(nc * M)
     np.maximum.at(rmax, key, rho)
-    win = (rho > 0) & (rho == rmax[key])
+    win = (rho > 0) & (rho == np.take(rmax, key))
     VY = np.zeros(nc * M)
     VZ = np.zeros(nc * M)
     VY[key[win]], VZ[key[win]] = yl[win], zl[win]
@@ -248,28 +254,48 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
     rows_ok, VY, VZ, valid, nxt = rows_ok[keep], VY[keep], VZ[keep], valid[keep], nxt[keep]
     if len(rows_ok) == 0:
         return out
-    R = np.arange(len(rows_ok))[:, None]
-    # 4. star polygon fast accept
-    dstar = np.where(valid, _segment_distance(VY, VZ, VY[R, nxt], VZ[R, nxt]), np.inf).min(axis=1)
+    # 4. star polygon fast accept, on coarse sectors (4 fine ones each) so that every sector reaches the rim
+    g = 4 if M % 4 == 0 else 1
+    rm = np.where(valid, np.hypot(VY, VZ), 0.0).reshape(len(rows_ok), M // g, g)
+    pick = rm.argmax(axis=2) + np.arange(0, M, g)
+    Rc = np.arange(len(rows_ok))[:, None]
+    cy, cz, cvalid = VY[Rc, pick], VZ[Rc, pick], rm.max(axis=2) > 0
+    _, cn = _prev_next_valid(cvalid)
+    dstar = np.where(cvalid, _segment_distance(cy, cz, cy[Rc, cn], cz[Rc, cn]), np.inf).min(axis=1)
     acc = dstar >= r_need
     out[rows_ok[acc]] = True
     rest = ~acc
     rows_ok, VY, VZ, valid = rows_ok[rest], VY[rest], VZ[rest], valid[rest].copy()
     if len(rows_ok) == 0:
         return out
-    R = np.arange(len(rows_ok))[:, None]
-    # 5. exact hull: drop reflex (or straight) vertices until none is left
+    # 5. exact hull: drop reflex (or straight) vertices until none is left; prev/next pointers are kept as
+    # flat indices and re-linked past removed vertices by pointer jumping
+    nr = len(rows_ok)
+    base = (np.arange(nr) * M)[:, None]
+    fy, fz = VY.reshape(-1), VZ.reshape(-1)
+    prev, nxt = _prev_next_valid(valid)
+    prev, nxt = (base + prev).reshape(-1), (base + nxt).reshape(-1)
+    alive = valid.reshape(-1).copy()
+    live = np.flatnonzero(alive)
     for _ in range(M):
-        prev, nxt = _prev_next_valid(valid)
-        py, pz = VY[R, prev], VZ[R, prev]
-        qy, qz = VY[R, nxt], VZ[R, nxt]
-        cross = (VY - py) * (qz - VZ) - (VZ - pz) * (qy - VY)
-        reflex = valid & (cross <= 1e-14)
+        pl, nl = prev[live], nxt[live]
+        vy, vz = fy[live], fz[live]
+        cross = (vy - fy[pl]) * (fz[nl] - vz) - (vz - fz[pl]) * (fy[nl] - vy)
+        reflex = cross <= 1e-14
         if not reflex.any():
             break
-        valid &= ~reflex
-    _, nxt = _prev_next_valid(valid)
-    ey_, ez_ = VY[R, nxt] - VY, VZ[R, nxt] - VZ
+        alive[live[reflex]] = False
+        live = live[~reflex]
+        for ptr in (prev, nxt):
+            t = ptr[live]
+            dead = ~alive[t]
+            while dead.any():
+                t[dead] = ptr[t[dead]]
+                dead = ~alive[t]
+            ptr[live] = t
+    valid = alive.reshape(nr, M)
+    nxt = nxt.reshape(nr, M)
+    ey_, ez_ = np.take(fy, nxt) - VY, np.take(fz, nxt) - VZ
     L = np.hypot(ey_, ez_)
     ok_edge = valid & (L > 0)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -368,30 +394,49 @@ def gripper_model_boxes(width: float, finger_z: float, allowance: int) -> tuple[
 
 
 class CollisionCloud:
-    """The collision points (unexplored + object) with a KD-tree, and the exact oriented-box test."""
+    """The collision points (unexplored + object) and the exact oriented-box test.
 
-    def __init__(self, points: np.ndarray):
+    Points below `low_z` (the unexplored layers under the table top) are kept apart: a box is tested against
+    them only when its lowest corner reaches down to them. Candidate points come from open3d's oriented-box
+    crop (C++, a few ns per point) on a box enlarged by 1 um; the exact inclusive test T^-1 p in [lo, hi] is
+    then applied to those in numpy.
+    """
+
+    def __init__(self, points: np.ndarray, low_z: float = -np.inf):
+        import open3d as o3d
+
+        self._o3d = o3d
         self.points = np.asarray(points, float).reshape(-1, 3)
         self.tree = kdtree(self.points) if len(self.points) else None
+        low = self.points[:, 2] < low_z
+        self.parts = []
+        for sel in (~low, low):
+            pts = np.ascontiguousarray(self.points[sel])
+            if len(pts):
+                self.parts.append((pts, o3d.utility.Vector3dVector(pts), float(pts[:, 2].max())))
         self.n_box_tests = 0
 
     def count_in_box(self, T_world_hand: np.ndarray, box: Box, limit: int) -> int:
         """Number of points inside `box` (hand frame of T_world_hand), counted up to limit + 1."""
         self.n_box_tests += 1
-        if self.tree is None:
-            return 0
         R, o = T_world_hand[:3, :3], T_world_hand[:3, 3]
         lo, hi = np.asarray(box.lo), np.asarray(box.hi)
-        half = (hi - lo) / 2
         cw = o + R @ ((lo + hi) / 2)
-        r_in = float(half.min())
-        if r_in > 0 and self.tree.query_ball_point(cw, r_in * (1 - 1e-9), return_length=True) > limit:
-            return limit + 1  # the inscribed ball alone already holds too many
-        idx = self.tree.query_ball_point(cw, float(np.linalg.norm(half)) * (1 + 1e-9))
-        if len(idx) <= limit:
-            return len(idx)
-        local = (self.points[idx] - o) @ R
-        return int(np.count_nonzero(box.contains(local)))
+        zlow = cw[2] - 0.5 * float(np.abs(R[2]) @ (hi - lo))
+        obb = None
+        total = 0
+        for pts, vec, zmax in self.parts:
+            if zlow > zmax + 1e-9:
+                continue
+            if obb is None:
+                obb = self._o3d.geometry.OrientedBoundingBox(cw, np.ascontiguousarray(R), (hi - lo) + 2e-6)
+            idx = obb.get_point_indices_within_bounding_box(vec)
+            if not idx:
+                continue
+            total += int(np.count_nonzero(box.contains((pts[idx] - o) @ R)))
+            if total > limit:
+                break
+        return total
 
     def box_collides(self, T_world_hand: np.ndarray, box: Box) -> bool:
         return self.count_in_box(T_world_hand, box, box.allowed) > box.allowed
@@ -406,3 +451,93 @@ def reach_radius(boxes: list[Box], centre_z: float) -> float:
                 for cz in (b.lo[2], b.hi[2]):
                     r = max(r, math.sqrt(cx * cx + cy * cy + (cz - centre_z) ** 2))
     return r
+
+
+def inscribed_balls(box: Box) -> tuple[np.ndarray, float]:
+    """Centres (hand frame) and common radius of balls inside `box` spaced <= one radius apart along its
+    long axes: a point in any of them is in the box."""
+    lo, hi = np.asarray(box.lo), np.asarray(box.hi)
+    half = (hi - lo) / 2
+    r = float(half.min())
+    axes = []
+    for k in range(3):
+        span = 2 * half[k] - 2 * r
+        n = int(math.ceil(span / r - 1e-9)) + 1 if span > 1e-12 else 1
+        axes.append(np.linspace(lo[k] + r, hi[k] - r, n) if n > 1 else np.array([(lo[k] + hi[k]) / 2]))
+    g = np.meshgrid(*axes, indexing="ij")
+    return np.stack([a.reshape(-1) for a in g], axis=1), r * (1 - 1e-9)
+
+
+class GripperChecker:
+    """Collision model of 3.7 against a point cloud, evaluated in growing batches of candidates.
+
+    A (candidate, pitch) is free iff its two axis-check boxes at pitch 0 and its camera, finger and hand boxes
+    at that pitch hold no more points than allowed. The outcome does not depend on the order in which boxes
+    are tested, so we first drop, for a whole batch at once, every (candidate, pitch) that has a point in a
+    ball inscribed in one of its boxes (one vectorised KD-tree count per ball set), then run the exact box
+    test (points of the box's circumscribed ball, transformed to the hand frame) on what is left, in
+    candidate order then pitch order.
+    """
+
+    def __init__(self, points: np.ndarray, standoff: float, finger_z: float, allowance: int,
+                 pitches_deg: Sequence[float], low_z: float = -np.inf):
+        self.cloud = CollisionCloud(points, low_z)
+        self.standoff, self.finger_z, self.allowance = standoff, finger_z, allowance
+        self.pitches = [float(a) for a in pitches_deg]
+        self.rot = np.stack([rot_y(math.radians(a)) for a in self.pitches])  # (A,3,3)
+        self.n_exact = 0
+
+    def _count_any(self, centres: np.ndarray, r: float, limit: int) -> np.ndarray:
+        """(...,) True where the ball at a centre holds more than `limit` points."""
+        shp = centres.shape[:-1]
+        flat = centres.reshape(-1, 3)
+        if len(flat) == 0:
+            return np.zeros(shp, bool)
+        # (limit+1)-th nearest neighbour within r  <=>  more than `limit` points in the ball (cheaper than counting)
+        d, _ = self.cloud.tree.query(flat, k=[limit + 1], distance_upper_bound=r)
+        return np.isfinite(d[:, 0]).reshape(shp)
+
+    def iter_free(self, R_base: np.ndarray, centres: np.ndarray, widths: np.ndarray, order: np.ndarray,
+                  first_batch: int = 8, max_batch: int = 256):
+        """Yield (candidate index, pitch deg, world-from-hand 4x4) of the free (candidate, pitch) pairs, in the
+        order of `order` then of the pitches."""
+        cc, sz, fz = self.cloud, self.standoff, self.finger_z
+        if cc.tree is None:
+            for k in order:
+                for a in self.pitches:
+                    yield int(k), a, hand_pose(R_base[k], centres[k], a, sz)
+            return
+        pos, B = 0, first_batch
+        A = len(self.pitches)
+        while pos < len(order):
+            ks = np.asarray(order[pos:pos + B])
+            pos += B
+            B = min(2 * B, max_batch)
+            Rb, c, w = R_base[ks], centres[ks], widths[ks]
+            # axis-check boxes (pitch 0): the point-in-inscribed-ball test, one 12.5 mm ball per box
+            side = Rb[:, :, 1]
+            hit = np.zeros(len(ks), bool)
+            for sgn in (1.0, -1.0):
+                hit |= self._count_any(c + side * (sgn * (w / 2 + 0.0125))[:, None], 0.0125 * (1 - 1e-9), 0)
+            live = np.flatnonzero(~hit)
+            if len(live) == 0:
+                continue
+            ks, Rb, c, w = ks[live], Rb[live], c[live], w[live]
+            Rh = np.einsum("kij,ajl->kail", Rb, self.rot)  # (K,A,3,3) hand rotations
+            o = c[:, None, :] - sz * Rh[:, :, :, 2]  # (K,A,3) hand origins
+            bad = np.zeros((len(ks), A), bool)
+            for i, k in enumerate(ks):
+                if bad[i].all():
+                    continue
+                wk = float(w[i])
+                T0 = hand_pose(Rb[i], c[i], 0.0, sz)
+                self.n_exact += 1
+                if any(cc.box_collides(T0, b) for b in basic_finger_boxes(wk, sz)):
+                    continue
+                boxes = gripper_model_boxes(wk, fz, self.allowance)
+                for a_i in np.flatnonzero(~bad[i]):
+                    T = np.eye(4)
+                    T[:3, :3] = Rh[i, a_i]
+                    T[:3, 3] = o[i, a_i]
+                    if not any(cc.box_collides(T, b) for b in boxes):
+                        yield int(k), self.pitches[a_i], T

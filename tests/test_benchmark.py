@@ -4,11 +4,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import pickle
 import shutil
 import signal
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import pandas as pd
@@ -76,6 +78,14 @@ def test_pose_set_reproducible_seeded_and_policy_independent():
     assert by_policy["random"] == by_policy["brick"] == by_policy["bfs"]
     assert by_policy["random"] == [(p.object, p.pose_index, p.pose_number, p.yaw_deg)
                                    for p in pose_set("prism_10x8x4", 10, seed=2)]
+
+
+def test_pose_set_ycb(ycb_root, monkeypatch):
+    monkeypatch.setenv("AVLIB_YCB_ROOT", str(ycb_root))
+    mug, box = pose_set("025_mug", 100), pose_set("003_cracker_box", 100)  # 0-89 and 0-359
+    assert [p.yaw_deg for p in mug[:2]] == [0, 45] and all(0 <= p.yaw_deg <= 89 for p in mug)
+    assert [p.yaw_deg for p in box[:8]] == list(range(0, 360, 45)) and max(p.yaw_deg for p in box) <= 359
+    assert len(make_tasks("paper12", 2, "random")) == 24
 
 
 def test_task_grid_keys_and_seeds():
@@ -160,11 +170,11 @@ def test_serial_and_process_give_identical_tables(tmp_path):
 
 
 def test_process_workers_reuse_state_with_one_thread(tmp_path):
-    tasks = make_tasks("prism_6x6x6", 12, "random")
+    tasks, before = make_tasks("prism_6x6x6", 12, "random"), os.environ.get("OMP_NUM_THREADS")
     df = run_benchmark(tasks, tmp_path, episode_fn=fe.pid_episode, executor="process", workers=2, progress=False)
     assert df.pid.nunique() <= 2 and df.calls.max() >= 6 and (df.omp == "1").all() and os.getpid() not in set(df.pid)
-    assert "OMP_NUM_THREADS" not in os.environ or os.environ["OMP_NUM_THREADS"] != "" # parent env restored
-    with pytest.raises(ValueError, match="module-level"):
+    assert os.environ.get("OMP_NUM_THREADS") == before  # the parent's environment is restored
+    with pytest.raises(ValueError, match="picklable"):
         run_benchmark(tasks, tmp_path / "x", episode_fn=lambda t, c: {}, executor="process", progress=False)
     with pytest.raises(ValueError, match="unknown executor"):
         run_benchmark(tasks, tmp_path / "x", episode_fn=fe.fake_episode, executor="threads", progress=False)
@@ -196,10 +206,11 @@ def test_kill_and_resume_gives_exactly_one_row_per_task(tmp_path):
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), str(ROOT)]), "AVLIB_FAKE_SLEEP": "0.12"}
     cmd = [sys.executable, "-c", KILL_DRIVER, str(out)]
-    for kill_at in (2, 4):  # SIGKILL the whole process group once `kill_at` chunks exist, twice in a row
+    for _ in range(2):  # SIGKILL the whole process group once 2 new chunks exist, twice in a row
+        kill_at = len(_parts(out)) + 2
         p = subprocess.Popen(cmd, env=env, start_new_session=True, stderr=subprocess.PIPE)
         t0 = time.monotonic()
-        while len(_parts(out)) < kill_at and p.poll() is None and time.monotonic() - t0 < 30:
+        while len(_parts(out)) < kill_at and p.poll() is None and time.monotonic() - t0 < 60:
             time.sleep(0.01)
         assert p.poll() is None, p.stderr.read().decode()[-2000:]
         os.killpg(p.pid, signal.SIGKILL)
@@ -272,7 +283,7 @@ def test_manifest_and_refusal_to_mix(tmp_path):
     with pytest.raises(IncompatibleResultsError, match="episode function"):
         run_benchmark(tasks, tmp_path, episode_fn=fe.flaky_episode, progress=False)
     moved = [dataclasses.replace(tasks[0], yaw_deg=7.0)]  # e.g. the pose-set code changed
-    with pytest.raises(IncompatibleResultsError, match="different fields"):
+    with pytest.raises(IncompatibleResultsError, match="stored with other"):
         run_benchmark(moved, tmp_path, episode_fn=fe.fake_episode, progress=False)
     assert len(load_results(tmp_path)) == len(tasks)  # nothing was written
     df = run_benchmark(make_tasks("prism_6x6x6", 3, "random,dqn"), tmp_path, episode_fn=fe.fake_episode,
@@ -281,6 +292,7 @@ def test_manifest_and_refusal_to_mix(tmp_path):
     df = run_benchmark(make_tasks("gasket", 3, "random"), tmp_path, config=other, episode_fn=fe.fake_episode,
                        progress=False, force=True)
     assert len(df) == len(tasks) + 6 and bm.read_manifest(tmp_path)["runs"][-1]["forced"]
+    assert bm.read_manifest(tmp_path)["runs"][-1]["config"]["viewsphere"]["radius"] == 0.5
     shutil.copy(_parts(tmp_path)[0], tmp_path / "orphan")
     (tmp_path / "m2").mkdir()
     shutil.copy(tmp_path / "orphan", tmp_path / "m2" / "part-x.parquet")
@@ -309,6 +321,51 @@ def test_ray_missing_gives_install_hint(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(bm.BenchmarkError, match=r"pip install 'avlib\[ray\]'"):
         run_benchmark(_tasks(2), tmp_path, episode_fn=fe.fake_episode, executor="ray", progress=False)
+
+
+class _FakeRay(types.ModuleType):
+    """Just enough of ray's API, run eagerly in this process, to exercise the ray executor's control flow."""
+
+    class Ref:
+        def __init__(self, fn, args):
+            try:
+                self.value, self.exc = fn(*args), None
+            except Exception as e:  # noqa: BLE001
+                self.value, self.exc = None, e
+
+    def __init__(self):
+        super().__init__("ray")
+        self.inits = []
+
+    def is_initialized(self):
+        return bool(self.inits)
+
+    def init(self, **kw):
+        self.inits.append(kw)
+
+    def remote(self, **opts):
+        return lambda fn: types.SimpleNamespace(remote=lambda *a: _FakeRay.Ref(fn, a))
+
+    def wait(self, refs, num_returns=1, timeout=None):
+        return refs[:num_returns], refs[num_returns:]
+
+    def get(self, ref):
+        if ref.exc:
+            raise ref.exc
+        return ref.value
+
+
+def test_ray_executor_control_flow_with_a_fake_ray(tmp_path, monkeypatch):
+    fake = _FakeRay()
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    monkeypatch.setattr(bm, "_WORKER", {})
+    monkeypatch.setattr(bm, "_worker_init", lambda fb, cb: bm._WORKER.update(fn=pickle.loads(fb),
+                                                                             config=pickle.loads(cb), key=(fb, cb)))
+    tasks = _tasks(3)
+    a = run_benchmark(tasks, tmp_path / "s", episode_fn=fe.flaky_episode, progress=False)
+    b = run_benchmark(tasks, tmp_path / "r", episode_fn=fe.flaky_episode, executor="ray", workers=2, progress=False)
+    pd.testing.assert_frame_equal(a.drop(columns="traceback"), b.drop(columns="traceback"))
+    assert fake.inits[0]["num_cpus"] == 2 and fake.inits[0]["runtime_env"]["env_vars"]["OMP_NUM_THREADS"] == "1"
 
 
 def test_ray_executor_matches_serial(tmp_path):

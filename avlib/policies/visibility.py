@@ -87,8 +87,8 @@ def useful_unexplored(object_points: np.ndarray, normals: np.ndarray, unexplored
 
     The box of object point p has its frame from `tangent_frames` (x = normal, y = unit(n x z), z = x cross y)
     and extents x in [-hx, hx], y in [-hy, hy], z in [-hz, hz] (default 2 x 8 cm gripper width, 3 x 3 cm).
-    Candidates come from ball queries around `segments` centres along each box axis (balls that cover the
-    box), then the exact box test.
+    Exact box tests on candidates from ball queries: each box is covered by `segments` balls centred along its
+    axis; balls are processed centre-first and points already inside a box leave the candidate set.
     """
     U = np.asarray(unexplored, float).reshape(-1, 3)
     P = np.asarray(object_points, float).reshape(-1, 3)
@@ -105,20 +105,29 @@ def useful_unexplored(object_points: np.ndarray, normals: np.ndarray, unexplored
     e1, e2 = tangent_frames(N)
     seg = hx / segments
     radius = math.sqrt(seg * seg + hy * hy + hz * hz) * (1 + 1e-9) + 1e-12
-    t = -hx + seg * (2 * np.arange(segments) + 1)  # segment centres along the normal
-    centres = (P[:, None, :] + t[None, :, None] * N[:, None, :]).reshape(-1, 3)
+    t = -hx + seg * (2 * np.arange(segments) + 1)  # ball centres along the normal
     Uc = U[cand]
-    hits = kdtree(Uc).query_ball_point(centres, radius, return_sorted=False)
-    lens = np.fromiter((len(h) for h in hits), np.int64, len(hits))
-    if lens.sum() == 0:
-        return mask
-    j = np.concatenate([np.asarray(h, np.int64) for h in hits if h])
-    i = np.repeat(np.arange(len(centres)) // segments, lens)
-    d = Uc[j] - P[i]
-    inside = ((np.abs(np.einsum("ij,ij->i", d, N[i])) <= hx)
-              & (np.abs(np.einsum("ij,ij->i", d, e1[i])) <= hy)
-              & (np.abs(np.einsum("ij,ij->i", d, e2[i])) <= hz))
-    mask[cand[j[inside]]] = True
+    cols = [np.ascontiguousarray(Uc[:, a]) for a in range(3)]
+    # per axis (e1, e2, n): the frame components and p . axis, so that (u - p) . axis needs 1-D gathers only
+    tests = [([np.ascontiguousarray(E[:, a]) for a in range(3)], np.einsum("ij,ij->i", P, E), lim)
+             for E, lim in ((e1, hy), (e2, hz), (N, hx))]
+    inside = np.zeros(len(Uc), bool)
+    rest = np.arange(len(Uc))
+    for s in np.argsort(np.abs(t), kind="stable"):
+        if len(rest) == 0:
+            break
+        pairs = kdtree(P + t[s] * N).sparse_distance_matrix(kdtree(Uc[rest]), radius, output_type="ndarray")
+        if len(pairs) == 0:
+            continue
+        i = pairs["i"].astype(np.intp)
+        j = rest[pairs["j"].astype(np.intp)]
+        ok = np.ones(len(i), bool)
+        n_axes = 3 if abs(t[s]) + radius > hx else 2  # balls inside the box's length need no axial test
+        for (E, c, lim) in tests[:n_axes]:
+            ok &= np.abs(cols[0][j] * E[0][i] + cols[1][j] * E[1][i] + cols[2][j] * E[2][i] - c[i]) <= lim
+        inside[j[ok]] = True
+        rest = rest[~inside[rest]]
+    mask[cand[inside]] = True
     return mask
 
 
@@ -285,3 +294,97 @@ def zbuffer_visible(points: np.ndarray, object_points: np.ndarray, T_wc: np.ndar
     inside = ok & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
     vis[inside] = zbuf[v[inside], u[inside]] >= Z[inside]
     return vis
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the original's image-patch tests, restated from original_system.md 4.5.2 (slow; for validation only)
+
+
+def _beam_frames(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """calcTfFromNormal of -P (camera frame): x from P towards the camera, y = unit(x cross z), z = x cross y."""
+    x = -P / np.linalg.norm(P, axis=1, keepdims=True)
+    y, z = tangent_frames(x)
+    return x, y, z
+
+
+def _patch_area(offsets: np.ndarray, r_m: int, size: int = 149) -> float:
+    """Area of (filled convex hull of the centre + offsets) AND (disc of radius r_m) in a size x size image
+    centred at (75, 75): pixel count minus half the boundary pixels (what an external contour's m00 measures)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    c = size // 2 + 1 if size == 149 else size // 2
+    pts = np.vstack([[c, c], offsets + c])
+    pts = pts[(pts >= 0).all(1) & (pts < size + 1).all(1)]
+    if len(pts) <= 3:
+        return 0.0
+    try:
+        hull = ConvexHull(pts)
+    except QhullError:  # collinear: a line has no area
+        return 0.0
+    yy, xx = np.mgrid[0:size, 0:size]
+    g = np.stack([xx.ravel(), yy.ravel()], 1).astype(float)
+    eq = hull.equations  # a x + b y + c <= 0 inside
+    inside = (g @ eq[:, :2].T + eq[:, 2] <= 0.5 * np.linalg.norm(eq[:, :2], axis=1)).all(1)
+    inside &= ((g - c) ** 2).sum(1) <= r_m * r_m
+    m = inside.reshape(size, size)
+    if not m.any():
+        return 0.0
+    inner = m[1:-1, 1:-1] & m[:-2, 1:-1] & m[2:, 1:-1] & m[1:-1, :-2] & m[1:-1, 2:]
+    boundary = m.sum() - inner.sum()
+    return float(m.sum() - 0.5 * boundary)
+
+
+def image_patch_visible(points: np.ndarray, object_points: np.ndarray, unexplored: np.ndarray, T_wc: np.ndarray,
+                        cam: CameraConfig, voxel: float = 0.0075, k_normals: int = 10,
+                        stages: tuple[int, ...] = (1, 2)) -> np.ndarray:
+    """Visibility of `points` from the camera T_wc by the original's two image-patch tests (4.5.2), restated
+    from the specification: stage 1 (object occluders whose tangent disc of radius 2.5 v the line of sight
+    meets; occluded iff their projected hull covers >= 33 % of the 1.1 v disc around the point) and stage 2
+    (unexplored/object neighbours in the 2.5 v slab in front; hidden iff they cover >= 50 %). Slow (Python
+    loop over points); used to check `VisibilityModel` against the original's rule. `stages` selects the tests."""
+    v = float(voxel)
+    Tcw = invert(T_wc)
+    tf = lambda a: np.asarray(a, float).reshape(-1, 3) @ Tcw[:3, :3].T + Tcw[:3, 3]  # noqa: E731
+    S, O, U = tf(points), tf(object_points), tf(unexplored)
+    nO = estimate_normals(O, k_normals) if len(O) else np.zeros((0, 3))
+    OU = np.vstack([U, O])
+    bx, by, bz = _beam_frames(S) if len(S) else (np.zeros((0, 3)),) * 3
+    out = np.zeros(len(S), bool)
+    proj = lambda Q: np.stack([cam.fx * Q[:, 0] / Q[:, 2] + cam.cx, cam.fy * Q[:, 1] / Q[:, 2] + cam.cy], 1)  # noqa
+    for k, P in enumerate(S):
+        if P[2] <= 1e-9:
+            continue
+        cP = proj(P[None])[0]
+        r_m = int(round_half_up(2 * cam.fx * 1.1 * v / P[2]))
+        full = np.pi * (r_m - 0.5) ** 2
+        # stage 1
+        d = O - P
+        lx, ly, lz = d @ bx[k], d @ by[k], d @ bz[k]
+        sel = (lx >= -0.01) & (lx <= np.linalg.norm(P)) & (np.abs(ly) <= 2.5 * v) & (np.abs(lz) <= 2.5 * v)
+        Q, nQ = O[sel], nO[sel]
+        if len(Q):
+            den = nQ @ (-P)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.where(np.abs(den) > 1e-12, np.einsum("ij,ij->i", nQ, Q - P) / den, 999.0)
+            hit = P + t[:, None] * (-P)
+            occ = (t > 0) & (np.linalg.norm(hit - Q, axis=1) <= 2.5 * v)
+            Q = Q[occ]
+        if 1 in stages and len(Q) and _patch_area(2 * (proj(Q) - cP), r_m) >= 0.33 * full + 1:
+            continue
+        # stage 2
+        d = OU - P
+        lx, ly, lz = d @ bx[k], d @ by[k], d @ bz[k]
+        sel = (lx >= -0.01) & (lx <= 2.5 * v) & (np.abs(ly) <= 2.5 * v) & (np.abs(lz) <= 2.5 * v)
+        Q = OU[sel]
+        dq = Q - P
+        dist = np.linalg.norm(dq, axis=1)
+        cam_dir = -P / np.linalg.norm(P)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cosg = np.where(dist > 0, dq @ cam_dir / dist, 1.0)
+        sing = np.sqrt(np.maximum(0.0, 1 - cosg ** 2))
+        cnt = (dist * cosg <= 2 * v * math.sqrt(2)) & (dist * sing <= 2 * v) & (cosg > math.cos(math.radians(75)))
+        Q = Q[cnt & (dist > 0)]
+        if 2 in stages and len(Q) and _patch_area(2 * (proj(Q) - cP), r_m) >= 0.5 * full + 1:
+            continue
+        out[k] = True
+    return out
