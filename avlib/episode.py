@@ -14,7 +14,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .config import AvConfig, paper
-from .geometry import Viewpoint, check_valid, chord_distance, move_with_fallback, step_arc_length
+from .geometry import Viewpoint, check_valid, effective_steps, move_with_fallback
 from .perception import EnvironmentState, View, keep_mask, observe
 
 MAX_MOVES = 5
@@ -100,13 +100,6 @@ class EpisodeRecord:
             "timings": {k: [float(t) for t in v] for k, v in self.timings.items()},
             "effective_steps": float(self.effective_steps), "error": self.error, **self.extra,
         }
-
-
-def effective_steps(path: Sequence[Viewpoint], config: AvConfig | None = None) -> float:
-    """Sum of chord distances between consecutive viewpoints / one step's arc length (Table 1's nEffSteps)."""
-    cfg = (config or paper()).viewsphere
-    d = sum(chord_distance(a, b, cfg.radius) for a, b in zip(path, path[1:]))
-    return d / step_arc_length(cfg)
 
 
 def default_synthesizer(grasp_config=None) -> Callable[[EnvironmentState], Any]:

@@ -180,6 +180,15 @@ def step_arc_length(cfg: ViewsphereConfig | None = None) -> float:
     return cfg.radius * math.radians(cfg.step_deg)
 
 
+def effective_steps(path, cfg=None) -> float:
+    """Table 1's "nEffSteps": summed chord distances between consecutive viewpoints / one step's arc length.
+
+    `cfg`: a ViewsphereConfig or an AvConfig (its viewsphere is used); default the paper preset."""
+    cfg = getattr(cfg, "viewsphere", cfg) or ViewsphereConfig()
+    d = sum(chord_distance(a, b, cfg.radius) for a, b in zip(path[:-1], path[1:]))
+    return float(d / step_arc_length(cfg))
+
+
 def invert(T: np.ndarray) -> np.ndarray:
     """Inverse of a rigid 4x4 transform."""
     R, t = T[:3, :3], T[:3, 3]

@@ -11,14 +11,25 @@
 
 World frame, metres, degrees for angles. Hand frame: z = approach (palm -> fingertips), y = closing axis,
 origin 0.1031 m (= finger_z_offset 0.0584 + 0.0447) behind the grasp centre along the approach.
+
+Where we differ from the original on purpose (each is a config switch or documented at its function):
+- normals point OUT of the object (unexplored-behind evidence, else away from the 3.2 centroid), not towards
+  the robot base (`normal_orientation="origin"` restores that); quality and patch test ignore the sign;
+- the contact-patch test is the exact continuous inscribed-circle question instead of a 1 mm raster and an
+  OpenCV 5x5 distance transform (`grasp_geometry.patch_ok`);
+- the approach pitches are the paper's 22.5 deg steps, not the code's typos (`ORIGINAL_PITCHES_DEG`);
+- a closing axis within ~0.06 deg of vertical has no gripper frame (3.6 degenerates): such candidates are
+  skipped (they count in n_candidates; top-face thin candidates are the usual case);
+- the sort feeds a deterministic numpy pre-order to Python's sort with the comparator (`sort_candidates`).
+The collision test is exact (same verdict as transforming every point into every box; tested), only faster.
 """
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cmp_to_key
-from typing import Callable, Literal, NamedTuple, Protocol, Sequence
+from typing import Callable, Literal, NamedTuple, Protocol
 
 import numpy as np
 
@@ -171,12 +182,14 @@ def sort_candidates(line_distance: np.ndarray, z: np.ndarray, distance: np.ndarr
                     config: GraspConfig | None = None) -> np.ndarray:
     """Order (indices) of the candidates sorted with Algorithm 2 via functools.cmp_to_key.
 
-    The comparator is not a strict weak ordering, so the result of a comparison sort depends on the input
-    order (the original's std::sort output cannot be reproduced). We feed Python's sort a deterministic
-    numpy pre-order (bucketed lexicographic: line distance in 1 cm, height in 6 cm descending, distance in
-    1 cm, quality descending) that the comparator mostly agrees with. The result is exactly
-    sorted(preorder, key=cmp_to_key(compare_candidates)); when no adjacent pair of the pre-order is inverted
-    by the comparator, CPython's sort returns the pre-order unchanged, so we return it without calling it.
+    The comparator is not a strict weak ordering (its tolerances make "ties" intransitive), so the result of
+    a comparison sort depends on the input order (the original's std::sort output cannot be reproduced,
+    original_system.md 3.5). We feed Python's sort a deterministic numpy pre-order (bucketed lexicographic:
+    line distance in 1 cm steps, height in 6 cm steps descending, distance in 1 cm steps, quality descending)
+    that the comparator mostly agrees with. The result is exactly
+    sorted(pre-order, key=cmp_to_key(compare_candidates)); when no adjacent pair of the pre-order is inverted
+    by the comparator (checked in numpy), CPython's sort would return the pre-order unchanged (one ascending
+    run), so it is returned without calling it.
     """
     cfg = config or GraspConfig()
     lt, zt, dt = cfg.sort_line_tol, cfg.sort_z_tol, cfg.sort_distance_tol
@@ -189,16 +202,13 @@ def sort_candidates(line_distance: np.ndarray, z: np.ndarray, distance: np.ndarr
     inv = _before_vec(Ls[1:], Zs[1:], Ds[1:], Qs[1:], Ls[:-1], Zs[:-1], Ds[:-1], Qs[:-1], lt, zt, dt)
     if not inv.any():
         return pre
-    return np.fromiter(sorted(pre.tolist(), key=_index_key(Ls, Zs, Ds, Qs, pre, lt, zt, dt)), np.int64, n)
+    key = cmp_to_key(_index_cmp(L, Z, D, Q, lt, zt, dt))
+    return np.fromiter(sorted(pre.tolist(), key=key), np.int64, n)
 
 
-def _index_key(Ls, Zs, Ds, Qs, pre, lt, zt, dt):
-    """cmp_to_key over candidate indices: the comparator of `grasp_before`, inlined (one call per comparison)."""
-    n = len(pre)
-    L, Z, D, Q = ([0.0] * n for _ in range(4))
-    for col, vals in zip((L, Z, D, Q), (Ls, Zs, Ds, Qs)):
-        for i, v in zip(pre.tolist(), vals.tolist()):
-            col[i] = v
+def _index_cmp(L, Z, D, Q, lt, zt, dt):
+    """compare_candidates over candidate indices, inlined (one Python call per comparison)."""
+    L, Z, D, Q = L.tolist(), Z.tolist(), D.tolist(), Q.tolist()
 
     def cmp(i: int, j: int) -> int:
         li, lj = L[i], L[j]
@@ -213,7 +223,7 @@ def _index_key(Ls, Zs, Ds, Qs, pre, lt, zt, dt):
             return -1 if zi > zj else (1 if zj > zi else 0)
         return -1 if li < lj else (1 if lj < li else 0)
 
-    return cmp_to_key(cmp)
+    return cmp
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -235,8 +245,7 @@ def contact_normals(state: GraspInput, config: GraspConfig | None = None
     cfg = config or GraspConfig()
     P = np.asarray(state.object_points, float).reshape(-1, 3)
     U = np.asarray(state.unexplored_points, float).reshape(-1, 3)
-    tree = kdtree(P)
-    n, curv = normals_and_curvature(P, cfg.k_normals, tree)
+    n, curv = normals_and_curvature(P, cfg.k_normals)
     centroid = object_centroid(P, U)
     return _orient(P, n, U, float(state.table_height), centroid, cfg), curv, centroid
 
@@ -267,6 +276,9 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
     (candidate, pitch) before it is accepted; False moves on to the next pitch, then the next candidate.
     `info`, if given, is filled with counts and stage timings (s)."""
     cfg = config or GraspConfig()
+    if cfg.check_reachability and accept is None:
+        raise ValueError("GraspConfig.check_reachability is set but grasp synthesis does no reachability "
+                         "check itself: pass accept=<callable(Grasp) -> bool> (e.g. a Panda IK test)")
     t0 = time.perf_counter()
     info = info if info is not None else {}
     P = np.asarray(state.object_points, float).reshape(-1, 3)
@@ -279,8 +291,7 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
     v = cfg.voxel
 
     # 3.1-3.2
-    tree = kdtree(P)
-    normals, curv = normals_and_curvature(P, cfg.k_normals, tree)
+    normals, curv = normals_and_curvature(P, cfg.k_normals)
     centroid = object_centroid(P, U)
     normals = _orient(P, normals, U, th, centroid, cfg)
     t1 = time.perf_counter()
@@ -294,7 +305,7 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
         pp = cfg.patch
         r = math.sqrt(pp.half_thickness ** 2 + 2 * pp.half_size ** 2)
         idx = np.flatnonzero(ok)
-        ok[idx] = patch_ok(P, normals, idx, pp, pairs=tree.query_pairs(r, output_type="ndarray"))
+        ok[idx] = patch_ok(P, normals, idx, pp, pairs=kdtree(P).query_pairs(r, output_type="ndarray"))
     usable = np.flatnonzero(ok)
     info["n_usable"] = len(usable)
     t2 = time.perf_counter()
@@ -306,15 +317,26 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
         pr = kdtree(Pu).query_pairs(cfg.max_width - v, output_type="ndarray")
         if len(pr):
             i, j = pr[:, 0], pr[:, 1]
+            # float32 pre-filter with a generous margin (both angles <= 180 - min_quality), exact float64 after
+            c2 = math.cos(math.radians(min(90.0, max(0.0, 180.0 - cfg.min_quality)))) ** 2 * (1 - 1e-3)
+            P32 = np.ascontiguousarray(Pu.T, dtype=np.float32)
+            N32 = np.ascontiguousarray(Nu.T, dtype=np.float32)
+            d = [np.take(P32[k], j) - np.take(P32[k], i) for k in range(3)]
+            d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+            ca = d[0] * np.take(N32[0], i) + d[1] * np.take(N32[1], i) + d[2] * np.take(N32[2], i)
+            keep = ca * ca >= c2 * d2
+            i, j, d, d2 = i[keep], j[keep], [x[keep] for x in d], d2[keep]
+            cb = d[0] * np.take(N32[0], j) + d[1] * np.take(N32[1], j) + d[2] * np.take(N32[2], j)
+            keep = cb * cb >= c2 * d2
+            i, j = i[keep], j[keep]
             d = Pu[j] - Pu[i]
             dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-            ca = np.abs(np.einsum("ij,ij->i", d, Nu[i]))
-            cb = np.abs(np.einsum("ij,ij->i", d, Nu[j]))
-            cmin = math.cos(math.radians(max(0.0, 180.0 - cfg.min_quality))) * dist * (1 - 1e-12)
-            keep = (dist > 0) & (dist + v <= cfg.max_width) & (ca >= cmin) & (cb >= cmin)
-            i, j, dist, ca, cb = i[keep], j[keep], dist[keep], ca[keep], cb[keep]
-            A = np.degrees(np.arccos(np.clip(ca / dist, 0.0, 1.0)))
-            B = np.degrees(np.arccos(np.clip(cb / dist, 0.0, 1.0)))
+            keep = (dist > 0) & (dist + v <= cfg.max_width)
+            i, j, d, dist = i[keep], j[keep], d[keep], dist[keep]
+            ca = np.abs(np.einsum("ij,ij->i", d, Nu[i])) / dist
+            cb = np.abs(np.einsum("ij,ij->i", d, Nu[j])) / dist
+            A = np.degrees(np.arccos(np.clip(ca, 0.0, 1.0)))
+            B = np.degrees(np.arccos(np.clip(cb, 0.0, 1.0)))
             q = 180.0 - (A + B)
             keep = q >= cfg.min_quality
             p1s, p2s, ws, qs = Pu[i[keep]], Pu[j[keep]], dist[keep] + v, q[keep]

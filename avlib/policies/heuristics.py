@@ -6,13 +6,17 @@ options; `choose(state, path)` reads `state.object_points`, `state.unexplored_po
 layers below the table top), `state.table_height` and the current viewpoint `path[-1]`. After each call the
 policy's `last` attribute holds a `Trace` of what it scored (for tests, notebooks and debugging).
 
-Deviation shared by the step-wise heuristics: an invalid move (polar > 85 deg) scores 0 and is never returned
-while a valid one exists (the original could return an invalid direction when every score was 0 and left it
-to the tester's fallback); `return_invalid=True` restores the original's raw choice.
+Invalid moves (polar > 85 deg) score 0 in both step-wise heuristics. Their choice is therefore always valid,
+as the original's was in practice: N, NE and NW are valid from every valid viewpoint, an all-zero 2-D score
+picks N and an all-zero 3-D score (all valid moves normalised to 100) picks NE.
+
+Choices where the specification leaves room: "table height" is `state.table_height` (the segmented plane;
+the original used the configured 0.125 m, the same in simulation); the useful points keep the order of
+`state.unexplored_points` before the stride is applied; box and patch frames come from
+`avlib.grasp_geometry.tangent_frames` (calcTfFromNormal); rounding is C++ std::round (halves up).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -20,7 +24,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..config import AvConfig, CameraConfig, paper
-from ..geometry import (DIRECTIONS, Viewpoint, camera_pose, chord_distance, invert, is_valid, move,
+from ..geometry import (DIRECTIONS, Viewpoint, camera_pose, chord_distance, effective_steps, invert, is_valid, move,
                         step_arc_length, viewpoint_position)
 from .base import PolicyError
 from .visibility import (VisibilityModel, estimate_normals, round_half_up, sample_stride, useful_unexplored)
@@ -178,17 +182,17 @@ class Heuristic2D:
     at the 20 deg candidate pose; first maximum in order N..NW.
 
     Options: kernel (19), crop_margin (0.05 m above the object top), border ("opencv" | "scipy", see
-    close_binary), pixel_offset (1), return_invalid (False)."""
+    close_binary), pixel_offset (1)."""
 
     name = "heuristic2d"
 
     def __init__(self, config: AvConfig | None = None, *, kernel: int = 19, crop_margin: float = 0.05,
-                 border: str = "opencv", pixel_offset: int = 1, return_invalid: bool = False):
+                 border: str = "opencv", pixel_offset: int = 1):
         if border not in ("opencv", "scipy"):
             raise PolicyError(f"heuristic2d border must be 'opencv' or 'scipy', got {border!r}")
         self.config = config
         self.kernel, self.crop_margin, self.border = int(kernel), float(crop_margin), border
-        self.pixel_offset, self.return_invalid = int(pixel_offset), bool(return_invalid)
+        self.pixel_offset = int(pixel_offset)
         self.last: Trace | None = None
 
     def reset(self, seed: int) -> None:
@@ -209,7 +213,7 @@ class Heuristic2D:
             iu = close_binary(project_mask(unexp, T, cfg.camera, self.pixel_offset), self.kernel, self.border)
             io = close_binary(project_mask(obj, T, cfg.camera, self.pixel_offset), self.kernel, self.border)
             raw[d] = np.count_nonzero(iu & ~io)
-        choice = int(np.argmax(raw)) if self.return_invalid else _first_valid_argmax(raw, valid)
+        choice = _first_valid_argmax(raw, valid)
         return Trace(cands, valid, raw, raw.copy(), choice)
 
     def choose(self, state, path: Sequence[Viewpoint]) -> int:
@@ -229,8 +233,8 @@ class UsefulVisibility:
     with stride = max(1, round(N_useful / max_samples)), in the order of state.unexplored_points."""
 
     def __init__(self, state, config: AvConfig, mode: str, max_samples: int, table_margin: float = 0.01,
-                 box_half: tuple[float, float, float] = (0.08, 0.015, 0.015), patch: float = 2.5,
-                 slab: float = 2.5, frustum: bool = False, k_normals: int = 10):
+                 box_half: tuple[float, float, float] = (0.08, 0.015, 0.015), patch: float = 2.0,
+                 mutual: bool = True, frustum: bool = False, k_normals: int = 10):
         self.config, self.frustum = config, frustum
         obj, unexp = _points(state.object_points), _points(state.unexplored_points)
         h = float(state.table_height)
@@ -245,7 +249,7 @@ class UsefulVisibility:
         self.useful = unexp[mask]
         self.stride = sample_stride(len(self.useful), max_samples)
         self.samples = self.useful[::self.stride]
-        self.model = VisibilityModel(obj, normals, unexp, config.perception.voxel, patch, slab)
+        self.model = VisibilityModel(obj, normals, unexp, config.perception.voxel, patch, mutual)
 
     def visible(self, vp: Viewpoint) -> np.ndarray:
         """Boolean mask over the samples: visible from a camera at `vp`."""
@@ -267,20 +271,20 @@ class Heuristic3D:
 
     Options: max_samples (1000), threshold (0.15: look-ahead iff max visible * stride < int(threshold *
     object points)), lookahead (True), diagonal_pref (True), margin (20), box_half ((0.08, 0.015, 0.015) m),
-    table_margin (0.01 m), patch (2.5 voxels), slab (2.5 voxels), frustum (False), return_invalid (False)."""
+    table_margin (0.01 m), patch (2 voxels: object patch side), mutual (True: stage-2 mutual occlusion),
+    frustum (False: count points outside the candidate image too, as the original)."""
 
     name = "heuristic3d"
 
     def __init__(self, config: AvConfig | None = None, *, max_samples: int = 1000, threshold: float = 0.15,
                  lookahead: bool = True, diagonal_pref: bool = True, margin: float = 20.0,
                  box_half: tuple[float, float, float] = (0.08, 0.015, 0.015), table_margin: float = 0.01,
-                 patch: float = 2.5, slab: float = 2.5, frustum: bool = False, return_invalid: bool = False):
+                 patch: float = 2.0, mutual: bool = True, frustum: bool = False):
         self.config = config
         self.max_samples, self.threshold, self.lookahead = int(max_samples), float(threshold), bool(lookahead)
         self.diagonal_pref, self.margin = bool(diagonal_pref), float(margin)
         self.box_half, self.table_margin = tuple(float(b) for b in box_half), float(table_margin)
-        self.patch, self.slab, self.frustum = float(patch), float(slab), bool(frustum)
-        self.return_invalid = bool(return_invalid)
+        self.patch, self.mutual, self.frustum = float(patch), bool(mutual), bool(frustum)
         self.last: Trace | None = None
 
     def reset(self, seed: int) -> None:
@@ -289,7 +293,7 @@ class Heuristic3D:
     def visibility(self, state) -> UsefulVisibility:
         """The useful samples and visibility model this policy uses for `state`."""
         return UsefulVisibility(state, _config(self.config, state), "grasp", self.max_samples, self.table_margin,
-                                self.box_half, self.patch, self.slab, self.frustum)
+                                self.box_half, self.patch, self.mutual, self.frustum)
 
     def scores(self, state, viewpoint: Viewpoint) -> Trace:
         cfg = _config(self.config, state)
@@ -308,13 +312,10 @@ class Heuristic3D:
         M = raw.max()
         if M > 0:
             norm = round_half_up(100.0 * raw / M)
-        else:  # original: all 100 (invalid ones too, unless return_invalid is False)
-            norm = np.where(valid | self.return_invalid, 100.0, 0.0)
+        else:  # the original sets all 8 to 100; invalid ones stay 0 here (same choice: NE)
+            norm = np.where(valid, 100.0, 0.0)
         order = sort_directions(norm, self.diagonal_pref, self.margin)
-        if self.return_invalid or not valid.any():
-            choice = order[0]
-        else:
-            choice = next(d for d in order if valid[d])
+        choice = next((d for d in order if valid[d]), order[0])  # = order[0] (see the module docstring)
         return Trace(cands, valid, raw, norm, int(choice), len(uv.useful), uv.stride, ahead, raw_step, order)
 
     def choose(self, state, path: Sequence[Viewpoint]) -> int:
@@ -344,17 +345,17 @@ class InfoGain:
     sampled unexplored points (every unexplored point >= table + 1 cm, stride max(1, round(N/2000)));
     jump to the first maximum (no distance cost; the current view is scored too).
 
-    Options: max_samples (2000), table_margin (0.01 m), patch (2.5 voxels), slab (2.5 voxels), frustum (False),
+    Options: max_samples (2000), table_margin (0.01 m), patch (2 voxels), mutual (True), frustum (False),
     viewpoints (INFOGAIN_VIEWPOINTS)."""
 
     name = "infogain"
 
     def __init__(self, config: AvConfig | None = None, *, max_samples: int = 2000, table_margin: float = 0.01,
-                 patch: float = 2.5, slab: float = 2.5, frustum: bool = False,
+                 patch: float = 2.0, mutual: bool = True, frustum: bool = False,
                  viewpoints: Sequence[Viewpoint] = INFOGAIN_VIEWPOINTS):
         self.config = config
         self.max_samples, self.table_margin = int(max_samples), float(table_margin)
-        self.patch, self.slab, self.frustum = float(patch), float(slab), bool(frustum)
+        self.patch, self.mutual, self.frustum = float(patch), bool(mutual), bool(frustum)
         self.viewpoints = tuple(viewpoints)
         if not self.viewpoints:
             raise PolicyError("infogain needs at least one candidate viewpoint")
@@ -365,7 +366,7 @@ class InfoGain:
 
     def visibility(self, state) -> UsefulVisibility:
         return UsefulVisibility(state, _config(self.config, state), "all", self.max_samples, self.table_margin,
-                                patch=self.patch, slab=self.slab, frustum=self.frustum)
+                                patch=self.patch, mutual=self.mutual, frustum=self.frustum)
 
     def scores(self, state) -> Trace:
         cfg = _config(self.config, state)
@@ -378,14 +379,6 @@ class InfoGain:
     def choose(self, state, path: Sequence[Viewpoint]) -> Viewpoint:
         self.last = self.scores(state)
         return self.viewpoints[self.last.choice]
-
-
-def effective_steps(path: Sequence[Viewpoint], config: AvConfig | None = None) -> float:
-    """Table 1 "nEffSteps": summed chord distances between consecutive viewpoints / one step's arc length
-    (r * step in radians = 0.1396 m for the paper preset)."""
-    vs = (config or paper()).viewsphere
-    dist = sum(chord_distance(a, b, vs.radius) for a, b in zip(path[:-1], path[1:]))
-    return float(dist / step_arc_length(vs))
 
 
 __all__ = ["Heuristic2D", "Heuristic3D", "InfoGain", "INFOGAIN_VIEWPOINTS", "effective_steps", "Trace",

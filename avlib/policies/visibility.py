@@ -1,62 +1,41 @@
 """Visibility of unexplored points from a candidate camera (3-D heuristic and information gain,
-original_system.md 4.5.1-4.5.2), by ray casting instead of the original's image patches.
+original_system.md 4.5.1-4.5.2): ray casting against a local surface instead of the original's image patches.
 
 World frame, metres. A `VisibilityModel` is built once per decision from the fused state and answers
 "which of these unexplored points would a camera at C see?" for any number of candidate cameras:
 
-* Stage 1, the object surface: every object point carries a small square patch (side `patch` voxels,
-  default 2.5 v = 1.875 cm) in its tangent plane (k = 10 covariance normal). The patches overlap into a
-  closed local surface with a silhouette about 1.25 v wider than the points. A point P is object-clear
-  iff the segment from P to the camera centre meets no patch (Embree any-hit query, one open3d
-  RaycastingScene per decision). The original instead collected the object points whose tangent disc
-  (radius 2.5 v) the same segment meets and tested whether the convex hull of their projections covers
-  >= 33 % of a disc of radius 1.1 v around P's projection; at a silhouette that counts points up to about
-  1.4 v outside the edge as occluded, which the patch half-size of 1.25 v mimics.
-* Stage 2, mutual occlusion: P is hidden by its own unexplored neighbourhood iff the first `slab` voxels
-  (default 2.5 v, the original's slab length) of its line of sight leave P's voxel through another
-  occupied voxel (a voxel of the lattice holding an unexplored or object point). Exact voxel traversal
-  (Amanatides-Woo), vectorised over rays. So only the camera-facing boundary layer of the unexplored volume
-  counts, as in the original (whose slab test asks whether points within 2 v of the line of sight, in front
-  of P, cover half of P's disc).
+* Stage 1, the object surface: every object point carries a square patch (side `patch` voxels, default
+  2 v = 1.5 cm) in its tangent plane (k = 10 covariance normal); the overlapping patches form a closed local
+  surface about 1 v wider than the points at the silhouette. A point P is object-clear iff the segment from
+  P to the camera centre meets no patch (Embree any-hit query; one open3d RaycastingScene per decision).
+  The original collected the object points whose tangent disc (radius 2.5 v) that segment meets and called
+  P occluded iff the convex hull of their projections covers >= 33 % of a disc of radius 1.1 v around P's
+  projection. Against a literal restatement of that rule (`image_patch_visible`) a 2 v patch balances the
+  two kinds of disagreement (smaller patches leak between points, larger ones widen the silhouette).
+* Stage 2, mutual occlusion, as the original: the occupied voxels (unexplored or object points, the full
+  unexplored set) in front of P - within 2.5 v along the line of sight, 2 v across it and < 75 deg off it -
+  hide P iff they surround its line of sight (>= 3 of them and no angular gap >= 180 deg around it). The
+  original measured this as their projected hull covering >= 50 % of P's disc. So only the camera-facing
+  boundary layer of the unexplored volume counts, at any viewing angle below grazing. (A ray traversal of
+  the same slab through whole voxels would hide every boundary face seen more than 45 deg off its normal,
+  3-70 times fewer points than the original counts; that is why stage 2 is not a ray cast.)
 
 No frustum test by default (the original counts points outside the candidate image too, 9.15).
-`zbuffer_visible` is a plain image-based reference (z-buffer of splatted object points) used by the tests.
+`zbuffer_visible` is a plain image-based reference for stage 1 (z-buffer of splatted object points) and
+`image_patch_visible` restates the original's two image tests; both are slow and exist for validation.
 """
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
 from ..config import CameraConfig
 from ..geometry import invert
 
-try:  # shared with grasp synthesis (avlib/grasp_geometry.py): k-NN covariance normals, calcTfFromNormal frames
-    from ..grasp_geometry import kdtree, normals_and_curvature, tangent_frames
-except ImportError:  # pragma: no cover - only while that module is missing
-    from scipy.spatial import cKDTree
-
-    def kdtree(points):
-        return cKDTree(np.asarray(points, float).reshape(-1, 3), balanced_tree=False, compact_nodes=False)
-
-    def normals_and_curvature(points, k=10, tree=None):
-        P = np.asarray(points, float)
-        if len(P) == 0:
-            return np.zeros((0, 3)), np.zeros(0)
-        k = min(k, len(P))
-        _, nn = (tree or kdtree(P)).query(P, k=k)
-        X = P[nn.reshape(len(P), k)]
-        X = X - X.mean(axis=1, keepdims=True)
-        w, v = np.linalg.eigh(np.matmul(X.transpose(0, 2, 1), X) / k)
-        return v[:, :, 0], np.where(w.sum(1) > 0, np.maximum(w[:, 0], 0) / np.maximum(w.sum(1), 1e-300), 0.0)
-
-    def tangent_frames(normals):
-        n = np.asarray(normals, float)
-        y = np.cross(n, [0.0, 0.0, 1.0])
-        bad = np.linalg.norm(y, axis=1) < 1e-6
-        y[bad] = np.cross(n[bad], [1.0, 0.0, 0.0])
-        y /= np.linalg.norm(y, axis=1)[:, None]
-        return y, np.cross(n, y)
+# shared with grasp synthesis: k-NN covariance normals (3.1) and calcTfFromNormal frames
+from ..grasp_geometry import kdtree, normals_and_curvature, tangent_frames
 
 
 def estimate_normals(points: np.ndarray, k: int = 10) -> np.ndarray:
@@ -135,80 +114,153 @@ def useful_unexplored(object_points: np.ndarray, normals: np.ndarray, unexplored
 # 4.5.2 visibility
 
 
-class _VoxelOccupancy:
-    """Voxels of edge `v` whose centres are the unexplored lattice points (anchored at `anchor`)."""
+# stage-2 neighbourhood (4.5.2): in front of P within SLAB_ALONG voxels along the line of sight, SLAB_ACROSS
+# voxels across it and less than SLAB_MAX_ANGLE off it
+SLAB_ALONG, SLAB_ACROSS, SLAB_MAX_ANGLE_DEG = 2.5, 2.0, 75.0
+_GAP_BINS = 32  # angular bins of the "surrounded" test (11.25 deg each)
+
+
+def _stencil() -> np.ndarray:
+    """Integer voxel offsets that can satisfy the stage-2 conditions (|o| <= sqrt(along^2 + across^2))."""
+    r = math.sqrt(SLAB_ALONG ** 2 + SLAB_ACROSS ** 2)
+    g = np.arange(-math.ceil(r), math.ceil(r) + 1)
+    o = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    n2 = (o ** 2).sum(1)
+    return o[(n2 > 0) & (n2 <= r * r + 1e-9)]
+
+
+_STENCIL = _stencil()
+_STENCIL_F = _STENCIL.astype(np.float32)
+_STENCIL_NORM = np.sqrt((_STENCIL_F ** 2).sum(1))
+
+
+def _rotl32(x: np.ndarray, k: int) -> np.ndarray:
+    return (x << np.uint32(k)) | (x >> np.uint32(32 - k))
+
+
+class _Occupancy:
+    """Voxels of edge v centred on the unexplored lattice points (anchor = one lattice point), padded by the
+    stencil radius so that stencil look-ups around grid points need no bounds check."""
 
     def __init__(self, points: np.ndarray, anchor: np.ndarray, v: float):
         self.anchor, self.v = np.asarray(anchor, float), float(v)
+        self.pad = int(np.abs(_STENCIL).max())
         idx = self.index(points)
-        if len(idx) == 0:
-            self.lo = np.zeros(3, np.int64)
-            self.grid = np.zeros((1, 1, 1), bool)
-            return
-        self.lo = idx.min(0)
-        shape = tuple(int(s) for s in idx.max(0) - self.lo + 1)
+        lo = idx.min(0) if len(idx) else np.zeros(3, np.int64)
+        hi = idx.max(0) if len(idx) else np.zeros(3, np.int64)
+        self.lo = lo - self.pad
+        shape = tuple(int(x) for x in hi - lo + 1 + 2 * self.pad)
         if np.prod(shape, dtype=np.float64) > 64e6:
             raise ValueError(f"occupancy grid {shape} too large: are the points in metres and the voxel "
                              f"({v} m) right?")
         self.grid = np.zeros(shape, bool)
         k = idx - self.lo
         self.grid[k[:, 0], k[:, 1], k[:, 2]] = True
+        self.flat = self.grid.ravel()
+        self.strides = np.array([shape[1] * shape[2], shape[2], 1], np.int64)
+        self.offsets = _STENCIL @ self.strides
 
     def index(self, points: np.ndarray) -> np.ndarray:
         return np.floor((np.asarray(points, float).reshape(-1, 3) - self.anchor) / self.v + 0.5).astype(np.int64)
 
-    def occupied(self, cells: np.ndarray) -> np.ndarray:
-        k = cells - self.lo
-        ok = np.all((k >= 0) & (k < self.grid.shape), axis=1)
-        out = np.zeros(len(cells), bool)
-        kk = k[ok]
-        out[ok] = self.grid[kk[:, 0], kk[:, 1], kk[:, 2]]
+    def neighbours(self, points: np.ndarray) -> np.ndarray:
+        """(n, len(_STENCIL)) bool: which stencil voxels around each point's voxel are occupied."""
+        k = self.index(points) - self.lo
+        out = np.zeros((len(k), len(_STENCIL)), bool)
+        inner = np.all((k >= self.pad) & (k < np.array(self.grid.shape) - self.pad), axis=1)
+        if inner.any():
+            out[inner] = self.flat[(k[inner] @ self.strides)[:, None] + self.offsets[None, :]]
+        for r in np.flatnonzero(~inner):  # points away from the grid: bounds-checked
+            c = k[r] + _STENCIL
+            ok = np.all((c >= 0) & (c < self.grid.shape), axis=1)
+            out[r, ok] = self.grid[c[ok, 0], c[ok, 1], c[ok, 2]]
         return out
 
-    def blocked(self, points: np.ndarray, dirs: np.ndarray, length: float) -> np.ndarray:
-        """True where the segment points + s dirs, 0 < s <= length (dirs unit), enters an occupied voxel
-        other than the start voxel (exact traversal)."""
-        n = len(points)
-        out = np.zeros(n, bool)
-        if n == 0 or length <= 0:
-            return out
-        x = (np.asarray(points, float) - self.anchor) / self.v + 0.5  # voxel k spans [k, k+1)
-        L = length / self.v
-        cell = np.floor(x).astype(np.int64)
-        d = np.asarray(dirs, float)
-        step = np.where(d > 0, 1, -1).astype(np.int64)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.where(d != 0, 1.0 / np.abs(d), np.inf)
-            t_max = np.where(d > 0, cell + 1 - x, x - cell) * inv
-        t_max = np.where(d != 0, t_max, np.inf)
-        rows = np.arange(n)
-        active = np.ones(n, bool)
-        for _ in range(int(math.ceil(L * math.sqrt(3))) + 3):
-            axis = np.argmin(t_max, axis=1)
-            t = t_max[rows, axis]
-            active &= t <= L
-            if not active.any():
-                break
-            cell[rows, axis] += np.where(active, step[rows, axis], 0)
-            out |= active & self.occupied(cell)
-            active &= ~out
-            t_max[rows, axis] += inv[rows, axis]
-        return out
+
+def _stencil_bits(dirs: np.ndarray) -> np.ndarray:
+    """(n, len(_STENCIL)) uint32: for lines of sight along unit `dirs`, the angular bin bit of each stencil
+    offset that lies in the stage-2 neighbourhood (0 for offsets outside it)."""
+    d = np.asarray(dirs, float).reshape(-1, 3)
+    e1, e2 = tangent_frames(d)
+    along = d.astype(np.float32) @ _STENCIL_F.T
+    cos_max = np.float32(math.cos(math.radians(SLAB_MAX_ANGLE_DEG)))
+    inside = ((along <= SLAB_ALONG) & (along > cos_max * _STENCIL_NORM)
+              & (_STENCIL_NORM ** 2 - along ** 2 <= SLAB_ACROSS ** 2))
+    theta = np.arctan2(e2.astype(np.float32) @ _STENCIL_F.T, e1.astype(np.float32) @ _STENCIL_F.T)
+    b = ((theta + np.float32(math.pi)) * np.float32(_GAP_BINS / (2 * math.pi))).astype(np.uint32) & (_GAP_BINS - 1)
+    return np.where(inside, np.uint32(1) << b, np.uint32(0)).astype(np.uint32)
+
+
+_CUBE_RES = 32  # lines of sight are quantised to a cube map of 6 x 32 x 32 directions (<= ~2 deg off)
+
+
+def _cube_index(d: np.ndarray) -> np.ndarray:
+    a = np.argmax(np.abs(d), axis=1)
+    rows = np.arange(len(d))
+    m = d[rows, a]
+    uv = np.stack([d[rows, (a + 1) % 3], d[rows, (a + 2) % 3]], 1) / np.abs(m)[:, None]
+    iuv = np.clip(np.floor((uv + 1) * 0.5 * _CUBE_RES).astype(np.int64), 0, _CUBE_RES - 1)
+    return ((2 * a + (m > 0)) * _CUBE_RES + iuv[:, 0]) * _CUBE_RES + iuv[:, 1]
+
+
+@lru_cache(maxsize=1)
+def _bits_table() -> np.ndarray:
+    """Stencil bits of every cube-map direction (6 R^2 x len(_STENCIL) uint32, built once per process)."""
+    R = _CUBE_RES
+    c = -1 + (np.arange(R) + 0.5) * 2 / R
+    dirs = np.empty((6, R, R, 3))
+    for face in range(6):
+        a, sign = face // 2, (1.0 if face % 2 else -1.0)
+        dirs[face, :, :, a] = sign
+        dirs[face, :, :, (a + 1) % 3] = c[:, None]
+        dirs[face, :, :, (a + 2) % 3] = c[None, :]
+    dirs = dirs.reshape(-1, 3)
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    return _stencil_bits(dirs)
+
+
+def _hidden_by(bits: np.ndarray) -> np.ndarray:
+    """Rows of occupied-neighbour bits -> surrounded: >= 3 neighbours and no run of >= 16 free bins."""
+    occupied_bins = np.bitwise_or.reduce(bits, axis=1)
+    free = ~occupied_bins.astype(np.uint32)
+    run = free & _rotl32(free, 1)  # bit i set iff bins i, i+1 are free; doubled up to 16 consecutive bins
+    run &= _rotl32(run, 2)
+    run &= _rotl32(run, 4)
+    run &= _rotl32(run, 8)
+    return (run == 0) & (np.count_nonzero(bits, axis=1) >= 3)
+
+
+def surrounded(neighbours: np.ndarray, points: np.ndarray, camera: np.ndarray, exact: bool = False) -> np.ndarray:
+    """Stage 2: True where the occupied stencil voxels in front of the point (within 2.5 v along the line of
+    sight, 2 v across it, < 75 deg off it) surround the line of sight: at least 3 of them, and no angular gap
+    of 180 deg or more between their directions across it (32 bins of 11.25 deg). The original measured the
+    same thing as the area of their projected convex hull inside a disc around the point's projection
+    (>= 50 % hidden), which is about "the projection lies inside the hull".
+
+    Lines of sight are quantised to a 6 x 32 x 32 cube map (a precomputed table) unless `exact`."""
+    if len(points) == 0:
+        return np.zeros(0, bool)
+    r = np.asarray(camera, float) - np.asarray(points, float)
+    r /= np.maximum(np.linalg.norm(r, axis=1, keepdims=True), 1e-12)
+    geo = _stencil_bits(r) if exact else _bits_table()[_cube_index(r)]
+    return _hidden_by(np.where(neighbours, geo, np.uint32(0)))
 
 
 class VisibilityModel:
-    """Stage-1 object-surface patches (one RaycastingScene) + stage-2 voxel occupancy, built once per decision.
+    """Stage-1 object-surface patches (one RaycastingScene) + stage-2 voxel neighbourhoods, built once per
+    decision.
 
     object_points (N,3), normals (N,3) (unoriented is fine), unexplored (M,3) = the FULL unexplored set
-    (mutual occlusion uses all of it, including the layers below the table); voxel = lattice spacing.
+    (mutual occlusion uses all of it, including the layers below the table); voxel = lattice spacing;
+    patch = side of each object point's square patch in voxels (0: no stage 1); mutual = run stage 2.
     """
 
     def __init__(self, object_points: np.ndarray, normals: np.ndarray, unexplored: np.ndarray, voxel: float,
-                 patch: float = 2.5, slab: float = 2.5, nthreads: int = 1):
+                 patch: float = 2.0, mutual: bool = True, nthreads: int = 1):
         import open3d as o3d
 
         self._o3d = o3d
-        self.voxel, self.slab, self.nthreads = float(voxel), float(slab) * voxel, nthreads
+        self.voxel, self.nthreads = float(voxel), nthreads
         P = np.asarray(object_points, float).reshape(-1, 3)
         U = np.asarray(unexplored, float).reshape(-1, 3)
         self.scene = None
@@ -222,7 +274,8 @@ class VisibilityModel:
             self.scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(corners.reshape(-1, 3), np.float32)),
                                      o3d.core.Tensor(np.ascontiguousarray(tris, np.uint32)))
         anchor = U[0] if len(U) else (P[0] if len(P) else np.zeros(3))
-        self.occupancy = _VoxelOccupancy(np.concatenate([U, P]), anchor, voxel) if self.slab > 0 else None
+        self.occupancy = _Occupancy(np.concatenate([U, P]), anchor, voxel) if mutual else None
+        self._cache: tuple[np.ndarray, np.ndarray] | None = None
 
     def object_clear(self, points: np.ndarray, camera: np.ndarray) -> np.ndarray:
         """Stage 1: True where the segment from the point to the camera centre meets no object patch."""
@@ -236,14 +289,20 @@ class VisibilityModel:
                                          nthreads=self.nthreads)
         return ~occ.numpy().astype(bool)
 
+    def neighbours(self, points: np.ndarray) -> np.ndarray:
+        """Occupied stencil voxels around each point (cached for the last array passed: the samples)."""
+        if self._cache is not None and self._cache[0] is points:
+            return self._cache[1]
+        nb = self.occupancy.neighbours(points)
+        self._cache = (points, nb)
+        return nb
+
     def boundary(self, points: np.ndarray, camera: np.ndarray) -> np.ndarray:
-        """Stage 2: True where the first `slab` metres of the line of sight cross no other occupied voxel."""
+        """Stage 2: True where the point's own unexplored neighbourhood does not surround its line of sight."""
         pts = np.asarray(points, float).reshape(-1, 3)
         if self.occupancy is None or len(pts) == 0:
             return np.ones(len(pts), bool)
-        d = np.asarray(camera, float) - pts
-        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-        return ~self.occupancy.blocked(pts, d, self.slab)
+        return ~surrounded(self.neighbours(points), pts, camera)
 
     def visible(self, points: np.ndarray, camera: np.ndarray, frustum: tuple[np.ndarray, CameraConfig] | None = None
                 ) -> np.ndarray:
@@ -252,8 +311,10 @@ class VisibilityModel:
         vis = self.object_clear(pts, camera)
         if frustum is not None:
             vis &= in_image(pts, *frustum)
-        idx = np.flatnonzero(vis)
-        vis[idx] = self.boundary(pts[idx], camera)
+        if self.occupancy is not None and vis.any():
+            idx = np.flatnonzero(vis)
+            nb = self.neighbours(points)
+            vis[idx] = ~surrounded(nb[idx], pts[idx], camera)
         return vis
 
 

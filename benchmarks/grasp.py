@@ -1,0 +1,95 @@
+"""Median grasp-synthesis time (avlib.grasp.synthesize) on fused YCB states; falls back to procedural objects
+without a YCB root. One thread everywhere (as the benchmark workers run). Prints medians; no assertions.
+
+States: per object (yaw 30 deg) four view sets, fused: the start view alone; start + NE; start + NE + E;
+and views all around (the start view, a ring at polar 45 deg every 45 deg, the top). Rendering and fusion are
+not timed. Each state is synthesised `--repeats` times; its time is the median of those.
+
+Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp.py [--objects a,b|paper12] [--repeats N] [--stages]
+"""
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from avlib.capture import capture  # noqa: E402
+from avlib.geometry import Viewpoint, move  # noqa: E402
+from avlib.grasp import GraspConfig, synthesize  # noqa: E402
+from avlib.objects import PAPER12, ycb_ids  # noqa: E402
+from avlib.sim import Scene  # noqa: E402
+
+START = Viewpoint(180.0, 180.0 / 7.0)
+DEFAULT_YCB = ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can", "025_mug", "035_power_drill",
+               "055_baseball"]
+PROCEDURAL = ["prism_6x6x6", "prism_10x8x4", "prism_20x6x5"]
+STAGES = ("t_normals", "t_patch", "t_pairs", "t_sort", "t_collision")
+
+
+def view_sets() -> dict[str, list[Viewpoint]]:
+    ne = move(START, "NE")
+    return {"start": [START], "start+NE": [START, ne], "start+NE+E": [START, ne, move(ne, "E")],
+            "all-around": [START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)] + [Viewpoint(0.0, 0.0)]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--objects", default="", help="comma-separated ids, or 'paper12' (default: six YCB objects)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--stages", action="store_true", help="also print the median time of each stage")
+    args = ap.parse_args()
+
+    ycb = ycb_ids()
+    if args.objects == "paper12":
+        objects = [o for o in PAPER12 if o in ycb]
+    elif args.objects:
+        objects = [o.strip() for o in args.objects.split(",") if o.strip()]
+    elif ycb:
+        objects = [o for o in DEFAULT_YCB if o in ycb]
+    else:
+        print("no YCB root (AVLIB_YCB_ROOT): timing procedural objects instead")
+        objects = PROCEDURAL
+
+    cfg = GraspConfig()
+    rows = []
+    print(f"{'object':22s} {'views':11s} {'points':>6s} {'usable':>6s} {'cands':>6s} {'rank':>6s} {'grasp':>5s} "
+          f"{'ms':>7s}")
+    for obj in objects:
+        with Scene(obj, yaw_deg=30.0) as scene:
+            for name, views in view_sets().items():
+                state = capture(scene, views).state
+                synthesize(state, cfg)  # warm-up (imports, open3d initialisation)
+                times, info = [], {}
+                for _ in range(max(1, args.repeats)):
+                    info = {}
+                    t0 = time.perf_counter()
+                    g = synthesize(state, cfg, info=info)
+                    times.append(time.perf_counter() - t0)
+                t = float(np.median(times))
+                rows.append((obj, name, t, info, g is not None))
+                print(f"{obj:22s} {name:11s} {info['n_points']:6d} {info['n_usable']:6d} {info['n_candidates']:6d} "
+                      f"{info['rank']:6d} {'yes' if g is not None else 'no':>5s} {1e3 * t:7.1f}")
+    times = np.array([r[2] for r in rows])
+    cands = np.array([r[3]["n_candidates"] for r in rows])
+    print(f"\n{len(rows)} states ({len(objects)} objects x {len(view_sets())} view sets), "
+          f"{sum(r[4] for r in rows)} with a grasp")
+    print(f"median synthesis time: {1e3 * np.median(times):.1f} ms  (mean {1e3 * times.mean():.1f}, "
+          f"max {1e3 * times.max():.1f}; target <= 40 ms)")
+    print(f"median candidate count: {int(np.median(cands))}")
+    for name in view_sets():
+        sel = [r[2] for r in rows if r[1] == name]
+        if sel:
+            print(f"  {name:11s} median {1e3 * np.median(sel):6.1f} ms")
+    if args.stages:
+        print("median stage times (ms): " + ", ".join(
+            f"{s[2:]} {1e3 * np.median([r[3].get(s, 0.0) for r in rows]):.1f}" for s in STAGES))
+
+
+if __name__ == "__main__":
+    main()
