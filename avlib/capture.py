@@ -11,7 +11,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .config import AvConfig, paper
+from .config import AvConfig
 from .geometry import Viewpoint
 from .perception import EnvironmentState, View, observe
 from .sim import Scene

@@ -6,14 +6,12 @@ Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/perception.py [--objects a
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
 from avlib.capture import capture
 from avlib.geometry import Viewpoint, move
 from avlib.objects import ycb_ids
-from avlib.perception import observe
 from avlib.sim import Scene
 
 

@@ -1,5 +1,4 @@
 """Object catalogue: YCB discovery, procedural objects, clear errors."""
-import os
 from pathlib import Path
 
 import numpy as np

@@ -24,8 +24,8 @@ import numpy as np
 from scipy import ndimage
 
 from ..config import AvConfig, CameraConfig, paper
-from ..geometry import (DIRECTIONS, Viewpoint, camera_pose, chord_distance, effective_steps, invert, is_valid, move,
-                        step_arc_length, viewpoint_position)
+from ..geometry import (DIRECTIONS, Viewpoint, camera_pose, effective_steps, invert, is_valid, move,
+                        viewpoint_position)
 from .base import PolicyError
 from .visibility import (VisibilityModel, estimate_normals, round_half_up, sample_stride, useful_unexplored)
 
