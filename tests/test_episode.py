@@ -149,3 +149,23 @@ def test_effective_steps_formula():
 def test_unknown_policy_is_a_clear_error():
     with pytest.raises(PolicyError, match="policies: random, brick"):
         make_policy("telepathy")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("obj,yaw", [("prism_10x8x4", 0.0), ("prism_20x6x5", 100.0), ("door_handle", 45.0),
+                                     ("lego_l_assembly", 200.0)])
+def test_bfs_needs_no_more_steps_than_any_policy_real_grasps(obj, yaw):
+    """With the real synthesiser: on every pose tried, BFS's step count is <= every policy's."""
+    with Scene(obj, yaw_deg=yaw) as scene:
+        cache = ViewCache(scene)
+        bfs = run_bfs_episode(scene, cache=cache)
+        assert not bfs.extra["bfs_budget_exhausted"]
+        for name in ("random", "brick", "heuristic2d", "heuristic3d", "infogain"):
+            rec = run_episode(scene, make_policy(name), seed=3, cache=cache)
+            if name == "infogain":  # it jumps between 34 fixed viewpoints: not a compass-move path
+                continue
+            if rec.success:
+                assert bfs.success and bfs.steps <= rec.steps, (name, rec.steps, bfs.steps)
+            else:  # every step-wise move is a 20 deg great-circle arc, polar <= 85
+                for a, b in zip(rec.path, rec.path[1:]):
+                    assert any(move(a, d).key() == b.key() for d in range(8)) and b.polar <= 85
