@@ -12,12 +12,22 @@ POLICY_NAMES: tuple[str, ...] = ("random", "brick", "bfs", "heuristic2d", "heuri
 
 def _registry() -> dict[str, Callable[..., Policy]]:
     reg: dict[str, Callable[..., Policy]] = {"random": RandomPolicy, "brick": BrickPolicy}
-    try:
-        from .heuristics import Heuristic2D, Heuristic3D, InfoGain
+    from .heuristics import Heuristic2D, Heuristic3D, InfoGain
 
-        reg.update(heuristic2d=Heuristic2D, heuristic3d=Heuristic3D, infogain=InfoGain)
-    except ImportError:  # pragma: no cover - during development
-        pass
+    reg.update(heuristic2d=Heuristic2D, heuristic3d=Heuristic3D, infogain=InfoGain)
+
+    def learned(kind: str) -> Callable[..., Policy]:
+        def build(config: AvConfig | None = None, **kwargs) -> Policy:
+            if kind == "dqn":
+                from .dqn_policy import DQNPolicy
+
+                return DQNPolicy(config, **kwargs)
+            from .learned import PCAPolicy
+
+            return PCAPolicy(kind, config, **kwargs)
+        return build
+
+    reg.update(pca_lda=learned("pca_lda"), pca_lr=learned("pca_lr"), dqn=learned("dqn"))
     return reg
 
 
