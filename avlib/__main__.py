@@ -142,7 +142,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .objects import ycb_ids
     from .sim import Scene
 
-    obj = args.object or ("025_mug" if "025_mug" in ycb_ids() else "prism_10x8x4")
+    obj = args.object or ("003_cracker_box" if "003_cracker_box" in ycb_ids() else "prism_10x8x4")
     out_dir = Path(args.out)
     start = Viewpoint(180.0, 180.0 / 7.0)
     views = [start] + [move(start, d) for d in ("NE", "E", "SE")] + [Viewpoint(0.0, 45.0)]
@@ -160,6 +160,19 @@ def _cmd_demo(args: argparse.Namespace) -> int:
           f"mesh extent (cm): {np.round((truth.max(0) - truth.min(0)) * 100, 1).tolist()}")
     print(f"  median view time {np.median(cap.view_times_s) * 1000:.1f} ms")
     print(f"wrote {npz} and {rrd} (open it with `rerun {rrd}`)")
+    from .bfs import run_bfs_episode
+    from .episode import ViewCache, run_episode
+    from .policies import make_policy
+
+    print(f"episodes on {obj} (yaw {args.yaw} deg) from the start viewpoint {start}:")
+    with Scene(obj, yaw_deg=args.yaw) as scene:
+        cache = ViewCache(scene, renderer=args.renderer)
+        for name in ("random", "brick", "heuristic2d", "heuristic3d", "infogain", "bfs"):
+            rec = (run_bfs_episode(scene, cache=cache) if name == "bfs"
+                   else run_episode(scene, make_policy(name), seed=0, cache=cache))
+            g = f"grasp quality {rec.grasp.quality:.0f} deg, width {rec.grasp.width * 100:.1f} cm" if rec.grasp \
+                else "no grasp within 5 moves"
+            print(f"  {name:12s} {'success' if rec.success else 'failure'} after {rec.steps} move(s): {g}")
     return 0
 
 

@@ -85,9 +85,13 @@ class PerceptionConfig:
     # the original also deletes the points that project outside LATER views' images (they were never seen);
     # we keep them (False); True reproduces the original. The first view always bounds the region.
     delete_outside_image: bool = False
-    # the first view bounds the region (original): lattice points outside its image count as explored. This
-    # includes the top few cm of objects taller than about 19 cm seen from the start view; False keeps them.
+    # the first view bounds the region (original): lattice points outside its image count as explored ...
     first_view_bounds: bool = True
+    # ... except within the object's footprint grown by this margin (m) and up to the first view's object top
+    # + column height (m): the far part of a tall object's interior projects outside the start image and must
+    # not become free space (else thin "grasps" appear inside it). None = the original rule.
+    first_view_column_margin: float | None = 0.015
+    first_view_column_height: float = 0.03
     # pass-through crop relative to the table-top centre (m): x, y half widths; z absolute offsets
     crop_half_xy: tuple[float, float] = (0.25, 0.25)
     crop_z: tuple[float, float] = (-0.145, 0.475)

@@ -399,6 +399,17 @@ def make_lattice(reference: View, config: AvConfig | None = None) -> Lattice:
     pts = lat.all_points()
     keep = keep_mask(pts, reference, lat.table_z, cfg.camera, pc.occlusion_factor,
                      keep_outside=not pc.first_view_bounds)
+    if pc.first_view_bounds and pc.first_view_column_margin is not None:
+        # the far side of tall objects' interior projects outside the start image: points outside the image
+        # within the object's footprint (grown by the margin), up to its visible top + column height, stay
+        # unexplored, so the interior is never declared free
+        unseen = keep_mask(pts, reference, lat.table_z, cfg.camera, pc.occlusion_factor, keep_outside=True)
+        m = pc.first_view_column_margin
+        omin, omax = obj.min(0), obj.max(0)
+        column = ((pts[:, 0] >= omin[0] - m) & (pts[:, 0] <= omax[0] + m)
+                  & (pts[:, 1] >= omin[1] - m) & (pts[:, 1] <= omax[1] + m)
+                  & (pts[:, 2] <= omax[2] + pc.first_view_column_height))
+        keep |= unseen & column
     return Lattice(lo, shape, sp, reference.plane.z0, pts[keep], reference.viewpoint)
 
 

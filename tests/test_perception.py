@@ -42,24 +42,32 @@ def test_fused_prism_has_the_prism_dimensions(prism_capture):
 
 
 def test_points_inside_the_solid_stay_unexplored(prism_capture):
-    """Lattice points >= 6 mm inside the prism (beyond the 1 % depth tolerance at 0.4-0.6 m) and inside the
-    first view's image (the first view bounds the region) are never removed, whatever the later views."""
+    """Lattice points >= 6 mm inside the prism (beyond the 1 % depth tolerance at 0.4-0.6 m) are never
+    removed, whatever the views (including the top of the 20 cm prism, outside the start view's image)."""
     scene, cap, size = prism_capture
     lat = cap.states[0].lattice
-    cfg = scene.config
     pts = lat.all_points()
     inside = pts[box_sdf(transform_points(invert(scene.object_pose), pts), size) < -0.006]
-    first = cap.views[0]
-    pc = transform_points(invert(first.camera_pose), inside)
-    u = np.rint(cfg.camera.fx * pc[:, 0] / pc[:, 2] + cfg.camera.cx)
-    v = np.rint(cfg.camera.fy * pc[:, 1] / pc[:, 2] + cfg.camera.cy)
-    in_image = (u >= 0) & (u < cfg.camera.width) & (v >= 0) & (v < cfg.camera.height)
-    inside = inside[in_image]
     assert len(inside) > 50
     for state in cap.states:
         unexp = {tuple(p) for p in np.round(state.unexplored_points, 6)}
         missing = [p for p in np.round(inside, 6) if tuple(p) not in unexp]
         assert not missing, f"{len(missing)} interior points left the unexplored set"
+
+
+def test_original_first_view_rule_loses_the_top_of_tall_objects():
+    """With the original rule (no column margin) the part of a 20 cm prism outside the start view's image
+    leaves the unexplored set: the reason for first_view_column_margin."""
+    cfg = paper()
+    cfg = cfg.with_(perception=replace(cfg.perception, first_view_column_margin=None))
+    size = (0.20, 0.06, 0.05)
+    with Scene("prism_20x6x5", yaw_deg=30.0, pose_index=2, config=cfg) as scene:
+        cap = capture(scene, ALL_AROUND[:1], config=cfg)
+    pts = cap.state.lattice.all_points()
+    inside = pts[box_sdf(transform_points(invert(scene.object_pose), pts), size) < -0.006]
+    unexp = {tuple(p) for p in np.round(cap.state.unexplored_points, 6)}
+    lost = [p for p in np.round(inside, 6) if tuple(p) not in unexp]
+    assert lost and min(p[2] for p in lost) > scene.object_vertices_world()[:, 2].max() - 0.05
 
 
 def test_inside_points_all_kept_when_first_view_does_not_bound(tmp_path):
@@ -78,8 +86,9 @@ def test_seen_free_space_is_removed(prism_capture):
     scene, cap, size = prism_capture
     st0 = cap.states[0]
     top = scene.object_vertices_world()[:, 2].max()
-    # the start view looks down on the object: nothing above its top can be hidden from it
-    assert not np.any(st0.unexplored_points[:, 2] > top + 0.01)
+    # the start view looks down on the object: nothing above its top (beyond the kept column of 3 cm over
+    # the footprint, see first_view_column_height) can be hidden from it
+    assert not np.any(st0.unexplored_points[:, 2] > top + scene.config.perception.first_view_column_height + 0.01)
     # after views all around, no unexplored point lies 2 cm away from the prism and 2 cm above the table
     st = cap.state
     d = box_sdf(transform_points(invert(scene.object_pose), st.unexplored_points), size)
