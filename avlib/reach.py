@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import TableConfig
+from .sim import PybulletOwner
 
 ARM_JOINTS = tuple(range(7))
 HAND_LINK = 8  # panda_hand
@@ -63,7 +64,7 @@ def _rot_err_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
     return math.degrees(math.acos(min(1.0, max(-1.0, c))))
 
 
-class PandaReach:
+class PandaReach(PybulletOwner):
     """Panda IK reachability checker in its own pybullet DIRECT client. Use as a context manager or close()."""
 
     def __init__(self, table: TableConfig | None = TableConfig(), floor_z: float | None = 0.0, restarts: int = 8,
@@ -214,22 +215,6 @@ class PandaReach:
         """(ok, reason) for a grasp object with `hand_pose` (world-from-hand 4x4)."""
         return self.check_pose(grasp.hand_pose, tol_pos, tol_rot_deg)
 
-    def close(self) -> None:
-        if not getattr(self, "_closed", True):
-            try:
-                self._pb.disconnect(physicsClientId=self.client)
-            except Exception:
-                pass
-            self._closed = True
-
-    def __enter__(self) -> "PandaReach":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def __del__(self) -> None:
-        self.close()
 
 
 def _back(d: float) -> np.ndarray:

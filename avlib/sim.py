@@ -210,7 +210,29 @@ class Placement:
     yaw_deg: float
 
 
-class Scene:
+class PybulletOwner:
+    """Owns one pybullet client (`self._pb`, `self.client`, `self._closed`); a context manager."""
+
+    def close(self) -> None:
+        """Disconnect the pybullet client (idempotent)."""
+        if not getattr(self, "_closed", True):
+            try:
+                self._pb.disconnect(physicsClientId=self.client)
+            except Exception:
+                pass
+            self._closed = True
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        self.close()
+
+
+class Scene(PybulletOwner):
     """One pybullet client (DIRECT) with the table and one object placed, settled and frozen.
 
     `object_pose` is the world-from-mesh transform after settling (exact: the renderers draw the mesh with it).
@@ -357,23 +379,6 @@ class Scene:
             depth = clip_depth(apply_noise(depth, self.config.camera.K, ncfg, rng), self.config.camera)
         return depth, T
 
-    def close(self) -> None:
-        """Disconnect the pybullet client (idempotent)."""
-        if not getattr(self, "_closed", True):
-            try:
-                self._pb.disconnect(physicsClientId=self.client)
-            except Exception:
-                pass
-            self._closed = True
-
-    def __enter__(self) -> "Scene":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def __del__(self) -> None:
-        self.close()
 
 
 def _quat_from_matrix(R: np.ndarray) -> list[float]:
