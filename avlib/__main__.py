@@ -225,6 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help="allow mixing with results of another configuration")
     s.set_defaults(func=_cmd_bench)
 
+    sub.add_parser("report", help="figures and tables from a results folder: report DIR --figures DIR")
+
     s = sub.add_parser("assets", help="asset management")
     asub = s.add_subparsers(dest="assets_command", required=True)
     f = asub.add_parser("fetch-ycb", help="download YCB google_16k meshes from the official YCB site (online)")
@@ -243,6 +245,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "report":  # its own parser (avlib.report)
+        from .report import report_main
+
+        return report_main(argv[1:])
     args = build_parser().parse_args(argv)
     if getattr(args, "command", None) == "bench" and args.executor is None:
         args.executor = "serial" if args.workers <= 1 else "process"

@@ -224,12 +224,12 @@ class DQNAgent:
 def versions() -> dict[str, str]:
     from . import __version__
 
-    out = {"avlib": __version__, "python": platform.python_version(), "torch": torch.__version__,
-           "numpy": np.__version__}
+    out = {"avlib": str(__version__), "python": platform.python_version(), "torch": str(torch.__version__),
+           "numpy": str(np.__version__)}
     try:
         import gymnasium
 
-        out["gymnasium"] = gymnasium.__version__
+        out["gymnasium"] = str(gymnasium.__version__)
     except ImportError:  # pragma: no cover
         pass
     return out
@@ -240,6 +240,7 @@ def save_model(path: str | Path, q: QNetwork, metadata: dict) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     meta = {**metadata, "obs_dim": q.obs_dim, "n_actions": q.n_actions, "hidden": list(q.hidden)}
+    meta = json.loads(json.dumps(meta, default=str))  # plain types only, so weights_only loading works
     tmp = path.with_suffix(".tmp")
     torch.save({"state_dict": q.state_dict(), "metadata": meta}, tmp)
     tmp.replace(path)

@@ -21,7 +21,10 @@ Differences from the original environment (say so when comparing):
 - start states that already have a grasp: the original kept them (the agent then acted on a solved state). Here
   reset resamples object/pose/yaw up to `max_resample` times so that every episode needs at least one move; if
   all draws are solved at the start, the last one is kept and info["start_has_grasp"] is True. Scenes that fail
-  to settle (avlib.sim.SettleError) are resampled the same way.
+  to settle (avlib.sim.SettleError) or whose start frame is unusable (avlib.perception.PerceptionError) are
+  resampled the same way. A later frame that perception cannot use (e.g. no table plane visible) adds no view:
+  the move still counts (reward -1; the state is unchanged, only the angles move) and info["view_error"] says
+  why. (The original had no such case; avlib.episode.run_episode raises instead.)
 - at most 5 moves (the original's loop allowed a 6th); the step limit is a truncation, not a terminal state.
 
 info: {"object", "yaw_deg", "pose_index", "grasp_found", "path" ([[azimuth, polar] deg, ...] start first), "steps",
@@ -43,6 +46,7 @@ from gymnasium import spaces
 from .config import AvConfig, paper
 from .episode import MAX_MOVES
 from .geometry import Viewpoint, move_with_fallback
+from .perception import PerceptionError
 from .objects import PROCEDURAL_POSES, TRAIN_OBJECTS, YCB_OBJECTS, ObjectSpec, StablePose
 
 HAF_GRID = 5
@@ -187,16 +191,24 @@ class ActiveVisionEnv(gym.Env):
             obj, oid, pi, yaw = self._draw(options)
             try:
                 scene = self.make_scene(obj, yaw, pi, self.config)
-            except SettleError as exc:  # resample an unstable placement
+            except (SettleError, PerceptionError) as exc:  # resample an unstable placement
                 last_error = exc
+                if fixed:
+                    raise
+                continue
+            cache = self.make_cache(scene, self.config)
+            try:
+                state = cache.start_state(start)
+            except PerceptionError as exc:  # an unusable start frame: resample
+                last_error = exc
+                if hasattr(scene, "close"):
+                    scene.close()
                 if fixed:
                     raise
                 continue
             self._close_scene()  # the previous scene (or the solved draw before this one)
             built = True
-            self.scene = scene
-            self.cache = self.make_cache(scene, self.config)
-            self.state = self.cache.start_state(start)
+            self.scene, self.cache, self.state = scene, cache, state
             self.grasp = self.synthesizer(self.state)
             self._episode = {"object": oid, "yaw_deg": float(yaw), "pose_index": int(pi),
                              "start_has_grasp": self.grasp is not None, "resamples": attempt}
@@ -221,7 +233,11 @@ class ActiveVisionEnv(gym.Env):
         if not self.action_space.contains(a):
             raise ValueError(f"action {action!r} is outside Discrete(8) (0..7 = N, NE, E, SE, S, SW, W, NW)")
         nxt, taken = move_with_fallback(self.path[-1], a, self.config.viewsphere)
-        self.state = self.cache.add(self.state, nxt)
+        view_error = None
+        try:
+            self.state = self.cache.add(self.state, nxt)
+        except PerceptionError as exc:  # an unusable frame (e.g. no table visible): the move adds no view
+            view_error = str(exc)
         self.path.append(nxt)
         self.steps += 1
         self.grasp = self.synthesizer(self.state)
@@ -231,6 +247,8 @@ class ActiveVisionEnv(gym.Env):
         self._done = terminated or truncated
         info = self._info()
         info["direction_taken"] = int(taken)
+        if view_error is not None:
+            info["view_error"] = view_error
         return haf_observation(self.state, nxt), float(reward), bool(terminated), bool(truncated), info
 
     def render(self):

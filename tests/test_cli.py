@@ -126,3 +126,8 @@ def test_demo_runs_on_procedural_object(tmp_path, capsys, monkeypatch):
     out = capsys.readouterr().out
     assert "prism_10x8x4" in out and "median view time" in out
     assert (tmp_path / "demo_prism_10x8x4.npz").is_file() and (tmp_path / "demo_prism_10x8x4.rrd").is_file()
+
+
+def test_report_command_is_wired(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "missing"), "--figures", str(tmp_path / "f")]) == 2
+    assert "error" in capsys.readouterr().err.lower()

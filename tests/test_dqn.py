@@ -93,7 +93,7 @@ def test_loss_falls_and_greedy_policy_solves_the_corridor(corridor_run):
 
 
 def test_training_outputs(corridor_run):
-    _, _, out = corridor_run
+    agent, _, out = corridor_run
     assert {p.name for p in out.iterdir()} == {"dqn.pt", "dqn.json", "learning_curve.csv", "learning_curve.png"}
     with open(out / "learning_curve.csv") as f:
         curve = list(csv.DictReader(f))
@@ -101,6 +101,11 @@ def test_training_outputs(corridor_run):
     meta = json.loads((out / "dqn.json").read_text())
     assert meta["episodes"] == 120 and meta["settings"]["gamma"] == 0.9 and "torch" in meta["versions"]
     assert meta["wall_time_s"] > 0 and meta["obs_dim"] == 5 and meta["n_actions"] == 2
+    q, meta2 = load_model(out / "dqn.pt")  # the trained model round-trips (weights_only loading)
+    assert meta2 == meta
+    x = torch.eye(5)
+    with torch.no_grad():
+        assert torch.equal(q(x), agent.q(x))
 
 
 def test_truncation_is_not_terminal_and_target_uses_same_network():

@@ -155,6 +155,30 @@ def test_solved_starts_are_resampled():
     assert info["start_has_grasp"] and info["resamples"] == 3
 
 
+def test_unusable_frames_add_no_view_and_unusable_starts_are_resampled():
+    from avlib.perception import PerceptionError
+
+    class BadSouthCache(FakeCache):
+        def start_state(self, vp):
+            if self.scene.yaw_deg < 10:
+                raise PerceptionError("no table plane found (fake)")
+            return super().start_state(vp)
+
+        def add(self, state, vp):
+            if vp.polar > 40:
+                raise PerceptionError("no table plane found (fake)")
+            return super().add(state, vp)
+
+    env = ActiveVisionEnv(make_scene=FakeScene, make_cache=BadSouthCache, synthesizer=polar_grasp)
+    for s in range(30):
+        _, info = env.reset(seed=s)
+        assert info["yaw_deg"] >= 10
+    obs, r, term, trunc, info = env.step(4)  # to polar 45.7: the frame is unusable
+    assert (r, term, trunc) == (-1.0, False, False) and "no table plane" in info["view_error"]
+    assert len(info["path"]) == 2 and obs[-1] == pytest.approx(math.radians(180 / 7 + 20), abs=1e-6)
+    assert len(env.state.views) == 1  # the state did not change
+
+
 def test_registered_and_made_through_gymnasium():
     assert "avlib/ActiveVision-v0" in gym.registry
     env = gym.make("avlib/ActiveVision-v0", make_scene=FakeScene, make_cache=FakeCache, synthesizer=polar_grasp)
