@@ -226,6 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_bench)
 
     sub.add_parser("report", help="figures and tables from a results folder: report DIR --figures DIR")
+    sub.add_parser("train", help="train the learned policies: train ssl [--poses N] | train dqn [--episodes N]")
 
     s = sub.add_parser("assets", help="asset management")
     asub = s.add_subparsers(dest="assets_command", required=True)
@@ -250,6 +251,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         from .report import report_main
 
         return report_main(argv[1:])
+    if argv and argv[0] == "train":  # train ssl ... / train dqn ... (their own parsers)
+        what = argv[1] if len(argv) > 1 else ""
+        if what == "dqn":
+            from .dqn import train_dqn_main
+
+            return train_dqn_main(argv[2:])
+        if what == "ssl":
+            from .ssl import train_ssl_main
+
+            return train_ssl_main(argv[2:])
+        print("usage: python -m avlib train {ssl,dqn} [options]  (see --help of each)", file=sys.stderr)
+        return 2
     args = build_parser().parse_args(argv)
     if getattr(args, "command", None) == "bench" and args.executor is None:
         args.executor = "serial" if args.workers <= 1 else "process"

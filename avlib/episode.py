@@ -43,7 +43,8 @@ class ViewCache:
             t0 = time.perf_counter()
             depth, T = self.scene.render(vp, self.renderer)
             self.render_s[k] = time.perf_counter() - t0
-            self.views[k] = observe(depth, T, vp, self.config)
+            hint = self.base.views[0].plane if self.base is not None else None
+            self.views[k] = observe(depth, T, vp, self.config, table_hint=hint)
         return self.views[k]
 
     def start_state(self, start: Viewpoint) -> EnvironmentState:

@@ -48,6 +48,7 @@ from .episode import MAX_MOVES
 from .geometry import Viewpoint, move_with_fallback
 from .perception import PerceptionError
 from .objects import PROCEDURAL_POSES, TRAIN_OBJECTS, YCB_OBJECTS, ObjectSpec, StablePose
+from .policies.haf import haf_vector
 
 HAF_GRID = 5
 OBS_DIM = 2 * HAF_GRID * HAF_GRID + 2  # 52
@@ -72,9 +73,8 @@ def haf_observation(state, viewpoint: Viewpoint, n: int = HAF_GRID) -> np.ndarra
 
     Shared by the environment and avlib.policies.dqn_policy so that training and test inputs are identical:
     the azimuth is wrapped into [0, 360) deg before conversion, heights are clipped to [0, 100] cm, and a state
-    with an empty object cloud (nothing segmented) gives all-zero height maps instead of an error."""
-    from .policies.haf import haf_vector
-
+    with an empty object cloud (nothing segmented) gives all-zero height maps instead of an error. The values
+    are those of avlib.policies.haf.haf_vector."""
     vp = Viewpoint(float(viewpoint.azimuth) % 360.0, float(viewpoint.polar))
     obj = np.asarray(state.object_points, float)
     if len(obj) == 0:

@@ -275,8 +275,12 @@ class View:
         return self.viewpoint.key()
 
 
-def observe(depth: np.ndarray, T_wc: np.ndarray, viewpoint: Viewpoint, config: AvConfig | None = None) -> View:
-    """Depth frame -> View: world cloud, pass-through crop, table plane, object points, voxel sums."""
+def observe(depth: np.ndarray, T_wc: np.ndarray, viewpoint: Viewpoint, config: AvConfig | None = None,
+            table_hint: TablePlane | None = None) -> View:
+    """Depth frame -> View: world cloud, pass-through crop, table plane, object points, voxel sums.
+
+    `table_hint`: the plane to use when this frame shows too little table to fit one (e.g. a close view of a
+    large object filling the image); episodes pass the start view's plane. Without a hint that is an error."""
     t0 = time.perf_counter()
     cfg = config or paper()
     pc = cfg.perception
@@ -303,9 +307,14 @@ def observe(depth: np.ndarray, T_wc: np.ndarray, viewpoint: Viewpoint, config: A
         table_idx = np.flatnonzero(np.abs(zw - tc[2]) <= pc.table_search)
     table_pts = world(table_idx[:: max(1, len(table_idx) // 20000)])
     table_pts = table_pts[crop_box(table_pts, tc, pc.crop_half_xy, pc.crop_z)]
-    plane = fit_table_plane(table_pts, float(tc[2]), pc)
-    plane = TablePlane(plane.a, plane.b, plane.c, plane.z0,
-                       int(plane.n_inliers * len(table_idx) / max(1, len(table_pts))))
+    try:
+        plane = fit_table_plane(table_pts, float(tc[2]), pc)
+        plane = TablePlane(plane.a, plane.b, plane.c, plane.z0,
+                           int(plane.n_inliers * len(table_idx) / max(1, len(table_pts))))
+    except PerceptionError:
+        if table_hint is None:
+            raise
+        plane = TablePlane(table_hint.a, table_hint.b, table_hint.c, table_hint.z0, 0)
     # lowest plane height over the crop, so that the pre-selection by world z keeps every object point
     reach = (abs(plane.a) + abs(plane.b)) * (max(pc.crop_half_xy) + np.abs(tc[:2]).max())
     z_floor = plane.c + plane.a * tc[0] + plane.b * tc[1] - reach + pc.object_min_height

@@ -431,6 +431,14 @@ def train(df, kind: str, n_components: int | float = 26, seed: int = 0, held_out
     return model, m
 
 
+def _display(path: Path) -> str:
+    """A path relative to the repository when inside it (portable metadata)."""
+    try:
+        return str(Path(path).resolve().relative_to(REPO_ROOT))
+    except ValueError:
+        return str(path)
+
+
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -462,7 +470,8 @@ def train_all(out: str | Path | None = None, n_components: int | float = 26, see
         tmp = mp.with_name(f".{mp.name}.tmp")
         joblib.dump(model, tmp, compress=3)
         os.replace(tmp, mp)
-        meta = {"kind": kind, "model_file": mp.name, "data_file": str(data_path), "data_sha256": _sha256(data_path),
+        meta = {"kind": kind, "model_file": mp.name, "data_file": _display(data_path),
+                "data_sha256": _sha256(data_path),
                 "n_rows": int(len(df)), "n_poses": int(len(np.unique(_groups(df)))),
                 "objects": sorted(df["object"].unique().tolist()),
                 "label_counts": {DIRECTIONS[i]: int(c) for i, c in enumerate(counts)},

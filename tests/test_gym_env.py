@@ -210,5 +210,10 @@ def test_real_scene_episode():
     assert obs in env.observation_space and obs[:25].max() > 0  # the object height map is not empty
     obs2, r, term, _, info = env.step(4)
     assert obs2 in env.observation_space and r in (-1.0, 5.0) and term == info["grasp_found"]
+    from avlib.geometry import Viewpoint
+    from avlib.policies.haf import state_vector
+
+    expect = state_vector(env.state, Viewpoint(*info["path"][-1])).astype(np.float32)
+    assert np.array_equal(obs2, expect)  # the observation is the HAF vector of the fused state
     env.close()
     assert env.scene is None

@@ -192,3 +192,20 @@ def test_keep_mask_rules():
     assert m2.tolist() == [False, True, False, True, True]  # outside the image / behind: not seen, kept
     m3 = keep_mask(pts, view, 0.6, cfg.camera)
     assert m3.tolist() == [True, True, True, False, True]
+
+
+def test_view_filled_by_a_large_object_uses_the_start_views_table():
+    """Close to the 43.5 cm cinder block's end the image holds no table: with the start view's plane as a
+    hint the view is still usable; without it the error says what is wrong."""
+    from avlib.episode import ViewCache
+
+    with Scene("cinder_block", yaw_deg=0.0) as scene:
+        vp = Viewpoint(0, 45)
+        depth, T = scene.render(vp)
+        with pytest.raises(PerceptionError, match="no table plane"):
+            observe(depth, T, vp)
+        cache = ViewCache(scene)
+        base = cache.start_state(START)
+        st = cache.add(base, vp)
+        assert st.views[0].plane.n_inliers == 0 or st.views[1].plane.n_inliers == 0
+        assert len(st.object_points) > len(base.object_points)

@@ -55,7 +55,7 @@ class DQNPolicy:
             raise PolicyError(
                 f"no trained DQN model at {self.model_path} (looked at {where}; set {MODELS_ENV}=DIR to use "
                 f"DIR/dqn/dqn.pt, or pass model=PATH). Train it with `{TRAIN_HINT}` (writes "
-                f"results/models/dqn/dqn.pt; about 15-30 min on one CPU core)")
+                f"results/models/dqn/dqn.pt; about 12 min for 1300 episodes on one CPU core)")
         if not 0.0 <= float(epsilon) <= 1.0:
             raise PolicyError(f"epsilon must be in [0, 1], got {epsilon}")
         import torch

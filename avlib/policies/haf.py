@@ -15,17 +15,15 @@ import numpy as np
 from ..geometry import Viewpoint
 
 
-def height_map(points: np.ndarray, xmin: float, ymin: float, side: float, n: int, z0: float) -> np.ndarray:
-    """(n, n) max height above z0 (m) per cell; row = (n-1) - x cell, col = y cell; empty cells 0."""
-    out = np.zeros((n, n))
-    if len(points) == 0:
-        return out
+def height_map(x: np.ndarray, y: np.ndarray, z: np.ndarray, xmin: float, ymin: float, side: float, n: int,
+               z0: float) -> np.ndarray:
+    """Flattened (n*n) max height above z0 (m) per cell; row = (n-1) - x cell, col = y cell; empty cells 0."""
     cell = side / n
-    ix = np.minimum(np.floor((points[:, 0] - xmin) / cell).astype(int), n - 1)
-    iy = np.minimum(np.floor((points[:, 1] - ymin) / cell).astype(int), n - 1)
+    ix = np.minimum(np.floor((x - xmin) / cell).astype(int), n - 1)
+    iy = np.minimum(np.floor((y - ymin) / cell).astype(int), n - 1)
     ok = (ix >= 0) & (iy >= 0)
-    rows, cols = (n - 1) - ix[ok], iy[ok]
-    np.maximum.at(out, (rows, cols), points[ok, 2] - z0)
+    out = np.zeros(n * n)
+    np.maximum.at(out, ((n - 1) - ix[ok]) * n + iy[ok], z[ok] - z0)  # 1-D index: numpy's fast ufunc.at path
     return out
 
 
@@ -40,19 +38,14 @@ def haf_vector(object_points: np.ndarray, unexplored_points: np.ndarray, viewpoi
     lo, hi = obj.min(0), obj.max(0)
     L = float(max(hi[0] - lo[0], hi[1] - lo[1]))
     mid = (lo[:2] + hi[:2]) / 2
-    xmin, ymin = mid[0] - L / 2, mid[1] - L / 2
     z0 = float(lo[2])
-    om = height_map(obj, xmin, ymin, L, n, z0)
-    U = np.asarray(unexplored_points, float)
+    om = height_map(obj[:, 0], obj[:, 1], obj[:, 2], mid[0] - L / 2, mid[1] - L / 2, L, n, z0)
     big = scale * L
     bx, by = mid[0] - big / 2, mid[1] - big / 2
-    if len(U):
-        inside = ((U[:, 0] >= bx) & (U[:, 0] <= bx + big) & (U[:, 1] >= by) & (U[:, 1] <= by + big)
-                  & (U[:, 2] >= z0) & (U[:, 2] <= hi[2] + 0.05))
-        U = U[inside]
-    um = height_map(U, bx, by, big, n, z0)
-    return np.concatenate([om.reshape(-1) * 100, um.reshape(-1) * 100,
-                           [math.radians(viewpoint.azimuth), math.radians(viewpoint.polar)]])
+    x, y, z = np.ascontiguousarray(np.asarray(unexplored_points, float).reshape(-1, 3).T)
+    inside = (x >= bx) & (x <= bx + big) & (y >= by) & (y <= by + big) & (z >= z0) & (z <= hi[2] + 0.05)
+    um = height_map(x[inside], y[inside], z[inside], bx, by, big, n, z0)
+    return np.concatenate([om * 100, um * 100, [math.radians(viewpoint.azimuth), math.radians(viewpoint.polar)]])
 
 
 def state_vector(state, viewpoint: Viewpoint, n: int = 5) -> np.ndarray:
