@@ -42,23 +42,8 @@ def _cmd_capture(args: argparse.Namespace) -> int:
     return 0
 
 
-def _episode_rrd(rec, path: str) -> str:
-    from .viz import RrdBox, RrdView, write_views_rrd
-
-    cam = rec.states[0].config.camera
-    views = [RrdView(label=f"step {k} {v.viewpoint}", camera_pose=v.camera_pose, K=cam.K, width=cam.width,
-                     height=cam.height, depth=v.depth, object_points=s.object_points,
-                     unexplored_points=s.unexplored_points)
-             for k, (v, s) in enumerate(zip(rec.views, rec.states))]
-    boxes = []
-    if rec.grasp is not None:
-        from .grasp import gripper_boxes
-
-        boxes = [RrdBox(name, T, np.asarray(lo), np.asarray(hi)) for name, T, lo, hi in gripper_boxes(rec.grasp)]
-    return str(write_views_rrd(path, views, boxes=boxes))
-
-
 def _cmd_episode(args: argparse.Namespace) -> int:
+    from .episode import save_episode_rrd
     from .sim import Scene
 
     with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
@@ -71,14 +56,14 @@ def _cmd_episode(args: argparse.Namespace) -> int:
                 from .policies.replay import ReplayPolicy
 
                 replay = run_episode(scene, ReplayPolicy(rec.path), seed=args.seed)
-                _episode_rrd(replay, args.rrd)
+                save_episode_rrd(replay, args.rrd)
         else:
             from .episode import run_episode
             from .policies import make_policy
 
             rec = run_episode(scene, make_policy(args.policy, scene.config), seed=args.seed)
             if args.rrd:
-                _episode_rrd(rec, args.rrd)
+                save_episode_rrd(rec, args.rrd)
     print(json.dumps(rec.to_json()))
     return 0
 

@@ -167,6 +167,24 @@ def run_episode(scene, policy, seed: int = 0, config: AvConfig | None = None, *,
     return rec
 
 
+def save_episode_rrd(rec: EpisodeRecord, path: str) -> str:
+    """Rerun recording of an episode: camera path, each view's depth, fused cloud and unexplored region per
+    step, and the final grasp's gripper boxes."""
+    from .viz import RrdBox, RrdView, write_views_rrd
+
+    cam = rec.states[0].config.camera
+    views = [RrdView(label=f"step {k} {v.viewpoint}", camera_pose=v.camera_pose, K=cam.K, width=cam.width,
+                     height=cam.height, depth=v.depth, object_points=s.object_points,
+                     unexplored_points=s.unexplored_points)
+             for k, (v, s) in enumerate(zip(rec.views, rec.states))]
+    boxes = []
+    if rec.grasp is not None:
+        from .grasp import gripper_boxes
+
+        boxes = [RrdBox(name, T, np.asarray(lo), np.asarray(hi)) for name, T, lo, hi in gripper_boxes(rec.grasp)]
+    return str(write_views_rrd(path, views, boxes=boxes))
+
+
 def record_to_row(rec: EpisodeRecord) -> dict:
     """Flat row for the benchmark table (lists stay lists; the grasp as its main numbers + JSON)."""
     g = rec.grasp

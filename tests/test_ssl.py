@@ -86,6 +86,8 @@ def test_generated_rows_and_training(generated, tmp_path):
         pol = PCAPolicy(kind, model=out)
         pred = pol.model.predict(X)
         assert set(pred) <= set(range(8))
+        if len(set(df["label"])) >= 3:  # the folded affine form predicts exactly like the pipeline
+            assert pol._affine is not None and np.array_equal(pol.predict(X), pred)
 
 
 def _separable(n=400, seed=0):
@@ -135,9 +137,13 @@ def test_save_load_round_trip(tmp_path):
         for k in ("data_sha256", "n_rows", "label_counts", "n_components", "train_accuracy", "held_out_accuracy",
                   "sklearn_version", "date"):
             assert k in m
-    # the registry builds the policy from a folder
-    pol = make_policy("pca_lr", model=tmp_path)
-    assert pol.name == "pca_lr"
+    # the registry builds the policy from a folder; its folded affine form predicts like the pipeline
+    rng = np.random.default_rng(3)
+    Xr = np.vstack([X, rng.normal(0, 8, (500, 52))])
+    for kind in ssl.KINDS:
+        pol = make_policy(kind, model=tmp_path)
+        assert pol.name == kind and pol._affine is not None
+        assert np.array_equal(pol.predict(Xr), pol.model.predict(Xr))
 
 
 def test_missing_model_error(tmp_path, monkeypatch):

@@ -3,6 +3,7 @@ vector of the current state. Models come from `python -m avlib train ssl` (avlib
 from __future__ import annotations
 
 import math
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -39,8 +40,49 @@ class PCAPolicy:
         return state_vector(state, viewpoint)
 
     def choose(self, state, path: Sequence[Viewpoint]) -> int:
-        import sklearn
+        return int(self.predict(self.vector(state, path[-1])[None, :])[0])
 
-        x = self.vector(state, path[-1])[None, :]
-        with sklearn.config_context(assume_finite=True):
-            return int(self.model.predict(x)[0])
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """Directions of HAF vectors (rows): the folded affine map when available, else model.predict."""
+        if self._affine is None:
+            return np.asarray(self.model.predict(X))
+        W, b, classes = self._affine
+        return classes[np.argmax(np.asarray(X, float) @ W + b, axis=1)]
+
+    @cached_property
+    def _affine(self):
+        return affine_form(self.model)
+
+
+def affine_form(model) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(W, b, classes) with predict(X) = classes[argmax(X W + b)] for a fitted StandardScaler -> PCA (no
+    whitening) -> LDA / one-vs-rest LR pipeline with >= 3 classes (every step is affine and both classifiers
+    predict the argmax of their decision function); None for anything else. Saves the per-step input checks:
+    one decision costs a 52 x 8 product instead of ~1-2 ms."""
+    from sklearn.decomposition import PCA
+    from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
+    from sklearn.multiclass import OneVsRestClassifier
+    from sklearn.pipeline import Pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    if not isinstance(model, Pipeline) or len(model.steps) != 3:
+        return None
+    sc, pca, clf = (s for _, s in model.steps)
+    if not (isinstance(sc, StandardScaler) and isinstance(pca, PCA) and not pca.whiten):
+        return None
+    mean = sc.mean_ if sc.with_mean and sc.mean_ is not None else 0.0
+    scale = sc.scale_ if sc.with_std and sc.scale_ is not None else 1.0
+    if isinstance(clf, LinearDiscriminantAnalysis):
+        coef, icpt, classes = clf.coef_, clf.intercept_, clf.classes_
+    elif isinstance(clf, OneVsRestClassifier) and all(hasattr(e, "coef_") for e in clf.estimators_):
+        coef = np.vstack([e.coef_.reshape(1, -1) for e in clf.estimators_])
+        icpt = np.concatenate([np.ravel(e.intercept_) for e in clf.estimators_])
+        classes = clf.classes_
+    else:
+        return None
+    if len(classes) < 3 or coef.shape[0] != len(classes):
+        return None
+    # z = ((x - mean) / scale - pca.mean_) @ C.T;  s = z @ coef.T + icpt
+    A = (pca.components_ / scale).T @ coef.T  # (features, classes)
+    b = icpt - ((mean / scale + pca.mean_) @ pca.components_.T) @ coef.T
+    return A, b, np.asarray(classes)
