@@ -145,20 +145,29 @@ def _cmd_demo(args: argparse.Namespace) -> int:
           f"mesh extent (cm): {np.round((truth.max(0) - truth.min(0)) * 100, 1).tolist()}")
     print(f"  median view time {np.median(cap.view_times_s) * 1000:.1f} ms")
     print(f"wrote {npz} and {rrd} (open it with `rerun {rrd}`)")
-    from .bfs import run_bfs_episode
-    from .episode import ViewCache, run_episode
-    from .policies import make_policy
+    if args.poses <= 0:
+        return 0
+    # the main job at a small size: a study across all policies, then the report
+    from .benchmark import make_tasks, progress_summary, run_benchmark
+    from .policies import POLICY_NAMES
+    from .report import report_main
 
-    print(f"episodes on {obj} (yaw {args.yaw} deg) from the start viewpoint {start}:")
-    with Scene(obj, yaw_deg=args.yaw) as scene:
-        cache = ViewCache(scene, renderer=args.renderer)
-        for name in ("random", "brick", "heuristic2d", "heuristic3d", "infogain", "bfs"):
-            rec = (run_bfs_episode(scene, cache=cache) if name == "bfs"
-                   else run_episode(scene, make_policy(name), seed=0, cache=cache))
-            g = f"grasp quality {rec.grasp.quality:.0f} deg, width {rec.grasp.width * 100:.1f} cm" if rec.grasp \
-                else "no grasp within 5 moves"
-            print(f"  {name:12s} {'success' if rec.success else 'failure'} after {rec.steps} move(s): {g}")
-    return 0
+    ycb = ycb_ids()
+    study_objs = ([o for o in ("003_cracker_box", "025_mug", "035_power_drill") if o in ycb]
+                  if len(set(ycb) & {"003_cracker_box", "025_mug", "035_power_drill"}) == 3
+                  else ["prism_6x6x6", "prism_20x6x5", "lego_l_assembly"])
+    study_dir = out_dir / "demo_study"
+    fig_dir = Path(args.figures)
+    print(f"study: {', '.join(study_objs)} x {args.poses} poses x {len(POLICY_NAMES)} policies "
+          f"({args.workers} workers) -> {study_dir}")
+    tasks = make_tasks(study_objs, args.poses, list(POLICY_NAMES), seed=0)
+    df = run_benchmark(tasks, study_dir, executor="serial" if args.workers <= 1 else "process",
+                       workers=args.workers)
+    print(progress_summary(df, tasks).to_string())
+    rc = report_main([str(study_dir), "--figures", str(fig_dir)])
+    print(f"figures: {fig_dir}/fig10.png (success vs step per object), {fig_dir}/fig11.png (policy/BFS by class); "
+          f"tables: {study_dir}/*.csv")
+    return rc
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -226,6 +235,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--yaw", type=float, default=30.0)
     s.add_argument("--out", default="results")
     s.add_argument("--renderer", choices=("open3d", "pybullet"), default=None)
+    s.add_argument("--poses", type=int, default=5, help="poses per object in the demo study (0: capture only)")
+    s.add_argument("--workers", type=int, default=2)
+    s.add_argument("--figures", default="figures/demo")
     s.set_defaults(func=_cmd_demo)
     return p
 

@@ -122,10 +122,19 @@ def test_fetch_ycb_from_a_local_mirror(tmp_path, monkeypatch, capsys):
 def test_demo_runs_on_procedural_object(tmp_path, capsys, monkeypatch):
     monkeypatch.delenv("AVLIB_YCB_ROOT", raising=False)
     monkeypatch.setenv("AVLIB_ASSETS", str(ROOT / "assets"))
-    assert main(["demo", "--out", str(tmp_path)]) == 0
+    assert main(["demo", "--out", str(tmp_path), "--poses", "1", "--workers", "1",
+                 "--figures", str(tmp_path / "figs")]) == 0
     out = capsys.readouterr().out
     assert "prism_10x8x4" in out and "median view time" in out
     assert (tmp_path / "demo_prism_10x8x4.npz").is_file() and (tmp_path / "demo_prism_10x8x4.rrd").is_file()
+    # the study across all nine policies on procedural objects, then the report
+    from avlib.benchmark import load_results
+
+    df = load_results(tmp_path / "demo_study")
+    assert len(df) == 3 * 9 and set(df.policy) == {"random", "brick", "bfs", "heuristic2d", "heuristic3d",
+                                                    "infogain", "pca_lda", "pca_lr", "dqn"}
+    assert (tmp_path / "figs" / "fig10.png").stat().st_size > 10000
+    assert (tmp_path / "demo_study" / "success_curves.csv").is_file()
 
 
 def test_report_command_is_wired(tmp_path, capsys):
