@@ -49,6 +49,8 @@ from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from .files import atomic_write, fsync_dir
+
 if TYPE_CHECKING:  # pandas/pyarrow are imported lazily: worker processes never need pandas
     import pandas as pd
 
@@ -241,28 +243,6 @@ def _worker_run(task: Task, fn_bytes: bytes | None = None, config_bytes: bytes =
 
 
 # ------------------------------------------------------------------------------------------------- result store
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _atomic_write(path: Path, write: Callable[[Any], Any]) -> None:
-    tmp = path.parent / f".{path.name}.{uuid.uuid4().hex[:8]}.tmp"
-    try:
-        with open(tmp, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-    _fsync_dir(path.parent)
-
-
 def _rows_table(rows: Sequence[dict]):
     import pyarrow as pa
     cols = list(dict.fromkeys(k for r in rows for k in r))
@@ -282,7 +262,7 @@ def _rows_table(rows: Sequence[dict]):
 def _write_table(out_dir: Path, table) -> Path:
     import pyarrow.parquet as pq
     path = out_dir / f"part-{uuid.uuid4().hex}.parquet"
-    _atomic_write(path, lambda fh: pq.write_table(table, fh))
+    atomic_write(path, lambda fh: pq.write_table(table, fh), durable=True)
     return path
 
 
@@ -379,7 +359,7 @@ def _cleanup(out_dir: Path) -> None:
     """Remove temp files of killed writes and the chunks superseded by a merged file."""
     for p in [*out_dir.glob(".*.tmp"), *_live_parts(out_dir)[1]]:
         p.unlink(missing_ok=True)
-    _fsync_dir(out_dir)
+    fsync_dir(out_dir)
 
 
 @contextlib.contextmanager
@@ -445,7 +425,7 @@ def read_manifest(out_dir: str | Path) -> dict | None:
 
 def _write_manifest(out_dir: Path, man: dict) -> None:
     data = json.dumps(man, indent=2, default=_plain).encode()
-    _atomic_write(out_dir / MANIFEST, lambda fh: fh.write(data))
+    atomic_write(out_dir / MANIFEST, lambda fh: fh.write(data), durable=True)
 
 
 def _open_manifest(out_dir: Path, tasks: list[Task], cfg: dict, ref: str, force: bool, run: dict) -> tuple[dict, set]:

@@ -12,6 +12,7 @@ from typing import Sequence
 import numpy as np
 
 from .config import AvConfig
+from .files import atomic_write
 from .geometry import Viewpoint
 from .perception import EnvironmentState, View, observe
 from .sim import Scene
@@ -59,12 +60,8 @@ def capture(scene: Scene, viewpoints: Sequence[Viewpoint], renderer: str | None 
 
 def save_npz(cap: Capture, path: str | Path) -> Path:
     """Write the design.md capture file (world m; camera axes x right, y down, z forward)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     st = cap.state
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(
-        tmp,
+    arrays = dict(
         object_points=st.object_points.astype(np.float64),
         unexplored_points=st.unexplored_points.astype(np.float64),
         table_height=np.float64(st.table_height),
@@ -75,8 +72,7 @@ def save_npz(cap: Capture, path: str | Path) -> Path:
         view_times_s=np.asarray(cap.view_times_s, np.float64),
         viewpoints_deg=np.asarray([[v.viewpoint.azimuth, v.viewpoint.polar] for v in cap.views]),
     )
-    tmp.replace(path)
-    return path
+    return atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
 
 
 def save_rrd(cap: Capture, path: str | Path) -> Path:

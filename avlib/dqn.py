@@ -39,6 +39,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from .files import atomic_write
+
 MODEL_FILE = "dqn.pt"
 METADATA_FILE = "dqn.json"
 CURVE_FILE = "learning_curve.csv"
@@ -241,9 +243,7 @@ def save_model(path: str | Path, q: QNetwork, metadata: dict) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     meta = {**metadata, "obs_dim": q.obs_dim, "n_actions": q.n_actions, "hidden": list(q.hidden)}
     meta = json.loads(json.dumps(meta, default=str))  # plain types only, so weights_only loading works
-    tmp = path.with_suffix(".tmp")
-    torch.save({"state_dict": q.state_dict(), "metadata": meta}, tmp)
-    tmp.replace(path)
+    atomic_write(path, lambda fh: torch.save({"state_dict": q.state_dict(), "metadata": meta}, fh))
     path.with_name(METADATA_FILE if path.name == MODEL_FILE else path.stem + ".json").write_text(
         json.dumps(meta, indent=2, default=str) + "\n")
     return path
@@ -350,10 +350,9 @@ def train_dqn(env, episodes: int = 1300, seed: int = 0, out_dir: str | Path = Pa
         return wall_before + time.perf_counter() - t_start
 
     def save_checkpoint() -> None:
-        tmp = ck_path.with_suffix(".tmp")
-        torch.save({"agent": agent.checkpoint(), "rows": rows, "wall_s": wall(), "settings": asdict(settings),
-                    "seed": seed, "obs_dim": obs_dim}, tmp)
-        tmp.replace(ck_path)
+        ck = {"agent": agent.checkpoint(), "rows": rows, "wall_s": wall(), "settings": asdict(settings),
+              "seed": seed, "obs_dim": obs_dim}
+        atomic_write(ck_path, lambda fh: torch.save(ck, fh))
 
     for ep in range(len(rows), episodes):
         obs, info = env.reset(seed=episode_seed(seed, ep))

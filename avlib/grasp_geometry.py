@@ -595,7 +595,6 @@ class GripperChecker:
                     yield int(k), a, hand_pose(R_base[k], centres[k], a, sz)
             return
         pos, nb = 0, first_batch
-        A = len(self.pitches)
         r_b_in, r_b_out = 0.0125 * (1 - 1e-9), 0.0125 * math.sqrt(3) * (1 + 1e-9)
         while pos < len(order):
             ks = np.asarray(order[pos:pos + nb])

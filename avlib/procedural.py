@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 import trimesh
+
+from .files import write_if_changed
 
 #: Bump when the geometry of any builder changes (recorded in each asset folder's manifest.json).
 ASSET_VERSION = "procedural-1"
@@ -377,24 +377,6 @@ def _obj_bytes(mesh: trimesh.Trimesh) -> bytes:
     return text.encode("utf-8")
 
 
-def _write_if_changed(path: Path, data: bytes) -> bool:
-    """Write `data` to `path` atomically (temp file + os.replace) unless it already holds exactly `data`."""
-    try:
-        if path.stat().st_size == len(data) and path.read_bytes() == data:
-            return False
-    except FileNotFoundError:
-        pass
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return True
-
-
 def write_assets(name: str, assets_dir: Path) -> Path:
     """Write `<assets_dir>/procedural/<name>/mesh.obj` (merged mesh), `part_<k>.obj` per convex part and
     `manifest.json` (version, mass, sha256 of each file); return the path of mesh.obj.
@@ -417,9 +399,9 @@ def write_assets(name: str, assets_dir: Path) -> Path:
         "sha256": {fname: hashlib.sha256(data).hexdigest() for fname, data in files.items()},
     }
     for fname, data in files.items():
-        _write_if_changed(folder / fname, data)
+        write_if_changed(folder / fname, data)
     for stale in folder.glob("part_*.obj"):
         if stale.name not in files:
             stale.unlink(missing_ok=True)
-    _write_if_changed(folder / "manifest.json", (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode())
+    write_if_changed(folder / "manifest.json", (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode())
     return folder / "mesh.obj"

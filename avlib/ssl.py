@@ -33,7 +33,6 @@ import argparse
 import dataclasses
 import datetime as _dt
 import functools
-import hashlib
 import json
 import os
 import sys
@@ -45,6 +44,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from .files import atomic_write, file_sha256
 from .objects import REPO_ROOT
 
 TRAIN_PRISMS: tuple[str, ...] = ("prism_10x8x4", "prism_20x6x5")
@@ -338,12 +338,7 @@ def generation_stats(gen_dir: str | Path) -> dict:
 
 
 def write_data(df, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    df.to_parquet(tmp, index=False, compression="zstd")
-    os.replace(tmp, path)
-    return path
+    return atomic_write(path, lambda fh: df.to_parquet(fh, index=False, compression="zstd"))
 
 
 def load_data(path: str | Path | None = None):
@@ -439,14 +434,6 @@ def _display(path: Path) -> str:
         return str(path)
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def train_all(out: str | Path | None = None, n_components: int | float = 26, seed: int = 0,
               kinds: Sequence[str] = KINDS, data: str | Path | None = None) -> dict[str, dict]:
     """Train each kind on <out>/data.parquet (or `data`); save <out>/<kind>.joblib + <kind>.json."""
@@ -467,11 +454,9 @@ def train_all(out: str | Path | None = None, n_components: int | float = 26, see
     for kind in kinds:
         model, m = train(df, kind, n_components, seed)
         mp = out / f"{kind}.joblib"
-        tmp = mp.with_name(f".{mp.name}.tmp")
-        joblib.dump(model, tmp, compress=3)
-        os.replace(tmp, mp)
+        atomic_write(mp, lambda fh: joblib.dump(model, fh, compress=3))
         meta = {"kind": kind, "model_file": mp.name, "data_file": _display(data_path),
-                "data_sha256": _sha256(data_path),
+                "data_sha256": file_sha256(data_path),
                 "n_rows": int(len(df)), "n_poses": int(len(np.unique(_groups(df)))),
                 "objects": sorted(df["object"].unique().tolist()),
                 "label_counts": {DIRECTIONS[i]: int(c) for i, c in enumerate(counts)},

@@ -17,9 +17,7 @@ object 2 mm above the table and lets physics settle it, so the offset is not cri
 from __future__ import annotations
 
 import dataclasses
-import os
 import sys
-import tempfile
 import time
 import traceback
 from dataclasses import dataclass
@@ -28,6 +26,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from .files import atomic_write
 from .objects import ObjectError, ObjectSpec, StablePose, get_object
 
 TRIALS_FILE = "trials.parquet"
@@ -144,19 +143,6 @@ def run_trial(spec: ObjectSpec, pose_index: int, label: str, policy: str, seed: 
     return row
 
 
-def _write_atomic(df, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        df.to_parquet(tmp, index=False)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def run_table2(objects: Iterable | None = None, policies: Sequence[str] = ("heuristic3d", "dqn"), trials: int = 3,
                seed: int = 0, noise: Sequence[str] | None = ("grazing",), out: str | Path | None = None,
                progress: bool = True, config=None):
@@ -191,5 +177,5 @@ def run_table2(objects: Iterable | None = None, policies: Sequence[str] = ("heur
     if "traceback" in df:
         df["traceback"] = df["traceback"].fillna("")
     if out is not None:
-        _write_atomic(df, Path(out) / TRIALS_FILE)
+        atomic_write(Path(out) / TRIALS_FILE, lambda fh: df.to_parquet(fh, index=False))
     return df

@@ -51,6 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .files import file_sha256, write_if_changed
 from .objects import ObjectSpec, assets_dir
 
 DT = 1.0 / 240.0
@@ -139,17 +140,6 @@ def panda_meshes_dir() -> Path:
     return d
 
 
-def _write_if_changed(path: Path, text: str) -> None:
-    if path.is_file() and path.read_text() == text:
-        return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
-
-
 def hand_urdf() -> Path:
     """Path of the Panda hand URDF, generated from HAND_URDF_TEMPLATE (absolute pybullet_data mesh paths)."""
     text = HAND_URDF_TEMPLATE.replace("{meshes}", panda_meshes_dir().as_posix())
@@ -157,19 +147,11 @@ def hand_urdf() -> Path:
                  Path(tempfile.gettempdir()) / f"avlib-{os.getuid() if hasattr(os, 'getuid') else 0}"
                  / "panda_hand.urdf"):
         try:
-            _write_if_changed(path, text)
+            write_if_changed(path, text.encode())
             return path
         except OSError:
             continue
     raise RuntimeError("could not write the hand URDF to <assets>/hand nor to the temp folder")
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 class _StdoutToFile:
@@ -211,7 +193,7 @@ def vhacd_decomposition(spec: ObjectSpec, params: dict | None = None, force: boo
 
     params = dict(VHACD_PARAMS if params is None else params)
     src = Path(spec.mesh_path)
-    key = hashlib.sha256(json.dumps({"mesh": _sha256(src), "params": params, "v": _VHACD_VERSION},
+    key = hashlib.sha256(json.dumps({"mesh": file_sha256(src), "params": params, "v": _VHACD_VERSION},
                                     sort_keys=True).encode()).hexdigest()
     out, meta = vhacd_path(spec), vhacd_path(spec).with_suffix(".json")
     if not force and out.is_file() and meta.is_file():
@@ -232,8 +214,8 @@ def vhacd_decomposition(spec: ObjectSpec, params: dict | None = None, force: boo
     if not tmp_out.is_file() or tmp_out.stat().st_size == 0:
         raise RuntimeError(f"V-HACD produced no output for {spec.id} ({src}); see {log}")
     os.replace(tmp_out, out)
-    _write_if_changed(meta, json.dumps({"key": key, "source": str(src), "params": params,
-                                        "seconds": round(seconds, 2)}, indent=1) + "\n")
+    write_if_changed(meta, (json.dumps({"key": key, "source": str(src), "params": params,
+                                        "seconds": round(seconds, 2)}, indent=1) + "\n").encode())
     return out
 
 

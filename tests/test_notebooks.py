@@ -1,7 +1,6 @@
 """Execute every notebook headless at smoke size (AVLIB_SMOKE=1) and check its figures and recordings."""
 from __future__ import annotations
 
-import os
 import sys
 import time
 from pathlib import Path

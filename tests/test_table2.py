@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import pandas as pd
-import pytest
 
 from avlib import metrics as M
 from avlib import table2 as T
