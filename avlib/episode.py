@@ -15,7 +15,7 @@ import numpy as np
 
 from .config import AvConfig, paper
 from .geometry import Viewpoint, check_valid, effective_steps, move_with_fallback
-from .perception import EnvironmentState, View, keep_mask, observe
+from .perception import EnvironmentState, View, observe
 
 MAX_MOVES = 5
 
@@ -59,9 +59,7 @@ class ViewCache:
         v = self.view(vp)
         k = vp.key()
         if k not in self.masks:
-            pc = self.config.perception
-            self.masks[k] = keep_mask(state.lattice.candidates, v, state.lattice.table_z, self.config.camera,
-                                      pc.occlusion_factor, keep_outside=not pc.delete_outside_image)
+            self.masks[k] = state.view_mask(v)
         return state.add(v, self.masks[k])
 
 

@@ -365,26 +365,27 @@ def lattice_extent(obj_min: np.ndarray, obj_max: np.ndarray, table_centre: np.nd
 
 
 def keep_mask(points: np.ndarray, view: View, table_z: float, cam: CameraConfig,
-              occlusion_factor: float = 0.99, keep_outside: bool = False) -> np.ndarray:
+              occlusion_factor: float = 0.99, keep_outside: bool | np.ndarray = False) -> np.ndarray:
     """Occlusion update of one view (2.7): True for points the view cannot show to be free.
 
     Kept: points below table_z, and points whose pixel holds a valid depth d with near < d <= factor * Z.
     Deleted: points in front of the measured surface or on a pixel without return (NaN). Points outside the
     image (or behind the camera) are deleted when keep_outside is False (the original's rule, which we apply
-    to the first view: it bounds the region of interest) and kept otherwise (later views did not see them).
+    to the first view: it bounds the region of interest) and kept otherwise (later views did not see them);
+    a boolean mask keeps exactly the outside points where it is True.
     """
     pc = apply_transform(invert(view.camera_pose), points)
     Z = pc[:, 2]
     keep = points[:, 2] < table_z
     front = Z > 1e-9
-    if keep_outside:
-        keep = keep | ~front
     with np.errstate(divide="ignore", invalid="ignore"):
         u = np.rint(cam.fx * pc[:, 0] / Z + cam.cx)
         v = np.rint(cam.fy * pc[:, 1] / Z + cam.cy)
     inside = front & (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)
-    if keep_outside:
-        keep |= front & ~inside
+    if isinstance(keep_outside, np.ndarray):
+        keep |= keep_outside & ~inside
+    elif keep_outside:
+        keep |= ~inside
     idx = np.nonzero(inside & ~keep)[0]
     d = view.depth[v[idx].astype(np.int64), u[idx].astype(np.int64)]
     occluded = (d > cam.near) & (d <= occlusion_factor * Z[idx])  # NaN compares False -> deleted
@@ -406,19 +407,17 @@ def make_lattice(reference: View, config: AvConfig | None = None) -> Lattice:
     shape = tuple(int(max(1, math.ceil((hi[k] - lo[k]) / sp - 1e-9))) for k in range(3))
     lat = Lattice(lo, shape, sp, reference.plane.z0, np.zeros((0, 3)), reference.viewpoint)
     pts = lat.all_points()
-    keep = keep_mask(pts, reference, lat.table_z, cfg.camera, pc.occlusion_factor,
-                     keep_outside=not pc.first_view_bounds)
+    keep_outside: bool | np.ndarray = not pc.first_view_bounds
     if pc.first_view_bounds and pc.first_view_column_margin is not None:
         # the far side of tall objects' interior projects outside the start image: points outside the image
         # within the object's footprint (grown by the margin), up to its visible top + column height, stay
         # unexplored, so the interior is never declared free
-        unseen = keep_mask(pts, reference, lat.table_z, cfg.camera, pc.occlusion_factor, keep_outside=True)
         m = pc.first_view_column_margin
         omin, omax = obj.min(0), obj.max(0)
-        column = ((pts[:, 0] >= omin[0] - m) & (pts[:, 0] <= omax[0] + m)
-                  & (pts[:, 1] >= omin[1] - m) & (pts[:, 1] <= omax[1] + m)
-                  & (pts[:, 2] <= omax[2] + pc.first_view_column_height))
-        keep |= unseen & column
+        keep_outside = ((pts[:, 0] >= omin[0] - m) & (pts[:, 0] <= omax[0] + m)
+                        & (pts[:, 1] >= omin[1] - m) & (pts[:, 1] <= omax[1] + m)
+                        & (pts[:, 2] <= omax[2] + pc.first_view_column_height))
+    keep = keep_mask(pts, reference, lat.table_z, cfg.camera, pc.occlusion_factor, keep_outside=keep_outside)
     return Lattice(lo, shape, sp, reference.plane.z0, pts[keep], reference.viewpoint)
 
 
@@ -447,12 +446,16 @@ class EnvironmentState:
         if any(v.key == view.key for v in self.views):
             return self
         if mask is None:
-            mask = keep_mask(self.lattice.candidates, view, self.lattice.table_z, self.config.camera,
-                             self.config.perception.occlusion_factor,
-                             keep_outside=not self.config.perception.delete_outside_image)
+            mask = self.view_mask(view)
         items = sorted(zip(self.views + (view,), self.masks + (mask,)), key=lambda vm: vm[0].key)
         return EnvironmentState(self.lattice, tuple(v for v, _ in items), tuple(m for _, m in items),
                                 self.config)
+
+    def view_mask(self, view: View) -> np.ndarray:
+        """The keep mask of `view` over lattice.candidates (depends only on the lattice and the view)."""
+        pc = self.config.perception
+        return keep_mask(self.lattice.candidates, view, self.lattice.table_z, self.config.camera,
+                         pc.occlusion_factor, keep_outside=not pc.delete_outside_image)
 
     @property
     def viewpoints(self) -> list[Viewpoint]:
