@@ -1,7 +1,8 @@
 # avlib: the two commands are `make demo` and `make test`.
 #
-#   make test    create/refresh .venv if needed, check system libraries, run the pytest suite
+#   make test    create/refresh .venv if needed, check system libraries, lint (ruff, import layers), run pytest
 #   make demo    same setup, then run `python -m avlib demo`
+#   make lint    ruff + the import-linter layers contract (part of make test)
 #   make bench   same setup, then run every benchmarks/*.py
 #   make clean   remove caches (never results/ or figures/)
 #   make venv    (internal) create or refresh .venv from environment.txt + pyproject.toml
@@ -14,7 +15,7 @@
 SHELL := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
 .DEFAULT_GOAL := help
-.PHONY: help venv sysdeps test demo bench clean distclean
+.PHONY: help venv sysdeps lint test demo bench clean distclean
 
 PYTHON      ?= python3
 VENV        := .venv
@@ -36,7 +37,7 @@ endif
 export MPLBACKEND ?= Agg
 
 help:
-	@sed -n '2,13p' Makefile | sed 's/^# \{0,1\}//'
+	@sed -n '2,14p' Makefile | sed 's/^# \{0,1\}//'
 
 # ---------------------------------------------------------------------------------------------
 venv:
@@ -77,7 +78,13 @@ sysdeps:
 	fi
 
 # ---------------------------------------------------------------------------------------------
-test: venv sysdeps
+lint: venv
+	@echo "==> lint: ruff check (pyflakes, isort, bugbear)"
+	@$(VENV)/bin/ruff check avlib tests benchmarks notebooks
+	@echo "==> lint: lint-imports (the layers contract in pyproject.toml)"
+	@$(VENV)/bin/lint-imports --no-cache | sed -n '/^Contracts/,$$p'
+
+test: venv sysdeps lint
 	@echo "==> test: AVLIB_YCB_ROOT=$${AVLIB_YCB_ROOT:-<unset: YCB tests are skipped>}"
 	@echo "==> test: $(PY) -m pytest -q $(PYTEST_ARGS)"
 	@rc=0; $(PY) -m pytest -q $(PYTEST_ARGS) || rc=$$?; \

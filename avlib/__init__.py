@@ -6,11 +6,11 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-try:  # gymnasium registration of the active-vision environment (avlib.gym_env; idempotent, no torch import)
+try:  # gymnasium registration of the active-vision environment (avlib.learning.gym_env; idempotent, no torch import)
     import gymnasium as _gym
 
     if "avlib/ActiveVision-v0" not in _gym.registry:
-        _gym.register(id="avlib/ActiveVision-v0", entry_point="avlib.gym_env:ActiveVisionEnv")
+        _gym.register(id="avlib/ActiveVision-v0", entry_point="avlib.learning.gym_env:ActiveVisionEnv")
     del _gym
 except ImportError:  # gymnasium is optional: only reinforcement-learning users need the environment
     pass

@@ -9,6 +9,9 @@ from typing import Literal
 
 import numpy as np
 
+MAX_MOVES = 5  # moves an episode may make after the start view (docs/method.md M4.0)
+FAILED_STEPS = MAX_MOVES + 1  # steps a failed episode counts as in averages, the paper's "failed = 6" (M6.3)
+
 
 @dataclass(frozen=True)
 class CameraConfig:
@@ -73,7 +76,7 @@ class NoiseConfig:
 
 @dataclass(frozen=True)
 class PerceptionConfig:
-    """Cloud fusion, segmentation and unexplored-region settings (original_system.md 2.4-2.7)."""
+    """Cloud fusion, segmentation and unexplored-region settings (docs/method.md M2.4-M2.7)."""
 
     voxel: float = 0.0075  # m, PCL-style voxel leaf
     unexplored_spacing: float = 0.0075  # m
@@ -137,7 +140,7 @@ class AvConfig:
 
 
 def paper() -> AvConfig:
-    """The "paper" preset (design.md defaults)."""
+    """The "paper" preset (defaults: docs/method.md M0.2)."""
     return AvConfig()
 
 

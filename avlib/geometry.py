@@ -1,4 +1,4 @@
-"""Rigid transforms, viewsphere coordinates and the 8 compass moves (original_system.md section 1).
+"""Rigid transforms, viewsphere coordinates and the 8 compass moves (docs/method.md M1).
 
 A viewpoint is (azimuth, polar) in degrees on a sphere of radius r centred on the table-top centre:
 position = centre + r * (sin(polar) cos(az), sin(polar) sin(az), cos(polar)); polar is measured from +z
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import ViewsphereConfig
+from avlib.config import ViewsphereConfig
 
 DIRECTIONS: tuple[str, ...] = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
 """Compass directions; index 0..7 = the original's direction code 1..8 minus one."""

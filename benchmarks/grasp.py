@@ -19,11 +19,11 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from avlib.capture import capture  # noqa: E402
-from avlib.geometry import Viewpoint, move  # noqa: E402
-from avlib.grasp import GraspConfig, synthesize  # noqa: E402
-from avlib.objects import PAPER12, ycb_ids  # noqa: E402
-from avlib.sim import Scene  # noqa: E402
+from avlib.geometry import Viewpoint, move
+from avlib.grasp.synthesis import GraspConfig, synthesize
+from avlib.perception.capture import capture
+from avlib.sim.objects import PAPER12, ycb_ids
+from avlib.sim.scene import Scene
 
 START = Viewpoint(180.0, 180.0 / 7.0)
 DEFAULT_YCB = ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can", "025_mug", "035_power_drill",

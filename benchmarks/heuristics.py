@@ -21,12 +21,12 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from avlib.capture import capture  # noqa: E402
-from avlib.geometry import Viewpoint, camera_pose, move  # noqa: E402
-from avlib.objects import ycb_ids  # noqa: E402
-from avlib.policies.heuristics import Heuristic2D, Heuristic3D, InfoGain, sort_directions  # noqa: E402
-from avlib.policies.visibility import image_patch_visible, round_half_up  # noqa: E402
-from avlib.sim import Scene  # noqa: E402
+from avlib.geometry import Viewpoint, camera_pose, move
+from avlib.perception.capture import capture
+from avlib.policies.heuristics import Heuristic2D, Heuristic3D, InfoGain, sort_directions
+from avlib.policies.visibility import image_patch_visible, round_half_up
+from avlib.sim.objects import ycb_ids
+from avlib.sim.scene import Scene
 
 START = Viewpoint(180.0, 180.0 / 7.0)
 

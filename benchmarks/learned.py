@@ -8,7 +8,7 @@ prediction), median over ~200 states collected from random-policy episodes on th
 Usage:
   python benchmarks/learned.py [--states 200]
   python benchmarks/learned.py --evaluate [--train-poses 10] [--ycb-poses 10] [--workers 2] [--out DIR]
-      runs the benchmark episodes (avlib.benchmark, resumable) of prism_10x8x4 + prism_20x6x5 (train-poses each)
+      runs the benchmark episodes (avlib.study, resumable) of prism_10x8x4 + prism_20x6x5 (train-poses each)
       and, if AVLIB_YCB_ROOT is usable, 003_cracker_box, 025_mug, 035_power_drill (ycb-poses each), then prints
       average steps (failures = 6).
 """
@@ -20,12 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from avlib.benchmark import pose_set
-from avlib.episode import ViewCache, run_episode
-from avlib.objects import REPO_ROOT
+from avlib.episode.engine import ViewCache, run_episode
+from avlib.learning.selfsup import TRAIN_PRISMS
 from avlib.policies import PolicyError, make_policy
-from avlib.sim import Scene
-from avlib.ssl import TRAIN_PRISMS
+from avlib.sim.objects import REPO_ROOT
+from avlib.sim.scene import Scene
+from avlib.study.tasks import pose_set
 
 YCB3 = ("003_cracker_box", "025_mug", "035_power_drill")
 EVAL_POLICIES = ("pca_lda", "pca_lr", "random", "brick")
@@ -67,9 +67,11 @@ def decision_times(states: list[tuple], names) -> dict[str, np.ndarray]:
 def evaluate(out: Path, train_poses: int, ycb_poses: int, workers: int) -> None:
     import pandas as pd
 
-    from avlib.benchmark import load_results, make_tasks, run_benchmark
-    from avlib.metrics import average_steps
-    from avlib.objects import ycb_ids
+    from avlib.metrics.tables import average_steps
+    from avlib.sim.objects import ycb_ids
+    from avlib.study.runner import run_benchmark
+    from avlib.study.store import load_results
+    from avlib.study.tasks import make_tasks
 
     groups = {"train": list(TRAIN_PRISMS)}
     ycb = [o for o in YCB3 if o in ycb_ids()]

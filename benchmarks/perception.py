@@ -9,10 +9,10 @@ import argparse
 
 import numpy as np
 
-from avlib.capture import capture
 from avlib.geometry import Viewpoint, move
-from avlib.objects import ycb_ids
-from avlib.sim import Scene
+from avlib.perception.capture import capture
+from avlib.sim.objects import ycb_ids
+from avlib.sim.scene import Scene
 
 
 def views() -> list[Viewpoint]:

@@ -10,12 +10,12 @@ import time
 
 import numpy as np
 
-from avlib.benchmark import pose_set
-from avlib.bfs import run_bfs_episode
-from avlib.episode import ViewCache, run_episode
-from avlib.objects import PAPER12, ycb_ids
+from avlib.episode.bfs import run_bfs_episode
+from avlib.episode.engine import ViewCache, run_episode
 from avlib.policies import make_policy
-from avlib.sim import Scene
+from avlib.sim.objects import PAPER12, ycb_ids
+from avlib.sim.scene import Scene
+from avlib.study.tasks import pose_set
 
 STEPWISE = ("random", "brick", "heuristic2d", "heuristic3d", "infogain")
 

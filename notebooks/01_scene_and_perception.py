@@ -19,7 +19,7 @@
 import os
 from pathlib import Path
 
-from avlib.objects import REPO_ROOT
+from avlib.paths import REPO_ROOT
 
 SMOKE = os.environ.get("AVLIB_SMOKE", "0") == "1"
 OUT = Path(os.environ["AVLIB_NB_OUT"]) if os.environ.get("AVLIB_NB_OUT") else REPO_ROOT
@@ -33,10 +33,10 @@ VIEWS = [(180.0, 25.7), (225.0, 25.7)] if SMOKE else [(180.0, 25.7), (225.0, 25.
 import matplotlib.pyplot as plt
 import numpy as np
 
-from avlib.capture import capture, save_rrd
 from avlib.geometry import Viewpoint
-from avlib.objects import available_objects
-from avlib.sim import Scene
+from avlib.perception.capture import capture, save_rrd
+from avlib.sim.objects import available_objects
+from avlib.sim.scene import Scene
 from avlib.viz import rrd_summary
 
 RESULTS.mkdir(parents=True, exist_ok=True)

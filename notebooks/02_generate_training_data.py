@@ -19,7 +19,7 @@
 import os
 from pathlib import Path
 
-from avlib.objects import REPO_ROOT
+from avlib.paths import REPO_ROOT
 
 SMOKE = os.environ.get("AVLIB_SMOKE", "0") == "1"
 OUT = Path(os.environ["AVLIB_NB_OUT"]) if os.environ.get("AVLIB_NB_OUT") else REPO_ROOT
@@ -33,8 +33,8 @@ WORKERS = 1 if SMOKE else 2
 # %%
 import matplotlib.pyplot as plt
 
-from avlib import ssl
 from avlib.geometry import DIRECTIONS
+from avlib.learning import selfsup as ssl
 
 FIGURES.mkdir(parents=True, exist_ok=True)
 df = ssl.generate(N_POSES, SSL_DIR, objects=OBJECTS, workers=WORKERS, progress=not SMOKE)

@@ -20,7 +20,7 @@
 import os
 from pathlib import Path
 
-from avlib.objects import REPO_ROOT
+from avlib.paths import REPO_ROOT
 
 SMOKE = os.environ.get("AVLIB_SMOKE", "0") == "1"
 OUT = Path(os.environ["AVLIB_NB_OUT"]) if os.environ.get("AVLIB_NB_OUT") else REPO_ROOT
@@ -36,9 +36,9 @@ DQN_SMOKE_EPISODES = 3 if SMOKE else 0
 
 # %%
 import pandas as pd
-import matplotlib.pyplot as plt
 
-from avlib import dqn, ssl
+from avlib.learning import dqn, fitting
+from avlib.learning import selfsup as ssl
 
 FIGURES.mkdir(parents=True, exist_ok=True)
 df = ssl.load_data(DATA)
@@ -46,7 +46,7 @@ print(f"{len(df)} states from {DATA}")
 rows = []
 for n in (26, 0.85):
     for kind in ("pca_lda", "pca_lr"):
-        _, m = ssl.train(df, kind, n_components=n)
+        _, m = fitting.train(df, kind, n_components=n)
         rows.append({"kind": kind, "n_components": n, **{k: v for k, v in m.items() if not isinstance(v, (dict, list))}})
 acc = pd.DataFrame(rows)
 acc
@@ -55,7 +55,7 @@ acc
 # the saved models (used by the pca_lda / pca_lr policies) are fitted with 26 components, as in the paper
 if not SMOKE or len(df) >= 30:
     MODEL_DIR.mkdir(parents=True, exist_ok=True)
-    meta = ssl.train_all(MODEL_DIR, n_components=26, data=DATA)
+    meta = fitting.train_all(MODEL_DIR, n_components=26, data=DATA)
     print({k: v["model_file"] for k, v in meta.items()}, "->", MODEL_DIR)
 RESULTS.mkdir(parents=True, exist_ok=True)
 acc.to_csv(RESULTS / "03_ssl_accuracy.csv", index=False)
@@ -70,7 +70,7 @@ else:
 
 # %%
 if DQN_SMOKE_EPISODES:
-    from avlib.gym_env import ActiveVisionEnv
+    from avlib.learning.gym_env import ActiveVisionEnv
 
     env = ActiveVisionEnv(objects=["prism_6x6x6"], max_moves=2)
     agent, rows = dqn.train_dqn(env, episodes=DQN_SMOKE_EPISODES, out_dir=RESULTS / "dqn_smoke", plot=False,

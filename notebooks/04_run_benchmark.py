@@ -20,13 +20,13 @@
 import os
 from pathlib import Path
 
-from avlib.objects import REPO_ROOT
+from avlib.paths import REPO_ROOT
 
 SMOKE = os.environ.get("AVLIB_SMOKE", "0") == "1"
 OUT = Path(os.environ["AVLIB_NB_OUT"]) if os.environ.get("AVLIB_NB_OUT") else REPO_ROOT
 RESULTS = OUT / "results" / "notebooks"
 FIGURES = OUT / "figures" / "notebooks"
-from avlib.objects import PAPER12
+from avlib.sim.objects import PAPER12
 
 BENCH_DIR = (RESULTS / "bench_smoke") if SMOKE else (REPO_ROOT / "results" / "paper12")
 BENCH_OBJECTS = ["lego_2x4_stack"] if SMOKE else list(PAPER12)
@@ -38,8 +38,9 @@ WORKERS = 1 if SMOKE else 2
 # %%
 import matplotlib.pyplot as plt
 
-from avlib import metrics as M
-from avlib.benchmark import make_tasks, progress_summary, run_benchmark
+from avlib.metrics import tables
+from avlib.study.runner import progress_summary, run_benchmark
+from avlib.study.tasks import make_tasks
 
 FIGURES.mkdir(parents=True, exist_ok=True)
 tasks = make_tasks(BENCH_OBJECTS, BENCH_POSES, BENCH_POLICIES, seed=0)
@@ -49,12 +50,12 @@ df = run_benchmark(tasks, BENCH_DIR, executor="serial" if WORKERS == 1 else "pro
 progress_summary(df, tasks)
 
 # %%
-avg = M.average_steps(df)
+avg = tables.average_steps(df)
 avg
 
 # %%
 piv = avg.pivot(index="object", columns="policy", values="average_steps")
-piv = piv[M.ordered_policies(piv.columns)]
+piv = piv[tables.ordered_policies(piv.columns)]
 ax = piv.plot.bar(figsize=(8, 4))
 ax.set_ylabel("average steps (failure = 6)"); ax.set_title("benchmark: average steps per object and policy")
 ax.figure.savefig(FIGURES / "04_average_steps.png", dpi=100, bbox_inches="tight")

@@ -19,13 +19,13 @@
 import os
 from pathlib import Path
 
-from avlib.objects import REPO_ROOT
+from avlib.paths import REPO_ROOT
 
 SMOKE = os.environ.get("AVLIB_SMOKE", "0") == "1"
 OUT = Path(os.environ["AVLIB_NB_OUT"]) if os.environ.get("AVLIB_NB_OUT") else REPO_ROOT
 RESULTS = OUT / "results" / "notebooks"
 FIGURES = OUT / "figures" / "notebooks"
-from avlib.objects import PAPER12
+from avlib.sim.objects import PAPER12
 
 BENCH_DIR = (RESULTS / "bench_smoke") if SMOKE else (REPO_ROOT / "results" / "paper12")
 BENCH_OBJECTS = ["lego_2x4_stack"] if SMOKE else list(PAPER12)
@@ -37,30 +37,31 @@ WORKERS = 1 if SMOKE else 2
 # %%
 from IPython.display import Image, display
 
-from avlib import figures as F
-from avlib import metrics as M
-from avlib.benchmark import load_results, make_tasks, run_benchmark
+from avlib.metrics import figures, tables
+from avlib.study.runner import run_benchmark
+from avlib.study.store import load_results
+from avlib.study.tasks import make_tasks
 
 FIGURES.mkdir(parents=True, exist_ok=True)
 if SMOKE:  # resumable: returns at once when notebook 04 already ran these tasks
     df = run_benchmark(make_tasks(BENCH_OBJECTS, BENCH_POSES, BENCH_POLICIES, seed=0), BENCH_DIR, progress=False)
 else:
     df = load_results(BENCH_DIR)
-print(f"{len(df)} episodes, objects {sorted(df['object'].unique())}, policies {M.ordered_policies(df['policy'].unique())}")
+print(f"{len(df)} episodes, objects {sorted(df['object'].unique())}, policies {tables.ordered_policies(df['policy'].unique())}")
 
 # %%
-classes = M.difficulty_classes(df)
-F.table_figure(classes, "Difficulty classes (computed vs paper)", FIGURES / "05_classes.png")
+classes = tables.difficulty_classes(df)
+figures.table_figure(classes, "Difficulty classes (computed vs paper)", FIGURES / "05_classes.png")
 classes
 
 # %%
-F.figure10(df, FIGURES / "05_fig10.png")
+figures.figure10(df, FIGURES / "05_fig10.png")
 display(Image(filename=str(FIGURES / "05_fig10.png")))
 
 # %%
-ratios = M.policy_bfs_ratios(df)
+ratios = tables.policy_bfs_ratios(df)
 if ratios.empty:  # no object with a computed class: fall back to the paper's classes
-    ratios = M.policy_bfs_ratios(df, classes="paper")
-F.figure11(ratios, FIGURES / "05_fig11.png")
+    ratios = tables.policy_bfs_ratios(df, classes="paper")
+figures.figure11(ratios, FIGURES / "05_fig11.png")
 display(Image(filename=str(FIGURES / "05_fig11.png")))
 ratios

@@ -21,7 +21,7 @@
 import os
 from pathlib import Path
 
-from avlib.objects import REPO_ROOT
+from avlib.paths import REPO_ROOT
 
 SMOKE = os.environ.get("AVLIB_SMOKE", "0") == "1"
 OUT = Path(os.environ["AVLIB_NB_OUT"]) if os.environ.get("AVLIB_NB_OUT") else REPO_ROOT
@@ -34,13 +34,11 @@ SHOW_INLINE = not SMOKE
 
 # %%
 import matplotlib.pyplot as plt
-import numpy as np
 
-from avlib.episode import save_episode_rrd
-from avlib.episode import run_episode
-from avlib.objects import available_objects
+from avlib.episode.engine import run_episode, save_episode_rrd
 from avlib.policies import make_policy
-from avlib.sim import Scene
+from avlib.sim.objects import available_objects
+from avlib.sim.scene import Scene
 from avlib.viz import rrd_summary
 
 RESULTS.mkdir(parents=True, exist_ok=True)

@@ -33,7 +33,7 @@ def flaky_episode(task, config) -> dict:
 
 
 def pid_episode(task, config) -> dict:
-    from avlib.benchmark import worker_cache
+    from avlib.study.executors import worker_cache
 
     cache = worker_cache()
     cache["calls"] = cache.get("calls", 0) + 1

@@ -13,15 +13,16 @@ import time
 import types
 from pathlib import Path
 
+import _fake_episode as fe
 import pandas as pd
 import pytest
 
-import _fake_episode as fe
-from avlib import benchmark as bm
-from avlib.benchmark import (DuplicateResultsError, IncompatibleResultsError, ResultsLockedError, Task, load_results,
-                             make_tasks, pose_set, progress_summary, run_benchmark)
 from avlib.config import ViewsphereConfig, paper
-from avlib.objects import PROCEDURAL_POSES
+from avlib.sim.objects import PROCEDURAL_POSES
+from avlib.study import executors, store
+from avlib.study.runner import progress_summary, run_benchmark
+from avlib.study.store import DuplicateResultsError, IncompatibleResultsError, ResultsLockedError, load_results
+from avlib.study.tasks import Task, episode_seed, make_tasks, pose_set, pose_shares
 
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
@@ -42,7 +43,7 @@ def test_pose_set_counts_grid_first_then_random_in_range(oid):
     poses = PROCEDURAL_POSES[oid][0]
     assert len(ps) == 100 and [p.pose_number for p in ps] == list(range(100))
     shares = [sum(p.pose_index == i for p in ps) for i in range(len(poses))]
-    assert shares == bm.pose_shares(len(poses), 100) and sum(shares) == 100 and max(shares) - min(shares) <= 1
+    assert shares == pose_shares(len(poses), 100) and sum(shares) == 100 and max(shares) - min(shares) <= 1
     for i, sp in enumerate(poses):
         yaws = [p.yaw_deg for p in ps if p.pose_index == i]
         grid = list(range(int(sp.yaw_min), int(sp.yaw_max), 45))
@@ -55,7 +56,7 @@ def test_pose_set_examples_and_small_n():
     ps = pose_set("prism_6x6x6", 100)  # 0-89: 0, 45, then 98 random integers in [0, 89]
     assert [p.yaw_deg for p in ps[:2]] == [0.0, 45.0]
     assert min(p.yaw_deg for p in ps[2:]) >= 0 and max(p.yaw_deg for p in ps[2:]) <= 89
-    assert bm.pose_shares(3, 100) == [34, 33, 33] and bm.pose_shares(2, 5) == [3, 2] and bm.pose_shares(3, 1) == [1, 0, 0]
+    assert pose_shares(3, 100) == [34, 33, 33] and pose_shares(2, 5) == [3, 2] and pose_shares(3, 1) == [1, 0, 0]
     p3 = pose_set("prism_20x6x5", 100)
     assert [p.yaw_deg for p in p3[:5]] == [0, 45, 90, 135, p3[4].yaw_deg] and p3[34].pose_index == 1
     assert [p.yaw_deg for p in p3[34:38]] == [0, 45, 90, 135]
@@ -95,7 +96,7 @@ def test_task_grid_keys_and_seeds():
     assert len({t.seed for t in tasks}) == len(tasks) and all(0 <= t.seed < 2 ** 63 for t in tasks)
     assert tasks == _tasks(6) and [t.seed for t in make_tasks("prism_6x6x6", 6, "random", seed=1)] != \
         [t.seed for t in tasks if t.object == "prism_6x6x6" and t.policy == "random"]
-    assert tasks[0].seed == bm.episode_seed(0, "prism_6x6x6", 0, "random")
+    assert tasks[0].seed == episode_seed(0, "prism_6x6x6", 0, "random")
     assert len(make_tasks(["prism_6x6x6", "prism_6x6x6"], 3, "random,random")) == 3  # de-duplicated
     with pytest.raises(ValueError):
         make_tasks("prism_6x6x6", 3, "a|b")
@@ -107,7 +108,7 @@ def test_task_grid_keys_and_seeds():
 def test_rows_task_fields_json_columns_and_summary(tmp_path):
     tasks = _tasks(4)
     df = run_benchmark(tasks, tmp_path, episode_fn=fe.fake_episode, progress=False)
-    assert len(df) == len(tasks) and list(df.columns[:7]) == list(bm.TASK_COLUMNS)
+    assert len(df) == len(tasks) and list(df.columns[:7]) == list(store.TASK_COLUMNS)
     assert list(df[["object", "pose_number", "policy"]].itertuples(index=False)) == \
         sorted((t.object, t.pose_number, t.policy) for t in tasks)
     t = tasks[5]
@@ -140,8 +141,8 @@ def test_resume_subset_then_all_runs_only_missing(tmp_path):
     assert len(df) == len(tasks) and df.key.is_unique and set(df.key) == {t.key for t in tasks}
     pd.testing.assert_frame_equal(df[df.key.isin(first.key)].reset_index(drop=True), first)
     run_benchmark(tasks, tmp_path, episode_fn=counting, progress=False)  # nothing left to do
-    assert len(calls) == len(tasks) and bm.pending_tasks(tasks, tmp_path) == []
-    assert len(bm.read_manifest(tmp_path)["runs"]) == 3
+    assert len(calls) == len(tasks) and store.pending_tasks(tasks, tmp_path) == []
+    assert len(store.read_manifest(tmp_path)["runs"]) == 3
 
 
 def test_raising_episode_gives_failure_rows_and_the_run_carries_on(tmp_path):
@@ -195,7 +196,7 @@ def test_worker_crash_is_isolated_and_recorded(tmp_path):
 KILL_DRIVER = """
 import sys
 import _fake_episode as fe
-from avlib.benchmark import make_tasks, run_benchmark
+from avlib.study import make_tasks, run_benchmark
 tasks = make_tasks("prism_6x6x6,prism_20x6x5", 12, "random,brick")
 run_benchmark(tasks, sys.argv[1], executor="process", workers=2, episode_fn=fe.slow_episode, chunk_size=3,
               flush_s=0.5, progress=False)
@@ -225,7 +226,7 @@ def test_kill_and_resume_gives_exactly_one_row_per_task(tmp_path):
     clean = run_benchmark(tasks, tmp_path / "clean", episode_fn=fe.fake_episode, progress=False)
     pd.testing.assert_frame_equal(df, clean)
     assert not list(out.glob(".*.tmp")) and len(_parts(out)) == 1
-    runs = bm.read_manifest(out)["runs"]
+    runs = store.read_manifest(out)["runs"]
     assert len(runs) == 3 and runs[0]["finished"] is None and runs[-1]["status"] == "complete"
 
 
@@ -239,7 +240,7 @@ def test_load_results_dedupes_defensively(tmp_path):
     assert len(df) == len(tasks) and df.key.is_unique
     (tmp_path / "part-copy.parquet").unlink()
     row = {**fe.fake_episode(tasks[0], paper()), **tasks[0].fields(), "steps": 99}
-    bm._write_table(tmp_path, bm._rows_table([bm.run_one(lambda t, c: row, paper(), tasks[0])]))
+    store._write_table(tmp_path, store._rows_table([executors.run_one(lambda t, c: row, paper(), tasks[0])]))
     with pytest.raises(DuplicateResultsError, match="differing rows"):
         load_results(tmp_path)
     with pytest.warns(UserWarning, match="keeping the first"):
@@ -251,8 +252,8 @@ def test_merge_killed_before_cleanup_cannot_duplicate(tmp_path, monkeypatch):
     run_benchmark(tasks, tmp_path, episode_fn=fe.fake_episode, progress=False, chunk_size=2, compact_at_end=False)
     n = len(_parts(tmp_path))
     assert n == len(tasks) // 2
-    monkeypatch.setattr(bm, "_cleanup", lambda d: None)  # "killed" after writing the merged file
-    bm.compact(tmp_path)
+    monkeypatch.setattr(store, "_cleanup", lambda d: None)  # "killed" after writing the merged file
+    store.compact(tmp_path)
     monkeypatch.undo()
     assert len(_parts(tmp_path)) == n + 1
     df = load_results(tmp_path)  # no duplicate warning: the superseded chunks are ignored
@@ -288,11 +289,11 @@ def test_manifest_and_refusal_to_mix(tmp_path):
     assert len(load_results(tmp_path)) == len(tasks)  # nothing was written
     df = run_benchmark(make_tasks("prism_6x6x6", 3, "random,dqn"), tmp_path, episode_fn=fe.fake_episode,
                        progress=False)  # a new policy, same grid: allowed
-    assert len(df) == len(tasks) + 3 and bm.read_manifest(tmp_path)["grid"]["policies"] == ["random", "brick", "dqn"]
+    assert len(df) == len(tasks) + 3 and store.read_manifest(tmp_path)["grid"]["policies"] == ["random", "brick", "dqn"]
     df = run_benchmark(make_tasks("gasket", 3, "random"), tmp_path, config=other, episode_fn=fe.fake_episode,
                        progress=False, force=True)
-    assert len(df) == len(tasks) + 6 and bm.read_manifest(tmp_path)["runs"][-1]["forced"]
-    assert bm.read_manifest(tmp_path)["runs"][-1]["config"]["viewsphere"]["radius"] == 0.5
+    assert len(df) == len(tasks) + 6 and store.read_manifest(tmp_path)["runs"][-1]["forced"]
+    assert store.read_manifest(tmp_path)["runs"][-1]["config"]["viewsphere"]["radius"] == 0.5
     shutil.copy(_parts(tmp_path)[0], tmp_path / "orphan")
     (tmp_path / "m2").mkdir()
     shutil.copy(tmp_path / "orphan", tmp_path / "m2" / "part-x.parquet")
@@ -301,7 +302,7 @@ def test_manifest_and_refusal_to_mix(tmp_path):
 
 
 def test_lock_refuses_a_concurrent_run(tmp_path):
-    with bm._locked(tmp_path):
+    with store._locked(tmp_path):
         with pytest.raises(ResultsLockedError, match="another avlib bench run"):
             run_benchmark(_tasks(2), tmp_path, episode_fn=fe.fake_episode, progress=False)
 
@@ -319,7 +320,7 @@ def test_progress_bar_on_and_off(tmp_path, capsys):
 
 def test_ray_missing_gives_install_hint(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)
-    with pytest.raises(bm.BenchmarkError, match=r"pip install 'avlib\[ray\]'"):
+    with pytest.raises(store.BenchmarkError, match=r"pip install 'avlib\[ray\]'"):
         run_benchmark(_tasks(2), tmp_path, episode_fn=fe.fake_episode, executor="ray", progress=False)
 
 
@@ -358,8 +359,8 @@ class _FakeRay(types.ModuleType):
 def test_ray_executor_control_flow_with_a_fake_ray(tmp_path, monkeypatch):
     fake = _FakeRay()
     monkeypatch.setitem(sys.modules, "ray", fake)
-    monkeypatch.setattr(bm, "_WORKER", {})
-    monkeypatch.setattr(bm, "_worker_init", lambda fb, cb: bm._WORKER.update(fn=pickle.loads(fb),
+    monkeypatch.setattr(executors, "_WORKER", {})
+    monkeypatch.setattr(executors, "_worker_init", lambda fb, cb: executors._WORKER.update(fn=pickle.loads(fb),
                                                                              config=pickle.loads(cb), key=(fb, cb)))
     tasks = _tasks(3)
     a = run_benchmark(tasks, tmp_path / "s", episode_fn=fe.flaky_episode, progress=False)
@@ -379,3 +380,24 @@ def test_ray_executor_matches_serial(tmp_path):
 def test_task_is_hashable_and_keyed():
     t = Task("prism_6x6x6", 0, 3, 45.0, "random", 7)
     assert t.key == "prism_6x6x6|3|random" and {t: 1}[t] == 1 and t.fields()["seed"] == 7
+
+
+def test_a_result_folder_of_the_unlayered_version_is_still_accepted(tmp_path, ycb_root, monkeypatch):
+    """results/study_small was written when the episode function was avlib.episode:run_task; the same grid run
+    again into a copy of it finds every row stored (nothing re-run, nothing refused)."""
+    import shutil
+
+    from avlib.paths import RESULTS_DIR
+
+    monkeypatch.setenv("AVLIB_YCB_ROOT", str(ycb_root))
+    src = RESULTS_DIR / "study_small"
+    man = store.read_manifest(src)
+    assert man["episode_fn"] == "avlib.episode:run_task"
+    dst = tmp_path / "study_small"
+    shutil.copytree(src, dst)
+    g = man["grid"]
+    tasks = make_tasks(g["objects"], g["n_poses"], g["policies"], seed=g["seed"])
+    before = load_results(dst)
+    after = run_benchmark(tasks, dst, progress=False)
+    assert len(after) == len(before) == len(tasks)
+    assert store.read_manifest(dst)["runs"][-1]["new_rows"] == 0

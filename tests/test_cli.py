@@ -1,4 +1,4 @@
-"""The command-line contract of design.md: `objects`, `capture`, `assets fetch-ycb`, `demo`."""
+"""The command-line contract (docs/method.md M9.1): `objects`, `capture`, `assets fetch-ycb`, `demo`."""
 import io
 import json
 import os
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from avlib.__main__ import main
+from avlib.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -65,7 +65,7 @@ def test_capture_writes_the_contract_npz(tmp_path, capsys):
     to_c = np.array([0.45, 0, 0.125]) - T[:3, 3]
     assert np.linalg.norm(to_c) == pytest.approx(0.40) and np.allclose(T[:3, 2], to_c / 0.40)
     # the object points lie on the object (inside its pose's bounding box, a few mm of slack)
-    from avlib.objects import get_object, load_mesh
+    from avlib.sim.objects import get_object, load_mesh
 
     mesh = load_mesh(get_object("prism_10x8x4"))
     local = (d["object_points"] - d["object_pose"][:3, 3]) @ d["object_pose"][:3, :3]
@@ -114,7 +114,7 @@ def test_fetch_ycb_from_a_local_mirror(tmp_path, monkeypatch, capsys):
                  "--base-url", (tmp_path / "mirror").as_uri() + "/"]) == 2
     err = capsys.readouterr().err
     assert "998_missing_google_16k.tgz" in err and "AVLIB_YCB_ROOT" in err
-    from avlib.objects import get_object
+    from avlib.sim.objects import get_object
 
     assert get_object("999_test", root).source == "ycb"
 
@@ -128,7 +128,7 @@ def test_demo_runs_on_procedural_object(tmp_path, capsys, monkeypatch):
     assert "prism_10x8x4" in out and "median view time" in out
     assert (tmp_path / "demo_prism_10x8x4.npz").is_file() and (tmp_path / "demo_prism_10x8x4.rrd").is_file()
     # the study across all nine policies on procedural objects, then the report
-    from avlib.benchmark import load_results
+    from avlib.study.store import load_results
 
     df = load_results(tmp_path / "demo_study")
     assert len(df) == 3 * 9 and set(df.policy) == {"random", "brick", "bfs", "heuristic2d", "heuristic3d",

@@ -1,4 +1,4 @@
-"""DQN (avlib.dqn) and the dqn policy (avlib.policies.dqn_policy): learning on a tiny corridor, resumable
+"""DQN (avlib.learning.dqn) and the dqn policy (avlib.policies.dqn_policy): learning on a tiny corridor, resumable
 training, model files, the missing-model error and identical Q-values after save/load."""
 from __future__ import annotations
 
@@ -12,10 +12,18 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from avlib.dqn import (DQNAgent, DQNSettings, QNetwork, ReplayBuffer, load_model, save_model, train_dqn,
-                       train_dqn_main)
+from avlib.cli import main
 from avlib.geometry import Viewpoint
+from avlib.learning.dqn import (
+    DQNAgent,
+    DQNSettings,
+    ReplayBuffer,
+    save_model,
+    train_dqn,
+)
 from avlib.policies import PolicyError, make_policy
+from avlib.policies.models import load_dqn_model as load_model
+from avlib.policies.qnetwork import QNetwork
 
 torch.set_num_threads(1)
 
@@ -206,7 +214,7 @@ def test_saved_then_loaded_model_gives_identical_q_values(tmp_path, monkeypatch)
     monkeypatch.setenv("AVLIB_MODELS", str(tmp_path))
     pol = make_policy("dqn")  # found through AVLIB_MODELS
     state, vp = _fake_state(), Viewpoint(180.0, 180 / 7)
-    from avlib.gym_env import haf_observation
+    from avlib.policies.haf import haf_observation
 
     obs = haf_observation(state, vp)
     assert obs.shape == (52,) and obs.dtype == np.float32
@@ -237,6 +245,6 @@ def test_decision_time_is_under_5_ms(tmp_path):
 
 def test_cli_rejects_bad_arguments(capsys):
     with pytest.raises(SystemExit):
-        train_dqn_main(["--episodes", "0"])
-    assert train_dqn_main(["--objects", "no_such_object", "--episodes", "1"]) == 2
+        main(["train", "dqn", "--episodes", "0"])
+    assert main(["train", "dqn", "--objects", "no_such_object", "--episodes", "1"]) == 2
     assert "no_such_object" in capsys.readouterr().err

@@ -6,12 +6,12 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from avlib.bfs import bfs_search, run_bfs_episode
-from avlib.episode import ViewCache, effective_steps, run_episode
+from avlib.episode.bfs import bfs_search, run_bfs_episode
+from avlib.episode.engine import ViewCache, effective_steps, run_episode
 from avlib.geometry import Viewpoint, chord_distance, is_valid, move, step_arc_length
 from avlib.policies import BrickPolicy, RandomPolicy, make_policy
 from avlib.policies.base import PolicyError
-from avlib.sim import Scene
+from avlib.sim.scene import Scene
 
 START = Viewpoint(180.0, 180.0 / 7.0)
 

@@ -1,13 +1,25 @@
-"""Viewsphere coordinates, camera poses and the compass moves (original_system.md 1.1-1.5)."""
+"""Viewsphere coordinates, camera poses and the compass moves (docs/method.md M1.1-M1.5)."""
 import math
 
 import numpy as np
 import pytest
 
 from avlib.config import ViewsphereConfig
-from avlib.geometry import (DIRECTIONS, InvalidViewpointError, Viewpoint, camera_pose, check_valid,
-                            chord_distance, fallback_order, is_valid, move, move_with_fallback, parse_views,
-                            step_arc_length, viewpoint_from_pose)
+from avlib.geometry import (
+    DIRECTIONS,
+    InvalidViewpointError,
+    Viewpoint,
+    camera_pose,
+    check_valid,
+    chord_distance,
+    fallback_order,
+    is_valid,
+    move,
+    move_with_fallback,
+    parse_views,
+    step_arc_length,
+    viewpoint_from_pose,
+)
 
 # reference table of section 1.3: from (az, polar) -> per direction N..NW (az, polar); None = invalid
 MOVE_TABLE = {

@@ -1,4 +1,4 @@
-"""Grasp synthesis (original_system.md section 3): hand-made clouds, the comparator, the contact-patch test,
+"""Grasp synthesis (docs/method.md M3): hand-made clouds, the comparator, the contact-patch test,
 the collision boxes, rendered prisms against their true geometry, and the 12 YCB benchmark objects."""
 from __future__ import annotations
 
@@ -14,14 +14,33 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-from avlib.capture import capture
 from avlib.geometry import Viewpoint, move, transform_points
-from avlib.grasp import (ORIGINAL_PITCHES_DEG, Candidate, Grasp, GraspConfig, compare_candidates, contact_normals,
-                         grasp_before, gripper_boxes, points_in_gripper, sort_candidates, synthesize)
-from avlib.grasp_geometry import (CollisionCloud, GripperChecker, PatchParams, base_frames, basic_finger_boxes,
-                                  gripper_model_boxes, hand_pose, orient_normals, patch_ok, tangent_frames)
-from avlib.objects import PAPER12
-from avlib.sim import Scene
+from avlib.grasp.collision import (
+    CollisionCloud,
+    GripperChecker,
+    base_frames,
+    basic_finger_boxes,
+    gripper_model_boxes,
+    hand_pose,
+)
+from avlib.grasp.patch import PatchParams, patch_ok
+from avlib.grasp.synthesis import (
+    ORIGINAL_PITCHES_DEG,
+    Candidate,
+    Grasp,
+    GraspConfig,
+    compare_candidates,
+    contact_normals,
+    grasp_before,
+    gripper_boxes,
+    points_in_gripper,
+    sort_candidates,
+    synthesize,
+)
+from avlib.perception.capture import capture
+from avlib.perception.normals import orient_normals, tangent_frames
+from avlib.sim.objects import PAPER12
+from avlib.sim.scene import Scene
 
 V = 0.0075
 TABLE_Z = 0.125
@@ -401,7 +420,7 @@ def test_fast_patch_test_matches_the_reference_on_curved_and_noisy_clouds():
 # ---------------------------------------------------------------------------------------------------------
 # collision boxes (3.7)
 
-SPEC_BOXES = {  # hand frame bounds from original_system.md 3.7, w = width
+SPEC_BOXES = {  # hand frame bounds from docs/method.md M3.7, w = width
     "camera": (lambda w: ((0.0175, -0.045, 0.045), (0.0475, 0.045, 0.075)), 0),
     "right_finger": (lambda w: ((-0.0105, -w / 2 - 0.02635, 0.0585), (0.0105, -w / 2 + 0.00008, 0.1123)), 5),
     "left_finger": (lambda w: ((-0.0105, w / 2 - 0.00008, 0.0585), (0.0105, w / 2 + 0.02635, 0.1123)), 5),

@@ -2,11 +2,12 @@
 physics trial lifts the object for at least 10 of the 12."""
 import pytest
 
-from avlib.capture import capture
 from avlib.geometry import Viewpoint
-from avlib.grasp import synthesize
-from avlib.objects import PAPER12
-from avlib.sim import Scene, try_grasp
+from avlib.grasp.synthesis import synthesize
+from avlib.perception.capture import capture
+from avlib.sim.objects import PAPER12
+from avlib.sim.scene import Scene
+from avlib.sim.trial import try_grasp
 
 ALL_AROUND = [Viewpoint(180, 180 / 7)] + [Viewpoint(a, 45) for a in range(0, 360, 45)] + [Viewpoint(0, 0)]
 LOW_RING = [Viewpoint(a, 70) for a in range(0, 360, 45)]  # the toy airplane needs it (see test_grasp.py)

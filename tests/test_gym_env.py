@@ -1,4 +1,4 @@
-"""avlib.gym_env.ActiveVisionEnv: gymnasium API (env_checker) on a fast fake scene, and the task semantics
+"""avlib.learning.gym_env.ActiveVisionEnv: gymnasium API (env_checker) on a fast fake scene, and the task semantics
 (observation, rewards, termination, truncation after 5 moves, fallback, resampling of solved starts)."""
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import avlib  # registers avlib/ActiveVision-v0
-from avlib.gym_env import OBS_DIM, ActiveVisionEnv, haf_observation
-from avlib.objects import TRAIN_OBJECTS, ObjectSpec, StablePose
+from avlib.learning.gym_env import ActiveVisionEnv
+from avlib.policies.haf import OBS_DIM, haf_observation
+from avlib.sim.objects import TRAIN_OBJECTS, ObjectSpec, StablePose
 
 
 class FakeScene:
@@ -156,7 +157,7 @@ def test_solved_starts_are_resampled():
 
 
 def test_unusable_frames_add_no_view_and_unusable_starts_are_resampled():
-    from avlib.perception import PerceptionError
+    from avlib.perception.cloud import PerceptionError
 
     class BadSouthCache(FakeCache):
         def start_state(self, vp):

@@ -1,4 +1,4 @@
-"""2-D heuristic, 3-D heuristic and information gain (original_system.md 4.4-4.6), their visibility model
+"""2-D heuristic, 3-D heuristic and information gain (docs/method.md M4.4-M4.6), their visibility model
 (avlib.policies.visibility) and the original's direction sort."""
 from __future__ import annotations
 
@@ -12,18 +12,35 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from avlib.capture import capture
 from avlib.config import paper
-from avlib.geometry import (DIRECTIONS, Viewpoint, camera_pose, chord_distance, is_valid, move,
-                            viewpoint_position)
-from avlib.perception import keep_mask, observe
+from avlib.geometry import DIRECTIONS, Viewpoint, camera_pose, chord_distance, is_valid, move, viewpoint_position
+from avlib.perception.capture import capture
+from avlib.perception.cloud import observe
+from avlib.perception.state import keep_mask
 from avlib.policies import make_policy
-from avlib.policies.heuristics import (DIAGONALS, INFOGAIN_VIEWPOINTS, Heuristic2D, Heuristic3D, InfoGain,
-                                       close_binary, direction_before, effective_steps, insertion_sort,
-                                       project_mask, sort_directions)
-from avlib.policies.visibility import (VisibilityModel, estimate_normals, image_patch_visible, sample_stride,
-                                       surrounded, useful_unexplored, zbuffer_visible)
-from avlib.sim import Scene
+from avlib.policies.heuristics import (
+    DIAGONALS,
+    INFOGAIN_VIEWPOINTS,
+    Heuristic2D,
+    Heuristic3D,
+    InfoGain,
+    close_binary,
+    direction_before,
+    effective_steps,
+    insertion_sort,
+    project_mask,
+    sort_directions,
+)
+from avlib.policies.visibility import (
+    VisibilityModel,
+    estimate_normals,
+    image_patch_visible,
+    sample_stride,
+    surrounded,
+    useful_unexplored,
+    zbuffer_visible,
+)
+from avlib.sim.scene import Scene
 
 CFG = paper()
 START = Viewpoint(180.0, 180.0 / 7.0)

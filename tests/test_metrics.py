@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from avlib.metrics import (
+from avlib.metrics.tables import (
     average_steps,
     classify_ratio,
     difficulty_classes,

@@ -1,4 +1,4 @@
-"""Tests for avlib.noise: statistics are seeded; every tolerance is justified by its sample size."""
+"""Tests for avlib.sim.noise: statistics are seeded; every tolerance is justified by its sample size."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +7,7 @@ from scipy.ndimage import zoom
 from scipy.stats import norm
 
 from avlib.config import CameraConfig, NoiseConfig
-from avlib.noise import MODELS, apply_noise, depth_edges, incidence_angles, surface_normals
+from avlib.sim.noise import MODELS, apply_noise, depth_edges, incidence_angles, surface_normals
 
 CAM = CameraConfig()
 K = CAM.K
@@ -110,7 +110,6 @@ def test_gaussian_is_clipped_normal_with_depth_proportional_sigma():
     out = apply_noise(d, K, NoiseConfig(models=("gaussian",), gaussian_percent=1.0), rng(1))
     sigma = 0.5 * 1.0 / 100
     noise = (out - d).ravel()
-    n = noise.size  # 307200
     # clipping (not resampling) N(0,1) to [-1, 1]: E[X^2] = (2Phi(1) - 1 - 2phi(1)) + 2(1 - Phi(1)) = 1 - 2phi(1)
     std_clipped = np.sqrt(1 - 2 * norm.pdf(1.0))  # 0.7184 (truncated-and-resampled would be 0.5396)
     # relative s.e. of a sample std is sqrt((kurtosis - 1) / 4n) <= sqrt(2 / 4n) = 0.13% -> 1% is > 7 s.e.

@@ -4,8 +4,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from avlib import objects as ob
-from avlib.objects import ObjectError, available_objects, get_object, load_mesh
+from avlib.sim import objects as ob
+from avlib.sim.objects import ObjectError, available_objects, get_object, load_mesh
 
 
 def test_procedural_objects_are_always_available(monkeypatch, tmp_path):

@@ -4,13 +4,24 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from avlib.capture import capture
 from avlib.config import paper
 from avlib.geometry import Viewpoint, camera_pose, invert, move, transform_points
-from avlib.perception import (EmptyDepthError, EnvironmentState, NoObjectError, PerceptionError, View, VoxelSums,
-                              depth_to_world, fit_table_plane, keep_mask, merge_voxel_sums, observe,
-                              voxel_downsample, voxel_sums)
-from avlib.sim import Open3DRenderer, Scene
+from avlib.perception.capture import capture
+from avlib.perception.cloud import (
+    EmptyDepthError,
+    NoObjectError,
+    PerceptionError,
+    View,
+    VoxelSums,
+    depth_to_world,
+    fit_table_plane,
+    merge_voxel_sums,
+    observe,
+    voxel_downsample,
+    voxel_sums,
+)
+from avlib.perception.state import EnvironmentState, keep_mask
+from avlib.sim.scene import Open3DRenderer, Scene
 
 START = Viewpoint(180.0, 180.0 / 7.0)
 ALL_AROUND = [START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)] + [Viewpoint(0.0, 0.0)]
@@ -197,7 +208,7 @@ def test_keep_mask_rules():
 def test_view_filled_by_a_large_object_uses_the_start_views_table():
     """Close to the 43.5 cm cinder block's end the image holds no table: with the start view's plane as a
     hint the view is still usable; without it the error says what is wrong."""
-    from avlib.episode import ViewCache
+    from avlib.episode.engine import ViewCache
 
     with Scene("cinder_block", yaw_deg=0.0) as scene:
         vp = Viewpoint(0, 45)

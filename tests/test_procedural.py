@@ -1,4 +1,4 @@
-"""Tests for avlib.procedural: convex parts, dimensions, holes, assets on disk, resting stability."""
+"""Tests for avlib.sim.procedural: convex parts, dimensions, holes, assets on disk, resting stability."""
 from __future__ import annotations
 
 import json
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from avlib import procedural as P
+from avlib.sim import procedural as P
 
 NAMES = sorted(P.BUILDERS)
 EXPECTED_NAMES = {

@@ -1,4 +1,4 @@
-"""Panda reachability (avlib.reach)."""
+"""Panda reachability (avlib.sim.reach)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from avlib.reach import HAND_LINK, READY, PandaReach
+from avlib.sim.reach import HAND_LINK, READY, PandaReach
 
 TABLE = np.array([0.45, 0.0, 0.125])
 GRASP_CENTRE_Z = 0.1031

@@ -4,9 +4,10 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from avlib.figures import figure10, figure11, table_figure
-from avlib.metrics import policy_bfs_ratios
-from avlib.report import report_main, to_markdown
+from avlib.cli import main
+from avlib.metrics.figures import figure10, figure11, table_figure
+from avlib.metrics.report import to_markdown
+from avlib.metrics.tables import policy_bfs_ratios
 
 PNG = b"\x89PNG\r\n\x1a\n"
 START = [180.0, 25.714286]
@@ -93,7 +94,7 @@ def test_report_writes_everything(tmp_path, capsys):
     d = write_results(tmp_path / "res", episodes())
     trials().to_parquet(d / "trials.parquet")
     figs = tmp_path / "figs"
-    assert report_main([str(d), "--figures", str(figs)]) == 0
+    assert main(["report", str(d), "--figures", str(figs)]) == 0
     out = capsys.readouterr().out
     for name in ("success_curves", "classes", "table1", "table2", "fig11_ratios", "average_steps"):
         assert (d / f"{name}.csv").stat().st_size > 0 and (d / f"{name}.md").read_text().count("|") > 4, name
@@ -115,7 +116,7 @@ def test_report_writes_everything(tmp_path, capsys):
 
 def test_report_without_bfs_skips_fig11(tmp_path, capsys):
     d = write_results(tmp_path / "res", episodes(policies=("random", "heuristic3d")))
-    assert report_main([str(d), "--figures", str(tmp_path / "figs")]) == 0
+    assert main(["report", str(d), "--figures", str(tmp_path / "figs")]) == 0
     out = capsys.readouterr().out
     assert "fig11.png skipped" in out and "classes.csv skipped" in out and "table1 skipped" in out
     assert is_png(tmp_path / "figs" / "fig10.png") and not (tmp_path / "figs" / "fig11.png").exists()
@@ -124,7 +125,7 @@ def test_report_without_bfs_skips_fig11(tmp_path, capsys):
 
 def test_report_paper_classes_need_only_bfs(tmp_path, capsys):
     d = write_results(tmp_path / "res", episodes(policies=("bfs", "heuristic3d")))
-    assert report_main([str(d), "--figures", str(tmp_path / "f"), "--classes", "paper"]) == 0
+    assert main(["report", str(d), "--figures", str(tmp_path / "f"), "--classes", "paper"]) == 0
     assert is_png(tmp_path / "f" / "fig11.png")
 
 
@@ -138,7 +139,7 @@ def test_report_errors_exit_2_without_traceback(tmp_path, capsys, case):
     elif case == "trials":
         write_results(d, episodes())
         trials().drop(columns=["lift"]).to_parquet(d / "trials.parquet")
-    assert report_main([str(d), "--figures", str(tmp_path / "f")]) == 2
+    assert main(["report", str(d), "--figures", str(tmp_path / "f")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error:") and "Traceback" not in err
     assert {"missing": "does not exist", "empty": "no episode results", "columns": "success",
@@ -146,5 +147,5 @@ def test_report_errors_exit_2_without_traceback(tmp_path, capsys, case):
 
 
 def test_report_usage_error_returns_2(capsys):
-    assert report_main([]) == 2
-    assert report_main(["--help"]) == 0
+    assert main(["report"]) == 2
+    assert main(["report", "--help"]) == 0

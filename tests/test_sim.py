@@ -6,8 +6,8 @@ import pytest
 
 from avlib.config import paper
 from avlib.geometry import Viewpoint, camera_pose
-from avlib.perception import depth_to_world
-from avlib.sim import Scene, opengl_projection
+from avlib.perception.cloud import depth_to_world
+from avlib.sim.scene import Scene, opengl_projection
 
 
 @pytest.fixture(scope="module")
@@ -92,10 +92,10 @@ def test_invalid_viewpoint_rejected(prism_scene):
 
 
 def test_every_procedural_object_settles():
-    from avlib.objects import procedural_ids
+    from avlib.sim.objects import procedural_ids
 
     for oid in procedural_ids():
-        from avlib.objects import get_object
+        from avlib.sim.objects import get_object
 
         for k in range(len(get_object(oid).poses)):
             with Scene(oid, yaw_deg=10.0, pose_index=k) as s:

@@ -1,4 +1,4 @@
-"""Self-supervised data generation and the PCA+LDA / PCA+LR policies (avlib.ssl, avlib.policies.learned)."""
+"""Self-supervised data generation and the PCA+LDA / PCA+LR policies (avlib.learning.selfsup, avlib.policies.learned)."""
 from __future__ import annotations
 
 import json
@@ -7,61 +7,63 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from avlib import ssl
-from avlib.benchmark import load_results, read_manifest
-from avlib.policies import PolicyError, make_policy
+from avlib.cli import main
+from avlib.learning import fitting, selfsup
+from avlib.policies import PolicyError, make_policy, models
 from avlib.policies.learned import PCAPolicy
+from avlib.study import presets
+from avlib.study.store import load_results, read_manifest
 
 OBJ = ("prism_10x8x4",)
-LIGHT = ssl.GenParams(tree="d1", rounds=0)  # start + 8 one-step home poses, one-step search only: fast
+LIGHT = selfsup.GenParams(tree="d1", rounds=0)  # start + 8 one-step home poses, one-step search only: fast
 
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
     """2 poses, then 3 poses (resumed) into one folder, for real with the simulator."""
     out = tmp_path_factory.mktemp("ssl")
-    df2 = ssl.generate(2, out, objects=OBJ, params=LIGHT, progress=False)
-    df3 = ssl.generate(3, out, objects=OBJ, params=LIGHT, progress=False)
+    df2 = selfsup.generate(2, out, objects=OBJ, params=LIGHT, progress=False)
+    df3 = selfsup.generate(3, out, objects=OBJ, params=LIGHT, progress=False)
     return out, df2, df3
 
 
 @pytest.mark.slow
 def test_generation_resumable_and_reproducible(generated):
     out, df2, df3 = generated
-    res = load_results(out / ssl.GEN_DIR)
+    res = load_results(out / selfsup.GEN_DIR)
     assert sorted(res["pose_number"]) == [0, 1, 2]  # three poses, none doubled
     assert not res["key"].duplicated().any() and (res["error"] == "").all()
-    man = read_manifest(out / ssl.GEN_DIR)
+    man = read_manifest(out / selfsup.GEN_DIR)
     assert [r["already_done"] for r in man["runs"]] == [0, 2]  # the second run only generated pose 2
     assert sorted(set(df3["pose_number"])) == sorted(set(df2["pose_number"]) | {2})
     pd.testing.assert_frame_equal(df3[df3["pose_number"] < 2].reset_index(drop=True), df2)
     assert not df3.duplicated(["object", "pose_number", "home_node"]).any()
     # the stored data file is the flat table
-    pd.testing.assert_frame_equal(ssl.load_data(out), df3)
+    pd.testing.assert_frame_equal(selfsup.load_data(out), df3)
     # reproducible: same tasks from the seed, and regenerating a pose gives the stored rows
-    assert ssl.make_ssl_tasks(OBJ, 3, 0) == ssl.make_ssl_tasks(OBJ, 3, 0)
-    assert ssl.make_ssl_tasks(OBJ, 2, 0) == ssl.make_ssl_tasks(OBJ, 3, 0)[:2]
-    assert ssl.make_ssl_tasks(OBJ, 3, 1) != ssl.make_ssl_tasks(OBJ, 3, 0)
-    task = ssl.make_ssl_tasks(OBJ, 3, 0)[2]
-    again = ssl.generate_task(task, params=LIGHT)["rows"]
+    assert selfsup.make_ssl_tasks(OBJ, 3, 0) == selfsup.make_ssl_tasks(OBJ, 3, 0)
+    assert selfsup.make_ssl_tasks(OBJ, 2, 0) == selfsup.make_ssl_tasks(OBJ, 3, 0)[:2]
+    assert selfsup.make_ssl_tasks(OBJ, 3, 1) != selfsup.make_ssl_tasks(OBJ, 3, 0)
+    task = selfsup.make_ssl_tasks(OBJ, 3, 0)[2]
+    again = selfsup.generate_task(task, params=LIGHT)["rows"]
     stored = res.loc[res["pose_number"] == 2, "rows"].iloc[0]
     assert json.loads(json.dumps(again)) == stored
 
 
 def test_different_parameters_refused(generated):
     out, _, _ = generated
-    with pytest.raises(ssl.SSLError, match="another --out"):
-        ssl.generate(3, out, objects=OBJ, params=ssl.GenParams(tree="d2"), progress=False)
+    with pytest.raises(selfsup.SSLError, match="another --out"):
+        selfsup.generate(3, out, objects=OBJ, params=selfsup.GenParams(tree="d2"), progress=False)
 
 
 def test_random_pose_in_range():
-    from avlib.objects import get_object
+    from avlib.sim.objects import get_object
 
-    for obj in ssl.TRAIN_PRISMS:
+    for obj in presets.TRAIN_PRISMS:
         poses = get_object(obj).poses
         seen = set()
         for i in range(60):
-            p, yaw = ssl.random_pose(obj, i, 0)
+            p, yaw = selfsup.random_pose(obj, i, 0)
             assert 0 <= p < len(poses) and poses[p].yaw_min <= yaw <= poses[p].yaw_max and yaw == int(yaw)
             seen.add(p)
         assert seen == set(range(len(poses)))
@@ -72,13 +74,13 @@ def test_generated_rows_and_training(generated, tmp_path):
     out, _, df = generated
     assert len(df) >= 5
     assert df["label"].between(0, 7).all() and df["steps"].between(1, 5).all()
-    X = df[list(ssl.STATE_COLUMNS)].to_numpy()
+    X = df[list(selfsup.STATE_COLUMNS)].to_numpy()
     assert X.shape[1] == 52 and np.isfinite(X).all()
     assert (df["home_node"] == 0).any()
     # one-step searches from home pose k: label = first move; path_dirs starts with it
     assert all(json.loads(p)[0] == lab for p, lab in zip(df["path_dirs"], df["label"]))
-    meta = ssl.train_all(out, n_components=26)
-    for kind in ssl.KINDS:
+    meta = fitting.train_all(out, n_components=26)
+    for kind in models.SSL_KINDS:
         m = meta[kind]
         assert m["n_rows"] == len(df) and m["n_components_fitted"] <= min(26, len(df))
         assert 0 <= m["train_accuracy"] <= 1 and sum(m["label_counts"].values()) == len(df)
@@ -98,11 +100,11 @@ def _separable(n=400, seed=0):
     return X, y
 
 
-@pytest.mark.parametrize("kind", ssl.KINDS)
+@pytest.mark.parametrize("kind", models.SSL_KINDS)
 @pytest.mark.parametrize("components", [26, 0.85])
 def test_separable_structure_is_learnt(kind, components):
     X, y = _separable()
-    model = ssl.fit(kind, X[:300], y[:300], components)
+    model = fitting.fit(kind, X[:300], y[:300], components)
     assert (model.predict(X[300:]) == y[300:]).mean() > 0.9
     steps = [name for name, _ in model.steps]
     assert steps == ["scale", "pca", "clf"]
@@ -118,21 +120,21 @@ def _synthetic_store(tmp_path, n_poses=30):
                        "pose_index": 0, "yaw_deg": 0.0, "home_node": np.tile(np.arange(5), n_poses),
                        "home_depth": 1, "label": y, "steps": 1, "quality": 1.0, "home_path": "[]",
                        "path_dirs": "[]"})
-    df = pd.concat([df, pd.DataFrame(X, columns=list(ssl.STATE_COLUMNS))], axis=1)
-    ssl.write_data(df, tmp_path / ssl.DATA_FILE)
+    df = pd.concat([df, pd.DataFrame(X, columns=list(selfsup.STATE_COLUMNS))], axis=1)
+    selfsup.write_data(df, tmp_path / selfsup.DATA_FILE)
     return df
 
 
 def test_save_load_round_trip(tmp_path):
     df = _synthetic_store(tmp_path)
-    meta = ssl.train_all(tmp_path, n_components=26)
-    X = df[list(ssl.STATE_COLUMNS)].to_numpy()
-    for kind in ssl.KINDS:
+    meta = fitting.train_all(tmp_path, n_components=26)
+    X = df[list(selfsup.STATE_COLUMNS)].to_numpy()
+    for kind in models.SSL_KINDS:
         assert meta[kind]["held_out_accuracy"] > 0.9 and meta[kind]["train_accuracy"] > 0.9
-        fitted = ssl.fit(kind, X, df["label"].to_numpy(), 26)
-        loaded = ssl.load_model(kind, tmp_path)
+        fitted = fitting.fit(kind, X, df["label"].to_numpy(), 26)
+        loaded = models.load_ssl_model(kind, tmp_path)
         assert np.array_equal(loaded.predict(X), fitted.predict(X))
-        assert np.array_equal(ssl.load_model(kind, tmp_path / f"{kind}.joblib").predict(X), fitted.predict(X))
+        assert np.array_equal(models.load_ssl_model(kind, tmp_path / f"{kind}.joblib").predict(X), fitted.predict(X))
         m = json.loads((tmp_path / f"{kind}.json").read_text())
         for k in ("data_sha256", "n_rows", "label_counts", "n_components", "train_accuracy", "held_out_accuracy",
                   "sklearn_version", "date"):
@@ -140,32 +142,32 @@ def test_save_load_round_trip(tmp_path):
     # the registry builds the policy from a folder; its folded affine form predicts like the pipeline
     rng = np.random.default_rng(3)
     Xr = np.vstack([X, rng.normal(0, 8, (500, 52))])
-    for kind in ssl.KINDS:
+    for kind in models.SSL_KINDS:
         pol = make_policy(kind, model=tmp_path)
         assert pol.name == kind and pol._affine is not None
         assert np.array_equal(pol.predict(Xr), pol.model.predict(Xr))
 
 
 def test_missing_model_error(tmp_path, monkeypatch):
-    monkeypatch.setenv(ssl.MODEL_DIR_ENV, str(tmp_path / "nowhere"))
-    for kind in ssl.KINDS:
+    monkeypatch.setenv("AVLIB_MODELS", str(tmp_path / "nowhere"))
+    for kind in models.SSL_KINDS:
         with pytest.raises(PolicyError, match=r"python -m avlib train ssl --poses 1000") as e:
             make_policy(kind)
-        assert str(tmp_path / "nowhere") in str(e.value)
+        assert str(tmp_path / "nowhere" / "ssl") in str(e.value) and "AVLIB_MODELS" in str(e.value)
     with pytest.raises(PolicyError, match="unknown"):
         PCAPolicy("pca_xyz")
 
 
 def test_too_few_labels():
     X, _ = _separable(20)
-    with pytest.raises(ssl.SSLError, match="two direction labels"):
-        ssl.fit("pca_lda", X, np.zeros(20, int))
+    with pytest.raises(selfsup.SSLError, match="two direction labels"):
+        fitting.fit("pca_lda", X, np.zeros(20, int))
 
 
 def test_parse_components():
-    assert ssl.parse_components("26") == 26 and ssl.parse_components("0.85") == 0.85
+    assert fitting.parse_components("26") == 26 and fitting.parse_components("0.85") == 0.85
     with pytest.raises(ValueError):
-        ssl.parse_components("1.5")
+        fitting.parse_components("1.5")
 
 
 class _State:
@@ -177,12 +179,12 @@ def test_policy_choose(tmp_path):
     from avlib.geometry import Viewpoint
 
     _synthetic_store(tmp_path)
-    ssl.train_all(tmp_path)
+    fitting.train_all(tmp_path)
     rng = np.random.default_rng(1)
     obj = rng.uniform([0.40, -0.05, 0.125], [0.50, 0.05, 0.20], (200, 3))
     unexp = rng.uniform([0.2, -0.3, 0.1], [0.7, 0.3, 0.3], (2000, 3))
     path = [Viewpoint(180, 180 / 7)]
-    for kind in ssl.KINDS:
+    for kind in models.SSL_KINDS:
         pol = make_policy(kind, model=tmp_path / f"{kind}.joblib")
         pol.reset(0)
         d = pol.choose(_State(obj, unexp), path)
@@ -193,9 +195,9 @@ def test_policy_choose(tmp_path):
 
 def test_cli_train_only(tmp_path, capsys):
     _synthetic_store(tmp_path)
-    assert ssl.train_ssl_main(["--out", str(tmp_path), "--train-only", "--components", "0.85"]) == 0
+    assert main(["train", "ssl", "--out", str(tmp_path), "--train-only", "--components", "0.85"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["pca_lda"]["n_rows"] == 150
     assert (tmp_path / "pca_lda.joblib").is_file() and (tmp_path / "pca_lr.joblib").is_file()
-    assert ssl.train_ssl_main(["--out", str(tmp_path / "empty"), "--train-only"]) == 1
+    assert main(["train", "ssl", "--out", str(tmp_path / "empty"), "--train-only"]) == 1
     assert "train ssl" in capsys.readouterr().err

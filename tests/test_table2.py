@@ -1,10 +1,10 @@
-"""avlib.table2: the simulated Table 2 trial runner."""
+"""avlib.study.table2: the simulated Table 2 trial runner."""
 from __future__ import annotations
 
 import pandas as pd
 
-from avlib import metrics as M
-from avlib import table2 as T
+from avlib.metrics import tables
+from avlib.study import table2 as T
 
 
 def test_object_list():
@@ -33,7 +33,7 @@ def test_tiny_run(tmp_path):
     if not r["success"]:
         assert r["failed_stage"] == "search"
     assert 0 <= r["yaw_deg"] <= 179
-    t2 = M.table2_sim(df)
+    t2 = tables.table2_sim(df)
     assert len(t2) == 1 and t2["n_trials"].iat[0] == 1
     back = pd.read_parquet(tmp_path / T.TRIALS_FILE)
     assert list(back["object"]) == ["lego_2x4_stack"]
@@ -46,7 +46,7 @@ def test_failing_trial_is_a_row():
     df = T.run_table2(["lego_2x4_stack"], policies=("no_such_policy",), trials=1, progress=False)
     assert len(df) == 1 and not df["success"].iat[0]
     assert df["failed_stage"].iat[0] == "search" and "error" in df["reason"].iat[0]
-    M.table2_sim(df)
+    tables.table2_sim(df)
 
 
 def test_missing_object_skipped(capsys):

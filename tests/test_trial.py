@@ -1,4 +1,4 @@
-"""Physics grasp trials (avlib.trial): a free-floating Panda hand grasps, lifts, rotates and shakes objects."""
+"""Physics grasp trials (avlib.sim.trial): a free-floating Panda hand grasps, lifts, rotates and shakes objects."""
 from __future__ import annotations
 
 import time
@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from avlib import trial as tr
-from avlib.sim import Scene
-from avlib.trial import TrialResult, try_grasp
+from avlib.sim import hand
+from avlib.sim.scene import Scene
+from avlib.sim.trial import TrialResult, try_grasp
 
 
 @dataclass
@@ -33,7 +33,7 @@ def make_grasp(centre, approach, closing, contact_distance) -> Grasp:
     c = np.asarray(centre, float)
     T = np.eye(4)
     T[:3, :3] = np.column_stack([x, y, z])
-    T[:3, 3] = c - tr.GRASP_CENTRE_Z * z
+    T[:3, 3] = c - hand.GRASP_CENTRE_Z * z
     contacts = np.stack([c + y * contact_distance / 2, c - y * contact_distance / 2])
     return Grasp(T, contact_distance + 0.0075, contacts, c)
 
@@ -127,53 +127,53 @@ def test_hand_urdf_frame_matches_our_hand_frame():
 
     c = pb.connect(pb.DIRECT)
     try:
-        hand = pb.loadURDF(str(tr.hand_urdf()), [0, 0, 0], [0, 0, 0, 1], physicsClientId=c)
-        assert pb.getNumJoints(hand, physicsClientId=c) == 2
-        assert pb.getBasePositionAndOrientation(hand, physicsClientId=c)[0] == (0.0, 0.0, 0.0)  # inertial = link
+        body = pb.loadURDF(str(hand.hand_urdf()), [0, 0, 0], [0, 0, 0, 1], physicsClientId=c)
+        assert pb.getNumJoints(body, physicsClientId=c) == 2
+        assert pb.getBasePositionAndOrientation(body, physicsClientId=c)[0] == (0.0, 0.0, 0.0)  # inertial = link
         lows = {}
         for q in (0.0, 0.0337):
-            for j in (tr.LEFT, tr.RIGHT):
-                pb.resetJointState(hand, j, q, physicsClientId=c)
-            for j, sign in ((tr.LEFT, 1), (tr.RIGHT, -1)):  # finger frames at (0, +-q, 0.0584), axes = hand axes
-                pos, orn = pb.getLinkState(hand, j, computeForwardKinematics=True, physicsClientId=c)[4:6]
-                assert np.allclose(pos, [0.0, sign * q, tr.FINGER_BASE_Z], atol=1e-9)
+            for j in (hand.LEFT, hand.RIGHT):
+                pb.resetJointState(body, j, q, physicsClientId=c)
+            for j, sign in ((hand.LEFT, 1), (hand.RIGHT, -1)):  # finger frames at (0, +-q, 0.0584), axes = hand axes
+                pos, orn = pb.getLinkState(body, j, computeForwardKinematics=True, physicsClientId=c)[4:6]
+                assert np.allclose(pos, [0.0, sign * q, hand.FINGER_BASE_Z], atol=1e-9)
             pb.performCollisionDetection(physicsClientId=c)
-            lo_l, hi_l = map(np.asarray, pb.getAABB(hand, tr.LEFT, physicsClientId=c))
-            lo_r, hi_r = map(np.asarray, pb.getAABB(hand, tr.RIGHT, physicsClientId=c))
+            lo_l, hi_l = map(np.asarray, pb.getAABB(body, hand.LEFT, physicsClientId=c))
+            lo_r, hi_r = map(np.asarray, pb.getAABB(body, hand.RIGHT, physicsClientId=c))
             lows[q] = (lo_l[1], hi_r[1])
             # left finger on +y, right (mesh turned 180 deg about z) on -y; pads span z 0.0584..0.1123
             # (pybullet AABBs carry a ~4 mm margin)
             assert abs(lo_l[1] - q) < 0.005 and abs(hi_r[1] + q) < 0.005
-            assert abs(lo_l[2] - tr.FINGER_BASE_Z) < 0.005 and abs(hi_l[2] - tr.FINGERTIP_Z) < 0.005
+            assert abs(lo_l[2] - hand.FINGER_BASE_Z) < 0.005 and abs(hi_l[2] - hand.FINGERTIP_Z) < 0.005
             assert abs(hi_l[0]) < 0.016 and abs(lo_r[0]) < 0.016
         assert np.allclose(np.subtract(lows[0.0337], lows[0.0]), [0.0337, -0.0337])  # opening width = 2 q
-        lo, hi = map(np.asarray, pb.getAABB(hand, -1, physicsClientId=c))
+        lo, hi = map(np.asarray, pb.getAABB(body, -1, physicsClientId=c))
         assert abs(hi[2] - 0.066) < 0.005  # palm face at z 0.066, just behind the finger bases (0.0584)
     finally:
         pb.disconnect(physicsClientId=c)
 
 
 def test_procedural_objects_use_their_convex_parts(cube):
-    files = tr.collision_files(cube.spec)
+    files = hand.collision_files(cube.spec)
     assert files == [p for p in cube.spec.part_paths] and files
 
 
 def test_vhacd_cache(ycb_root, tmp_path, monkeypatch):
-    from avlib.objects import get_object
+    from avlib.sim.objects import get_object
 
     monkeypatch.setenv("AVLIB_ASSETS", str(tmp_path))
     spec = get_object("005_tomato_soup_can", ycb_root)
-    out = tr.vhacd_decomposition(spec)
+    out = hand.vhacd_decomposition(spec)
     assert out == tmp_path / "vhacd" / "005_tomato_soup_can.obj" and out.stat().st_size > 0
     assert any(line.startswith("o ") for line in out.read_text().splitlines())
     mtime = out.stat().st_mtime_ns
     time.sleep(0.01)
     t0 = time.perf_counter()
-    assert tr.vhacd_decomposition(spec) == out
+    assert hand.vhacd_decomposition(spec) == out
     assert time.perf_counter() - t0 < 0.5
     assert out.stat().st_mtime_ns == mtime  # not recomputed
     # other parameters -> another key -> recomputed
-    tr.vhacd_decomposition(spec, params=dict(tr.VHACD_PARAMS, resolution=50_000))
+    hand.vhacd_decomposition(spec, params=dict(hand.VHACD_PARAMS, resolution=50_000))
     assert out.stat().st_mtime_ns != mtime
 
 

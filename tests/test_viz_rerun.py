@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("rerun")
 
-from avlib.viz import RrdBox, RrdView, rrd_summary, subsample_evenly, write_views_rrd  # noqa: E402
+from avlib.viz import RrdBox, RrdView, rrd_summary, subsample_evenly, write_views_rrd
 
 K = np.array([[554.254691191187, 0.0, 320.5], [0.0, 554.254691191187, 240.5], [0.0, 0.0, 1.0]])
 W, H = 640, 480

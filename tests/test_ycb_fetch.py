@@ -1,4 +1,4 @@
-"""Tests for avlib.ycb_fetch: URL building, download via file:// or an injected opener, safe unpacking."""
+"""Tests for avlib.sim.ycb_fetch: URL building, download via file:// or an injected opener, safe unpacking."""
 from __future__ import annotations
 
 import io
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from avlib import ycb_fetch as Y
+from avlib.sim import ycb_fetch as Y
 
 OBJ_TEXT = b"v 0 0 0\nv 0.01 0 0\nv 0 0.01 0\nv 0 0 0.01\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
 

@@ -1,10 +1,10 @@
-"""Viewpoint policies: baselines (random, brick; BFS lives in avlib.bfs), heuristics, learned policies."""
+"""Viewpoint policies: baselines (random, brick; BFS lives in avlib.episode.bfs), heuristics, learned policies."""
 from __future__ import annotations
 
 from typing import Callable
 
-from ..config import AvConfig
-from .base import BrickPolicy, Decision, Policy, PolicyError, RandomPolicy
+from avlib.config import AvConfig
+from avlib.policies.base import BrickPolicy, Decision, Policy, PolicyError, RandomPolicy
 
 POLICY_NAMES: tuple[str, ...] = ("random", "brick", "bfs", "heuristic2d", "heuristic3d", "infogain", "pca_lda",
                                  "pca_lr", "dqn")
@@ -12,17 +12,17 @@ POLICY_NAMES: tuple[str, ...] = ("random", "brick", "bfs", "heuristic2d", "heuri
 
 def _registry() -> dict[str, Callable[..., Policy]]:
     reg: dict[str, Callable[..., Policy]] = {"random": RandomPolicy, "brick": BrickPolicy}
-    from .heuristics import Heuristic2D, Heuristic3D, InfoGain
+    from avlib.policies.heuristics import Heuristic2D, Heuristic3D, InfoGain
 
     reg.update(heuristic2d=Heuristic2D, heuristic3d=Heuristic3D, infogain=InfoGain)
 
     def learned(kind: str) -> Callable[..., Policy]:
         def build(config: AvConfig | None = None, **kwargs) -> Policy:
             if kind == "dqn":
-                from .dqn_policy import DQNPolicy
+                from avlib.policies.dqn_policy import DQNPolicy
 
                 return DQNPolicy(config, **kwargs)
-            from .learned import PCAPolicy
+            from avlib.policies.learned import PCAPolicy
 
             return PCAPolicy(kind, config, **kwargs)
         return build
@@ -32,10 +32,10 @@ def _registry() -> dict[str, Callable[..., Policy]]:
 
 
 def make_policy(name: str, config: AvConfig | None = None, **kwargs) -> Policy:
-    """Build a step-wise policy by name (BFS is a search, see avlib.bfs); clear error for unknown names."""
+    """Build a step-wise policy by name (BFS is a search, see avlib.episode.bfs); clear error for unknown names."""
     reg = _registry()
     if name == "bfs":
-        raise PolicyError("bfs is a search over the simulator, not a step-wise policy: use avlib.bfs.bfs_search "
+        raise PolicyError("bfs is a search over the simulator, not a step-wise policy: use avlib.episode.bfs.bfs_search "
                           "(the episode and bench commands do this for --policy bfs)")
     if name not in reg:
         known = ", ".join(POLICY_NAMES)

@@ -10,8 +10,8 @@ from typing import Protocol, Sequence, Union, runtime_checkable
 
 import numpy as np
 
-from ..config import AvConfig
-from ..geometry import Viewpoint
+from avlib.config import AvConfig
+from avlib.geometry import Viewpoint
 
 Decision = Union[int, Viewpoint]
 

@@ -1,42 +1,24 @@
-"""The deep Q-learning policy (paper 4.3.2; original_system.md 4.9): greedy argmax of a trained Q-network on the
+"""The deep Q-learning policy (paper 4.3.2; docs/method.md M4.9): greedy argmax of a trained Q-network on the
 HAF state vector of the current state seen from the current viewpoint (path[-1]).
 
-The model is `dqn.pt` written by avlib.dqn.train_dqn. Where it is looked for: the `model=` keyword (a file, or
+The model is `dqn.pt` written by avlib.learning.dqn.train_dqn. Where it is looked for: the `model=` keyword (a file, or
 a folder holding dqn.pt), else $AVLIB_MODELS/dqn/dqn.pt, else <repo>/results/models/dqn/dqn.pt.
 Test-time exploration: `epsilon=0.0` by default (pure greedy); the original deployed the agent with 0.01
 (1 % random actions), available as `epsilon=0.01` (random draws come from the seed passed to reset).
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from ..config import AvConfig
-from ..geometry import Viewpoint
-from .base import PolicyError
-
-MODELS_ENV = "AVLIB_MODELS"
-TRAIN_HINT = "python -m avlib train dqn --episodes 1300"
-
-
-def default_model_path() -> Path:
-    """$AVLIB_MODELS/dqn/dqn.pt, else <repo>/results/models/dqn/dqn.pt."""
-    if os.environ.get(MODELS_ENV):
-        return Path(os.environ[MODELS_ENV]) / "dqn" / "dqn.pt"
-    from ..objects import REPO_ROOT
-
-    return REPO_ROOT / "results" / "models" / "dqn" / "dqn.pt"
-
-
-def resolve_model_path(model: str | Path | None = None) -> Path:
-    """The dqn.pt in use (see the module docstring); a folder means <folder>/dqn.pt."""
-    if model is None:
-        return default_model_path()
-    p = Path(model).expanduser()
-    return p / "dqn.pt" if p.is_dir() or p.suffix == "" else p
+from avlib.config import AvConfig
+from avlib.geometry import Viewpoint
+from avlib.paths import models_hint
+from avlib.policies.base import PolicyError
+from avlib.policies.haf import haf_observation
+from avlib.policies.models import DQN_TRAIN_HINT, dqn_model_path, load_dqn_model
 
 
 class DQNPolicy:
@@ -47,29 +29,24 @@ class DQNPolicy:
     def __init__(self, config: AvConfig | None = None, model: str | Path | None = None, epsilon: float = 0.0,
                  threads: int | None = None):
         self.config = config
-        self.model_path = resolve_model_path(model)
+        self.model_path = dqn_model_path(model)
         if not self.model_path.is_file():
-            where = (f"the model= argument ({model})" if model is not None else
-                     f"${MODELS_ENV}/dqn/dqn.pt" if os.environ.get(MODELS_ENV) else
-                     "<repo>/results/models/dqn/dqn.pt")
+            where = f"the model= argument ({model})" if model is not None else models_hint("dqn")
             raise PolicyError(
-                f"no trained DQN model at {self.model_path} (looked at {where}; set {MODELS_ENV}=DIR to use "
-                f"DIR/dqn/dqn.pt, or pass model=PATH). Train it with `{TRAIN_HINT}` (writes "
+                f"no trained DQN model at {self.model_path} ({where}). Train it with `{DQN_TRAIN_HINT}` (writes "
                 f"results/models/dqn/dqn.pt; about 12 min for 1300 episodes on one CPU core)")
         if not 0.0 <= float(epsilon) <= 1.0:
             raise PolicyError(f"epsilon must be in [0, 1], got {epsilon}")
         import torch
 
-        from ..dqn import load_model
-
         if threads is not None:
             torch.set_num_threads(int(threads))
         self._torch = torch
         try:
-            self.q, self.metadata = load_model(self.model_path)
+            self.q, self.metadata = load_dqn_model(self.model_path)
         except Exception as exc:  # corrupt or foreign file
             raise PolicyError(f"could not load the DQN model {self.model_path}: {exc}. Re-train it with "
-                              f"`{TRAIN_HINT}`") from exc
+                              f"`{DQN_TRAIN_HINT}`") from exc
         if self.q.obs_dim != 52 or self.q.n_actions != 8:
             raise PolicyError(f"{self.model_path} maps {self.q.obs_dim} inputs to {self.q.n_actions} actions; the "
                               f"dqn policy needs 52 -> 8 (a model trained on avlib/ActiveVision-v0)")
@@ -82,8 +59,6 @@ class DQNPolicy:
 
     def q_values(self, state, viewpoint: Viewpoint) -> np.ndarray:
         """Q-values of the 8 directions for `state` seen from `viewpoint`."""
-        from ..gym_env import haf_observation
-
         x = self._torch.from_numpy(haf_observation(state, viewpoint)[None])
         with self._torch.inference_mode():
             return self.q(x)[0].numpy()

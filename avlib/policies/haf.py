@@ -1,4 +1,4 @@
-"""HAF state vector (original_system.md 4.7): object and unexplored height maps plus the camera angles.
+"""HAF state vector (docs/method.md M4.7): object and unexplored height maps plus the camera angles.
 
 For grid n (5 by default): the object's xy bounding box grown to a square of side L (shorter side grown
 about its midpoint); object height map on n x n cells of L/n; unexplored height map on the 3L x 3L square
@@ -12,7 +12,13 @@ import math
 
 import numpy as np
 
-from ..geometry import Viewpoint
+from avlib.geometry import Viewpoint
+from avlib.perception.state import EnvironmentState
+
+HAF_GRID = 5  # grid size n of the paper
+OBS_DIM = 2 * HAF_GRID * HAF_GRID + 2  # 52
+N_ACTIONS = 8  # the compass directions N..NW
+MAX_HEIGHT_CM = 100.0  # observation bound for the height cells (perception keeps objects below 0.30 m)
 
 
 def height_map(x: np.ndarray, y: np.ndarray, z: np.ndarray, xmin: float, ymin: float, side: float, n: int,
@@ -48,6 +54,34 @@ def haf_vector(object_points: np.ndarray, unexplored_points: np.ndarray, viewpoi
     return np.concatenate([om * 100, um * 100, [math.radians(viewpoint.azimuth), math.radians(viewpoint.polar)]])
 
 
-def state_vector(state, viewpoint: Viewpoint, n: int = 5) -> np.ndarray:
-    """HAF vector of a fused state (object_points, unexplored_points) seen from `viewpoint`."""
+def state_vector(state: EnvironmentState, viewpoint: Viewpoint, n: int = HAF_GRID) -> np.ndarray:
+    """HAF vector of a fused state seen from `viewpoint`; a state with an empty object cloud (nothing segmented)
+    gives all-zero height maps plus the angles, so a policy can still decide."""
+    if len(state.object_points) == 0:
+        v = np.zeros(2 * n * n + 2)
+        v[-2:] = math.radians(viewpoint.azimuth), math.radians(viewpoint.polar)
+        return v
     return haf_vector(state.object_points, state.unexplored_points, viewpoint, n)
+
+
+def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of the float32 observation: heights in [0, 100] cm, azimuth in [0, 2 pi], polar in [0, pi]."""
+    n2 = HAF_GRID * HAF_GRID
+    low = np.zeros(OBS_DIM, np.float32)
+    high = np.full(OBS_DIM, MAX_HEIGHT_CM, np.float32)
+    high[2 * n2] = np.float32(2 * math.pi)
+    high[2 * n2 + 1] = np.float32(math.pi)
+    return low, high
+
+
+def haf_observation(state: EnvironmentState, viewpoint: Viewpoint, n: int = HAF_GRID) -> np.ndarray:
+    """The HAF vector of `state` from `viewpoint` as the float32 observation of the DQN (docs/method.md M4.7).
+
+    Shared by the gymnasium environment and the DQN policy so that training and test inputs are identical: the
+    azimuth is wrapped into [0, 360) deg before conversion, heights are clipped to [0, 100] cm, and an empty
+    object cloud gives all-zero height maps (state_vector)."""
+    vp = Viewpoint(float(viewpoint.azimuth) % 360.0, float(viewpoint.polar))
+    v = state_vector(state, vp, n).astype(np.float32)
+    v[:-2] = np.clip(v[:-2], 0.0, MAX_HEIGHT_CM)
+    v[-2] = min(v[-2], np.float32(2 * math.pi))
+    return v

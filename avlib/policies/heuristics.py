@@ -1,4 +1,4 @@
-"""The 2-D heuristic, the 3-D heuristic and the information-gain baseline (original_system.md 4.4-4.6,
+"""The 2-D heuristic, the 3-D heuristic and the information-gain baseline (docs/method.md M4.4-M4.6,
 paper 4.2.1-4.2.3).
 
 Each policy is built with an optional AvConfig (else the state's, else the paper preset) and keyword
@@ -13,7 +13,7 @@ picks N and an all-zero 3-D score (all valid moves normalised to 100) picks NE.
 Choices where the specification leaves room: "table height" is `state.table_height` (the segmented plane;
 the original used the configured 0.125 m, the same in simulation); the useful points keep the order of
 `state.unexplored_points` before the stride is applied; box and patch frames come from
-`avlib.grasp_geometry.tangent_frames` (calcTfFromNormal); rounding is C++ std::round (halves up).
+`avlib.perception.normals.tangent_frames` (calcTfFromNormal); rounding is C++ std::round (halves up).
 """
 from __future__ import annotations
 
@@ -23,11 +23,25 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy import ndimage
 
-from ..config import AvConfig, CameraConfig, paper
-from ..geometry import (DIRECTIONS, Viewpoint, camera_pose, effective_steps, invert, is_valid, move,
-                        viewpoint_position)
-from .base import PolicyError
-from .visibility import (VisibilityModel, estimate_normals, round_half_up, sample_stride, useful_unexplored)
+from avlib.config import AvConfig, CameraConfig, paper
+from avlib.geometry import (
+    DIRECTIONS,
+    Viewpoint,
+    camera_pose,
+    effective_steps,
+    invert,
+    is_valid,
+    move,
+    viewpoint_position,
+)
+from avlib.policies.base import PolicyError
+from avlib.policies.visibility import (
+    VisibilityModel,
+    estimate_normals,
+    round_half_up,
+    sample_stride,
+    useful_unexplored,
+)
 
 DIAGONALS = frozenset({1, 3, 5, 7})  # NE, SE, SW, NW
 

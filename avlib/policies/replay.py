@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from ..geometry import Viewpoint
+from avlib.geometry import Viewpoint
 
 
 class ReplayPolicy:

@@ -1,5 +1,5 @@
 """Visibility of unexplored points from a candidate camera (3-D heuristic and information gain,
-original_system.md 4.5.1-4.5.2): ray casting against a local surface instead of the original's image patches.
+docs/method.md M4.5): ray casting against a local surface instead of the original's image patches.
 
 World frame, metres. A `VisibilityModel` is built once per decision from the fused state and answers
 "which of these unexplored points would a camera at C see?" for any number of candidate cameras:
@@ -31,11 +31,11 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..config import CameraConfig
-from ..geometry import invert
+from avlib.config import CameraConfig
+from avlib.geometry import invert
 
 # shared with grasp synthesis: k-NN covariance normals (3.1) and calcTfFromNormal frames
-from ..grasp_geometry import kdtree, normals_and_curvature, tangent_frames
+from avlib.perception.normals import kdtree, normals_and_curvature, tangent_frames
 
 
 def estimate_normals(points: np.ndarray, k: int = 10) -> np.ndarray:
@@ -358,7 +358,7 @@ def zbuffer_visible(points: np.ndarray, object_points: np.ndarray, T_wc: np.ndar
 
 
 # ---------------------------------------------------------------------------------------------------------
-# the original's image-patch tests, restated from original_system.md 4.5.2 (slow; for validation only)
+# the original's image-patch tests, restated from docs/method.md M4.5 (slow; for validation only)
 
 
 def _beam_frames(P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,0 +1,404 @@
+"""Command line: `python -m avlib <command>` (the contract of docs/method.md M9.1)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from avlib.geometry import InvalidViewpointError, Viewpoint, move, parse_views
+from avlib.sim.objects import ObjectError
+
+
+def _cmd_objects(args: argparse.Namespace) -> int:
+    from avlib.sim.objects import available_objects
+
+    for oid in available_objects():
+        print(oid)
+    return 0
+
+
+def _cmd_capture(args: argparse.Namespace) -> int:
+    from avlib.perception.capture import capture, save_npz, save_rrd
+    from avlib.sim.scene import Scene
+
+    views = parse_views(args.views)
+    for vp in views:  # fail before building the scene
+        from avlib.geometry import check_valid
+
+        check_valid(vp)
+    with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
+        cap = capture(scene, views, renderer=args.renderer)
+    out = save_npz(cap, args.out)
+    msg = {"out": str(out), "object_points": int(len(cap.state.object_points)),
+           "unexplored_points": int(len(cap.state.unexplored_points)),
+           "view_times_s": [round(t, 4) for t in cap.view_times_s]}
+    if args.rrd:
+        msg["rrd"] = str(save_rrd(cap, args.rrd))
+    print(json.dumps(msg))
+    return 0
+
+
+def _cmd_episode(args: argparse.Namespace) -> int:
+    from avlib.episode.engine import run_episode, save_episode_rrd
+    from avlib.policies.replay import ReplayPolicy
+    from avlib.sim.scene import Scene
+    from avlib.study.dispatch import BFS, run_named_episode
+
+    with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
+        rec = run_named_episode(scene, args.policy, seed=args.seed)
+        if args.rrd:
+            if args.policy == BFS:  # BFS keeps no views: replay its optimal path for the recording
+                rec_views = run_episode(scene, ReplayPolicy(rec.path), seed=args.seed)
+                save_episode_rrd(rec_views, args.rrd)
+            else:
+                save_episode_rrd(rec, args.rrd)
+    print(json.dumps(rec.to_json()))
+    return 0
+
+
+def _cmd_grasp(args: argparse.Namespace) -> int:
+    import time
+
+    from avlib.grasp.synthesis import synthesize
+    from avlib.perception.capture import capture
+    from avlib.sim.scene import Scene
+
+    views = parse_views(args.views)
+    with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
+        cap = capture(scene, views)
+        t0 = time.perf_counter()
+        g = synthesize(cap.state)
+        out = {"grasp": None if g is None else g.to_json(), "object_pose": scene.object_pose.tolist(),
+               "mesh_path": str(scene.spec.mesh_path), "grasp_s": time.perf_counter() - t0}
+        if args.trial:
+            from avlib.sim.trial import try_grasp
+
+            if g is None:
+                out["trial"] = {"lift": False, "rotate": False, "shake": False, "reason": "no grasp found"}
+            else:
+                out["trial"] = try_grasp(scene, g, seed=args.seed).to_json()
+    print(json.dumps(out))
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from avlib.sim.objects import resolve_objects
+    from avlib.study.dispatch import check_episode_names
+    from avlib.study.runner import progress_summary, run_benchmark
+    from avlib.study.tasks import make_tasks
+
+    objects = resolve_objects(args.objects)
+    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
+    check_episode_names(policies)  # fail early, with the clear error, on unknown or unavailable policies
+    tasks = make_tasks(objects, args.poses, policies, seed=args.seed)
+    df = run_benchmark(tasks, args.out, executor=args.executor, workers=args.workers, force=args.force)
+    print(progress_summary(df, tasks).to_string())
+    print(f"results: {args.out} ({len(df)} rows)")
+    return 0
+
+
+def _cmd_fetch_ycb(args: argparse.Namespace) -> int:
+    from avlib.paths import assets_dir
+    from avlib.sim.objects import YCB_ENV
+    from avlib.sim.ycb_fetch import PAPER_OBJECTS, fetch_ycb
+
+    root = Path(args.root) if args.root else assets_dir() / "ycb"
+    objs = args.objects.split(",") if args.objects else list(PAPER_OBJECTS)
+    folders = fetch_ycb(objs, root, **({"base_url": args.base_url} if args.base_url else {}))
+    print(f"{len(folders)} object(s) under {root}; use them with {YCB_ENV}={root} (or leave them in assets/ycb/)")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from avlib.perception.capture import capture, save_npz, save_rrd
+    from avlib.sim.objects import ycb_ids
+    from avlib.sim.scene import Scene
+
+    obj = args.object or ("003_cracker_box" if "003_cracker_box" in ycb_ids() else "prism_10x8x4")
+    out_dir = Path(args.out)
+    start = Viewpoint(180.0, 180.0 / 7.0)
+    views = [start] + [move(start, d) for d in ("NE", "E", "SE")] + [Viewpoint(0.0, 45.0)]
+    print(f"avlib demo: object {obj}, yaw {args.yaw} deg, {len(views)} views, renderer {args.renderer}")
+    with Scene(obj, yaw_deg=args.yaw) as scene:
+        cap = capture(scene, views, renderer=args.renderer)
+        truth = scene.object_vertices_world()
+    npz = save_npz(cap, out_dir / f"demo_{obj}.npz")
+    rrd = save_rrd(cap, out_dir / f"demo_{obj}.rrd")
+    for k, (v, s, t) in enumerate(zip(cap.views, cap.states, cap.view_times_s)):
+        print(f"  view {k} {v.viewpoint}: {t * 1000:6.1f} ms, object points {len(s.object_points):5d}, "
+              f"unexplored {len(s.unexplored_points):6d}")
+    o = cap.state.object_points
+    print(f"  fused cloud extent (cm): {np.round((o.max(0) - o.min(0)) * 100, 1).tolist()}  "
+          f"mesh extent (cm): {np.round((truth.max(0) - truth.min(0)) * 100, 1).tolist()}")
+    print(f"  median view time {np.median(cap.view_times_s) * 1000:.1f} ms")
+    print(f"wrote {npz} and {rrd} (open it with `rerun {rrd}`)")
+    if args.poses <= 0:
+        return 0
+    # the main job at a small size: a study across all policies, then the report
+    from avlib.metrics.report import ReportError, write_report
+    from avlib.study import presets
+    from avlib.study.runner import progress_summary, run_benchmark
+    from avlib.study.tasks import make_tasks
+
+    study = presets.demo(args.poses, args.workers)
+    study_dir = out_dir / "demo_study"
+    fig_dir = Path(args.figures)
+    print(f"study: {', '.join(study.objects)} x {study.poses} poses x {len(study.policies)} policies "
+          f"({study.workers} workers) -> {study_dir}")
+    tasks = make_tasks(study.objects, study.poses, study.policies, seed=study.seed)
+    df = run_benchmark(tasks, study_dir, executor=study.executor, workers=study.workers)
+    print(progress_summary(df, tasks).to_string())
+    try:
+        write_report(study_dir, fig_dir)
+    except ReportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"figures: {fig_dir}/fig10.png (success vs step per object), {fig_dir}/fig11.png (policy/BFS by class); "
+          f"tables: {study_dir}/*.csv")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    import os
+
+    from avlib.metrics.report import ReportError, write_report
+
+    try:
+        write_report(args.dir, args.figures, classes=args.classes, time=args.time)
+    except ReportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:
+        if os.environ.get("AVLIB_DEBUG"):
+            raise
+        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _cmd_train_ssl(args: argparse.Namespace) -> int:
+    import time
+
+    from avlib.learning.fitting import parse_components, train_all
+    from avlib.learning.selfsup import (
+        DATA_FILE,
+        GEN_DIR,
+        PARAMS_FILE,
+        GenParams,
+        SSLError,
+        generate,
+        generation_stats,
+        load_generated,
+        write_data,
+    )
+    from avlib.policies.models import ssl_model_dir
+
+    try:
+        nc = parse_components(args.components)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = ssl_model_dir(args.out)
+    t0 = time.perf_counter()
+    try:
+        if not args.train_only:
+            objs = [o.strip() for o in args.objects.split(",") if o.strip()]
+            generate(args.poses, out, objects=objs, seed=args.seed, workers=args.workers, executor=args.executor,
+                     params=GenParams(tree=args.tree), progress=not args.no_progress)
+        elif (out / GEN_DIR / PARAMS_FILE).is_file():  # e.g. after an interrupted generation: rebuild the table
+            write_data(load_generated(out / GEN_DIR), out / DATA_FILE)
+        gen_s = time.perf_counter() - t0
+        meta = train_all(out, nc, args.seed)
+    except SSLError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    summary = {"out": str(out), "generation_s": round(gen_s, 1),
+               **({"generation": generation_stats(out / GEN_DIR)} if (out / GEN_DIR).is_dir() else {}),
+               **{k: {f: v.get(f) for f in ("n_rows", "n_poses", "label_counts", "n_components_fitted",
+                                             "train_accuracy", "held_out_accuracy")} for k, v in meta.items()}}
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _cmd_train_dqn(args: argparse.Namespace) -> int:
+    import torch
+
+    from avlib.learning.dqn import DQNSettings, curve_summary, train_dqn
+    from avlib.learning.gym_env import ActiveVisionEnv
+    from avlib.policies.models import DQN_MODEL_FILE
+    from avlib.sim.objects import resolve_objects
+
+    if args.episodes < 1:
+        args.parser.error("--episodes must be >= 1")
+    torch.set_num_threads(max(1, args.threads))
+    try:
+        objects = resolve_objects(args.objects)
+    except ObjectError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    start = None
+    if args.start:
+        try:
+            az, pol = (float(x) for x in args.start.split(","))
+        except ValueError:
+            args.parser.error(f"--start must be AZ,POLAR in degrees, got {args.start!r}")
+        start = (az, pol)
+    env = ActiveVisionEnv(objects, start=start)
+    settings = DQNSettings(target_sync=args.target_sync, loss="huber" if args.huber else "mse")
+    desc = {"env": "avlib/ActiveVision-v0", "objects": objects,
+            "start": [env.start.azimuth, env.start.polar], "max_moves": env.max_moves}
+    try:
+        _, rows = train_dqn(env, episodes=args.episodes, seed=args.seed, out_dir=Path(args.out), settings=settings,
+                            resume=not args.no_resume, env_description=desc)
+    finally:
+        env.close()
+    print(json.dumps({"model": str(Path(args.out) / DQN_MODEL_FILE), "episodes": len(rows),
+                      "last_100": curve_summary(rows[-100:])}))
+    return 0
+
+
+def _add_report_parser(sub) -> None:
+    s = sub.add_parser("report", help="figures and tables from a results folder: report DIR --figures DIR",
+                       description="Figure 10/11, difficulty classes and Tables 1/2 from a result folder")
+    s.add_argument("dir", help="result folder written by `python -m avlib bench` (parquet chunks)")
+    s.add_argument("--figures", default=None, help="folder for the PNG figures (default: DIR/figures)")
+    s.add_argument("--classes", choices=("computed", "paper"), default="computed",
+                   help="difficulty classes for Figure 11: from this data's Random/BFS ratio (default) or the "
+                        "paper's list")
+    s.add_argument("--time", choices=("policy", "total"), default="policy",
+                   help="Table 1 time per search: summed policy_s (default) or all timers")
+    s.set_defaults(func=_cmd_report)
+
+
+def _add_train_parsers(sub) -> None:
+    from avlib.paths import models_dir
+    from avlib.study.presets import TRAIN_PRISMS
+
+    t = sub.add_parser("train", help="train the learned policies: train ssl [--poses N] | train dqn [--episodes N]")
+    tsub = t.add_subparsers(dest="train_command", required=True)
+    p = tsub.add_parser("ssl", help="self-supervised data and the PCA policies",
+                        description="generate self-supervised training data (resumable) and fit the "
+                                    "pca_lda and pca_lr policies")
+    p.add_argument("--poses", type=int, default=1000, help="random poses per training prism (paper: 1000)")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--executor", choices=("serial", "process", "ray"), default=None,
+                   help="default: serial for 1 worker, process otherwise")
+    p.add_argument("--out", default=None, help="model folder (default $AVLIB_MODELS/ssl or results/models/ssl)")
+    p.add_argument("--components", default="26",
+                   help="PCA components (26, the paper) or a variance fraction (0.85, the original code)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--objects", default=",".join(TRAIN_PRISMS), help="comma-separated training objects")
+    p.add_argument("--tree", choices=("d0", "d1", "d2"), default="d2", help="home-pose tree (default d2)")
+    p.add_argument("--train-only", action="store_true", help="skip generation; fit on the stored data")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_train_ssl)
+    p = tsub.add_parser("dqn", help="the deep Q-network",
+                        description="Train the paper's deep Q-learning viewpoint policy on "
+                                    "avlib/ActiveVision-v0 (resumes from OUT/checkpoint.pt).")
+    p.add_argument("--episodes", type=int, default=1300, help="training episodes (paper: about 1300)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=str(models_dir("dqn")), help="output folder")
+    p.add_argument("--objects", default="train",
+                   help="comma-separated object ids, or train / paper12 / all (default: the six training objects)")
+    p.add_argument("--start", default=None, metavar="AZ,POLAR",
+                   help="start viewpoint in degrees (default: the benchmark start 180,25.714; original: 180,45)")
+    p.add_argument("--target-sync", type=int, default=0, help="target network sync period (0: paper, none)")
+    p.add_argument("--huber", action="store_true", help="Huber loss instead of the paper's MSE")
+    p.add_argument("--no-resume", action="store_true", help="ignore an existing checkpoint")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    p.set_defaults(func=_cmd_train_dqn, parser=p)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m avlib", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("objects", help="list available object ids (YCB under the YCB root, then procedural)")
+    s.set_defaults(func=_cmd_objects)
+
+    scene_args = argparse.ArgumentParser(add_help=False)  # the scene of capture, grasp and episode
+    scene_args.add_argument("--object", required=True, help="object id (`python -m avlib objects` lists them)")
+    scene_args.add_argument("--yaw", type=float, default=0.0, help="yaw about z, degrees")
+    scene_args.add_argument("--pose", type=int, default=0, help="stable pose index")
+
+    s = sub.add_parser("capture", parents=[scene_args], help="fuse depth views of an object and save the state (.npz)")
+    s.add_argument("--views", required=True, help='"AZIMUTH,POLAR;AZIMUTH,POLAR" in degrees')
+    s.add_argument("--out", required=True, help="output .npz")
+    s.add_argument("--rrd", help="also write a rerun recording to this file")
+    s.add_argument("--renderer", choices=("open3d", "pybullet"), default=None)
+    s.set_defaults(func=_cmd_capture)
+
+    s = sub.add_parser("grasp", parents=[scene_args],
+                       help="fuse views, synthesise a grasp, optionally try it in physics")
+    s.add_argument("--views", required=True, help='"AZIMUTH,POLAR;AZIMUTH,POLAR" in degrees')
+    s.add_argument("--trial", action="store_true", help="run the physics grasp trial (lift, rotate, shake)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
+    s.set_defaults(func=_cmd_grasp)
+
+    s = sub.add_parser("episode", parents=[scene_args], help="run one active-vision episode and print its record")
+    s.add_argument("--policy", required=True)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--rrd", help="write a rerun recording of the episode")
+    s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
+    s.set_defaults(func=_cmd_episode)
+
+    s = sub.add_parser("bench", help="run the benchmark grid (objects x poses x policies), resumable")
+    s.add_argument("--objects", required=True, help="comma-separated ids, or paper12 / train / all")
+    s.add_argument("--poses", type=int, required=True, help="poses per object")
+    s.add_argument("--policies", required=True, help="comma-separated policy names")
+    s.add_argument("--workers", type=int, default=1)
+    s.add_argument("--executor", choices=("serial", "process", "ray"), default=None,
+                   help="default: serial for 1 worker, process otherwise")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True, help="results folder (parquet chunks + manifest.json)")
+    s.add_argument("--force", action="store_true", help="allow mixing with results of another configuration")
+    s.set_defaults(func=_cmd_bench)
+
+    _add_report_parser(sub)
+    _add_train_parsers(sub)
+
+    s = sub.add_parser("assets", help="asset management")
+    asub = s.add_subparsers(dest="assets_command", required=True)
+    f = asub.add_parser("fetch-ycb", help="download YCB google_16k meshes from the official YCB site (online)")
+    f.add_argument("--objects", help="comma-separated ids (default: the 12 benchmark objects + 057)")
+    f.add_argument("--root", help="destination YCB root (default: assets/ycb)")
+    f.add_argument("--base-url", help="a mirror of the YCB site's data/ folder (default: the official site)")
+    f.set_defaults(func=_cmd_fetch_ycb)
+
+    s = sub.add_parser("demo", help="the `make demo` job")
+    s.add_argument("--object", default=None)
+    s.add_argument("--yaw", type=float, default=30.0)
+    s.add_argument("--out", default="results")
+    s.add_argument("--renderer", choices=("open3d", "pybullet"), default=None)
+    s.add_argument("--poses", type=int, default=5, help="poses per object in the demo study (0: capture only)")
+    s.add_argument("--workers", type=int, default=2)
+    s.add_argument("--figures", default="figures/demo")
+    s.set_defaults(func=_cmd_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a usage error (2, message already printed)
+        return int(exc.code or 0)
+    if getattr(args, "command", None) == "bench" and args.executor is None:
+        args.executor = "serial" if args.workers <= 1 else "process"
+    from avlib.perception.cloud import PerceptionError
+    from avlib.sim.scene import SettleError
+
+    try:
+        return int(args.func(args) or 0)
+    except (ObjectError, InvalidViewpointError, PerceptionError, SettleError, ValueError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,121 @@
+"""Exact breadth-first search over move sequences (the optimal baseline, docs/method.md M4.3, made exact).
+
+Level by level from the start viewpoint: level k holds every node reachable with k valid 20 deg moves, a node
+being (current viewpoint, set of viewpoints visited). The fused state depends only on that set, so grasp
+synthesis is memoised by the set and each (object, pose, viewpoint) is rendered once (ViewCache). The search
+stops at the first level where some node has a grasp and returns the minimal number of moves and the first
+such path in direction order N..NW. Invalid moves (polar > 85) are not expanded: every valid move is some
+direction's direct move, so this covers every path a policy with the fallback rule can take.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from avlib.config import MAX_MOVES, AvConfig
+from avlib.episode.engine import (
+    EpisodeRecord,
+    ViewCache,
+    default_synthesizer,
+    effective_steps,
+)
+from avlib.episode.memo import GraspMemo
+from avlib.geometry import Viewpoint, is_valid, move
+from avlib.grasp.synthesis import Grasp
+from avlib.perception.state import EnvironmentState
+
+
+@dataclass
+class BfsResult:
+    """Outcome of an exact BFS: steps = minimal number of moves (None when no grasp within max_moves)."""
+
+    success: bool
+    steps: int | None
+    path: list[Viewpoint]
+    grasp: Any
+    evaluations: int  # grasp syntheses run (distinct view sets)
+    views: int  # distinct viewpoints rendered
+    nodes_per_level: list[int] = field(default_factory=list)
+    budget_exhausted: bool = False
+    time_s: float = 0.0
+
+
+def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES, grasp_config=None,
+               max_evaluations: int | None = 20000, synthesizer: Callable | None = None) -> BfsResult:
+    """Exact BFS (see module doc). `max_evaluations` caps the grasp syntheses; when it is hit the search
+    stops and reports a failure with budget_exhausted=True (not a proven optimum)."""
+    t0 = time.perf_counter()
+    synth = synthesizer or default_synthesizer(grasp_config)
+    cfg = cache.config.viewsphere
+    base = cache.start_state(start)
+    memo = GraspMemo(synth)
+    vps: dict[tuple[float, float], Viewpoint] = {start.key(): start}
+
+    def state_of(keys: frozenset) -> EnvironmentState:
+        st = base
+        for k in sorted(keys - {start.key()}):
+            st = cache.add(st, vps[k])
+        return st
+
+    def grasp_for(keys: frozenset) -> Grasp | None:
+        return memo.grasp(keys, lambda: state_of(keys))
+
+    root = frozenset({start.key()})
+    g = grasp_for(root)
+    if g is not None:
+        return BfsResult(True, 0, [start], g, len(memo), len(cache.views), [1], False, time.perf_counter() - t0)
+    frontier: list[tuple[list[Viewpoint], frozenset]] = [([start], root)]
+    seen = {(start.key(), root)}
+    levels = [1]
+    for level in range(1, max_moves + 1):
+        nxt_frontier = []
+        for path, keys in frontier:
+            cur = path[-1]
+            for d in range(8):
+                nv = move(cur, d, cfg.step_deg)
+                if not is_valid(nv, cfg):
+                    continue
+                k = nv.key()
+                vps.setdefault(k, nv)
+                nkeys = keys | {k}
+                node = (k, nkeys)
+                if node in seen:
+                    continue
+                seen.add(node)
+                npath = path + [nv]
+                if nkeys not in memo and max_evaluations is not None and len(memo) >= max_evaluations:
+                    levels.append(len(nxt_frontier))
+                    return BfsResult(False, None, [start], None, len(memo), len(cache.views), levels, True,
+                                     time.perf_counter() - t0)
+                g = grasp_for(nkeys)
+                if g is not None:
+                    levels.append(len(nxt_frontier) + 1)
+                    return BfsResult(True, level, npath, g, len(memo), len(cache.views), levels, False,
+                                     time.perf_counter() - t0)
+                nxt_frontier.append((npath, nkeys))
+        levels.append(len(nxt_frontier))
+        frontier = nxt_frontier
+    return BfsResult(False, None, [start], None, len(memo), len(cache.views), levels, False,
+                     time.perf_counter() - t0)
+
+
+def run_bfs_episode(scene, seed: int = 0, config: AvConfig | None = None, *, start: Viewpoint | None = None,
+                    max_moves: int = MAX_MOVES, grasp_config=None, renderer: str | None = None,
+                    max_evaluations: int | None = 20000, synthesizer: Callable | None = None,
+                    cache: ViewCache | None = None) -> EpisodeRecord:
+    """BFS as an episode record (policy "bfs"): steps = the optimum, path = one optimal path."""
+    cfg = config or scene.config
+    start = start or Viewpoint(*cfg.viewsphere.start)
+    cache = cache or ViewCache(scene, cfg, renderer)
+    n_views0 = len(cache.views)
+    res = bfs_search(cache, start, max_moves, grasp_config, max_evaluations, synthesizer)
+    rec = EpisodeRecord(scene.spec.id, scene.yaw_deg, scene.pose_index, "bfs", seed, res.success,
+                        res.steps if res.success else max_moves, res.path, res.grasp,
+                        object_pose=scene.object_pose.copy(), mesh_path=str(scene.spec.mesh_path))
+    rec.timings = {"render_s": [], "perception_s": [], "grasp_s": [], "policy_s": [res.time_s]}
+    rec.effective_steps = effective_steps(rec.path, cfg)
+    rec.extra = {"bfs_evaluations": res.evaluations, "bfs_views": res.views,
+                 "bfs_new_views": res.views - n_views0,
+                 "bfs_budget_exhausted": res.budget_exhausted}
+    return rec

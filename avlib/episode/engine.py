@@ -1,0 +1,198 @@
+"""One active-vision episode: capture, fuse, synthesise; while no grasp and fewer than 5 moves, ask the policy
+for a direction (invalid moves go through the fallback order), move, capture again.
+
+Records hold success, steps (moves made), the path (start first), the grasp, per-stage timings and the seed.
+A failed episode is a record too (success False); metrics count failures as 6 steps (docs/method.md M6.3).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from avlib.config import MAX_MOVES, AvConfig
+from avlib.geometry import Viewpoint, check_valid, effective_steps, move_with_fallback
+from avlib.perception.cloud import View, observe
+from avlib.perception.state import EnvironmentState
+
+
+class ViewCache:
+    """Renders and perceives each viewpoint of one scene once; builds states from sets of cached views.
+
+    The lattice comes from the first view requested through `start_state` (the episode's start view), and
+    each later view's keep mask over it is computed once, so any set of views composes into a state cheaply.
+    """
+
+    def __init__(self, scene, config: AvConfig | None = None, renderer: str | None = None):
+        self.scene = scene
+        self.config = config or scene.config
+        self.renderer = renderer
+        self.views: dict[tuple[float, float], View] = {}
+        self.render_s: dict[tuple[float, float], float] = {}
+        self.masks: dict[tuple[float, float], np.ndarray] = {}
+        self.base: EnvironmentState | None = None
+
+    def view(self, vp: Viewpoint) -> View:
+        """The View of a viewpoint (rendered and perceived on first use)."""
+        k = vp.key()
+        if k not in self.views:
+            t0 = time.perf_counter()
+            depth, T = self.scene.render(vp, self.renderer)
+            self.render_s[k] = time.perf_counter() - t0
+            hint = self.base.views[0].plane if self.base is not None else None
+            self.views[k] = observe(depth, T, vp, self.config, table_hint=hint)
+        return self.views[k]
+
+    def start_state(self, start: Viewpoint) -> EnvironmentState:
+        """The state after the start view alone (defines the lattice)."""
+        if self.base is None or self.base.lattice.reference.key() != start.key():
+            self.base = EnvironmentState.start(self.view(start), self.config)
+            self.masks = {start.key(): self.base.masks[0]}
+        return self.base
+
+    def add(self, state: EnvironmentState, vp: Viewpoint) -> EnvironmentState:
+        """`state` plus the view at `vp`, reusing the view's cached keep mask."""
+        v = self.view(vp)
+        k = vp.key()
+        if k not in self.masks:
+            self.masks[k] = state.view_mask(v)
+        return state.add(v, self.masks[k])
+
+
+@dataclass
+class EpisodeRecord:
+    """The outcome of one episode (angles in degrees, poses world-from-X 4x4)."""
+
+    object: str
+    yaw_deg: float
+    pose_index: int
+    policy: str
+    seed: int
+    success: bool
+    steps: int  # moves made
+    path: list[Viewpoint]
+    grasp: Any = None  # avlib.grasp.Grasp or None
+    object_pose: np.ndarray | None = None
+    mesh_path: str = ""
+    timings: dict[str, list[float]] = field(default_factory=lambda: {"render_s": [], "perception_s": [],
+                                                                     "grasp_s": [], "policy_s": []})
+    effective_steps: float = 0.0
+    error: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+    final_state: Any = field(default=None, repr=False)  # EnvironmentState at the end (not serialised)
+    states: list = field(default_factory=list, repr=False)  # state after each view (not serialised)
+    views: list = field(default_factory=list, repr=False)  # the View of each path entry (not serialised)
+
+    def to_json(self) -> dict:
+        """The `python -m avlib episode --json` object of docs/method.md M9.1."""
+        return {
+            "object": self.object, "yaw_deg": self.yaw_deg, "pose_index": self.pose_index, "policy": self.policy,
+            "seed": self.seed, "success": bool(self.success), "steps": int(self.steps),
+            "path": [[float(v.azimuth), float(v.polar)] for v in self.path],
+            "grasp": None if self.grasp is None else self.grasp.to_json(),
+            "object_pose": None if self.object_pose is None else np.asarray(self.object_pose).tolist(),
+            "mesh_path": self.mesh_path,
+            "timings": {k: [float(t) for t in v] for k, v in self.timings.items()},
+            "effective_steps": float(self.effective_steps), "error": self.error, **self.extra,
+        }
+
+
+def default_synthesizer(grasp_config=None) -> Callable[[EnvironmentState], Any]:
+    """avlib.grasp.synthesize with a fixed config, as a one-argument function of the state."""
+    from avlib.grasp.synthesis import synthesize
+
+    if grasp_config is None:
+        return synthesize
+    return lambda state: synthesize(state, grasp_config)
+
+
+def run_episode(scene, policy, seed: int = 0, config: AvConfig | None = None, *, start: Viewpoint | None = None,
+                max_moves: int = MAX_MOVES, grasp_config=None, renderer: str | None = None,
+                cache: ViewCache | None = None, synthesizer: Callable | None = None) -> EpisodeRecord:
+    """Run one episode of `policy` (avlib.policies.Policy) in `scene` from the start viewpoint.
+
+    `synthesizer(state) -> grasp or None` defaults to avlib.grasp.synthesize with `grasp_config`."""
+    synth = synthesizer or default_synthesizer(grasp_config)
+    cfg = config or scene.config
+    start = start or Viewpoint(*cfg.viewsphere.start)
+    cache = cache or ViewCache(scene, cfg, renderer)
+    policy.reset(seed)
+    rec = EpisodeRecord(scene.spec.id, scene.yaw_deg, scene.pose_index, policy.name, seed, False, 0, [start],
+                        object_pose=scene.object_pose.copy(), mesh_path=str(scene.spec.mesh_path))
+    tm = rec.timings
+
+    def capture(state: EnvironmentState | None, vp: Viewpoint) -> EnvironmentState:
+        cached = vp.key() in cache.views
+        t0 = time.perf_counter()
+        st = cache.start_state(vp) if state is None else cache.add(state, vp)
+        _ = st.object_points, st.unexplored_points  # fusion + occlusion update happen here (cached properties)
+        total = time.perf_counter() - t0
+        render = 0.0 if cached else cache.render_s[vp.key()]
+        tm["render_s"].append(render)
+        tm["perception_s"].append(total - render)
+        rec.states.append(st)
+        rec.views.append(cache.view(vp))
+        return st
+
+    def grasp_of(st: EnvironmentState):
+        t0 = time.perf_counter()
+        g = synth(st)
+        tm["grasp_s"].append(time.perf_counter() - t0)
+        return g
+
+    state = capture(None, start)
+    grasp = grasp_of(state)
+    while grasp is None and rec.steps < max_moves:
+        t0 = time.perf_counter()
+        decision = policy.choose(state, list(rec.path))
+        tm["policy_s"].append(time.perf_counter() - t0)
+        if isinstance(decision, Viewpoint):
+            nxt = check_valid(decision, cfg.viewsphere)
+        else:
+            nxt, _ = move_with_fallback(rec.path[-1], int(decision), cfg.viewsphere)
+        rec.path.append(nxt)
+        rec.steps += 1
+        state = capture(state, nxt)
+        grasp = grasp_of(state)
+    rec.success = grasp is not None
+    rec.grasp = grasp
+    rec.effective_steps = effective_steps(rec.path, cfg)
+    rec.final_state = state
+    return rec
+
+
+def save_episode_rrd(rec: EpisodeRecord, path: str) -> str:
+    """Rerun recording of an episode: camera path, each view's depth, fused cloud and unexplored region per
+    step, and the final grasp's gripper boxes."""
+    from avlib.viz import RrdBox, RrdView, write_views_rrd
+
+    cam = rec.states[0].config.camera
+    views = [RrdView(label=f"step {k} {v.viewpoint}", camera_pose=v.camera_pose, K=cam.K, width=cam.width,
+                     height=cam.height, depth=v.depth, object_points=s.object_points,
+                     unexplored_points=s.unexplored_points)
+             for k, (v, s) in enumerate(zip(rec.views, rec.states))]
+    boxes = []
+    if rec.grasp is not None:
+        from avlib.grasp.synthesis import gripper_boxes
+
+        boxes = [RrdBox(name, T, np.asarray(lo), np.asarray(hi)) for name, T, lo, hi in gripper_boxes(rec.grasp)]
+    return str(write_views_rrd(path, views, boxes=boxes))
+
+
+def record_to_row(rec: EpisodeRecord) -> dict:
+    """Flat row for the benchmark table (lists stay lists; the grasp as its main numbers + JSON)."""
+    g = rec.grasp
+    return {
+        "object": rec.object, "pose_index": rec.pose_index, "yaw_deg": float(rec.yaw_deg), "policy": rec.policy,
+        "seed": int(rec.seed), "success": bool(rec.success), "steps": int(rec.steps),
+        "path": [[round(v.azimuth, 6), round(v.polar, 6)] for v in rec.path],
+        "grasp_quality": float(g.quality) if g is not None else float("nan"),
+        "grasp_width": float(g.width) if g is not None else float("nan"),
+        "grasp": g.to_json() if g is not None else None,
+        "effective_steps": float(rec.effective_steps),
+        **{k: [float(t) for t in v] for k, v in rec.timings.items()},
+        "error": rec.error or "",
+        **{k: v for k, v in rec.extra.items() if isinstance(v, (bool, int, float, str))},
+    }

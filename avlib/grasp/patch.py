@@ -1,0 +1,250 @@
+"""The contact-patch test of the grasp synthesiser (docs/method.md M3.3): can a disc of the gripper pad's size fit
+inside the convex hull of a candidate point's neighbours in its tangent plane? World frame, metres.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from avlib.perception.normals import kdtree, tangent_frames
+
+
+@dataclass(frozen=True)
+class PatchParams:
+    half_thickness: float = 0.005  # box half extent along the normal
+    half_size: float = 0.030  # box half extent in the tangent plane
+    disc_radius: float = 0.018  # int(13 sqrt 2) px at 1 mm/px
+    min_radius: float = 0.026 / 1.9  # inscribed-circle radius needed (13.68 mm)
+    sectors: int = 64  # angular sectors of the hull summary (5.6 deg)
+
+
+def _segment_distance(ay, az, by, bz) -> np.ndarray:
+    """Distance from the origin to the segments a-b (arrays of any common shape)."""
+    dy, dz = by - ay, bz - az
+    L2 = dy * dy + dz * dz
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.clip(np.where(L2 > 0, -(ay * dy + az * dz) / L2, 0.0), 0.0, 1.0)
+    return np.hypot(ay + t * dy, az + t * dz)
+
+
+def _segments(row: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For items sorted by row: cyclic (prev, next) within each row, segment starts, and each item's segment."""
+    n = len(row)
+    starts = np.flatnonzero(np.r_[True, row[1:] != row[:-1]]) if n else np.zeros(0, np.int64)
+    counts = np.diff(np.r_[starts, n])
+    seg = np.repeat(np.arange(len(starts)), counts)
+    pos = np.arange(n)
+    first = starts[seg]
+    last = first + counts[seg] - 1
+    return np.where(pos == first, last, pos - 1), np.where(pos == last, first, pos + 1), starts, seg
+
+
+def _pad_rows(seg: np.ndarray, n_rows: int, *cols: np.ndarray, fill: float = 0.0) -> list[np.ndarray]:
+    """Scatter ragged columns (items sorted by segment id) into (n_rows, max_count) arrays (+ a validity mask)."""
+    counts = np.bincount(seg, minlength=n_rows)
+    H = int(counts.max()) if len(counts) else 0
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    col = np.arange(len(seg)) - starts[seg]
+    out = []
+    for c in cols:
+        a = np.full((n_rows, max(H, 1)), fill)
+        a[seg, col] = c
+        out.append(a)
+    m = np.zeros((n_rows, max(H, 1)), bool)
+    m[seg, col] = True
+    return out + [m]
+
+
+def _disc_meets_eroded(off: np.ndarray, ny: np.ndarray, nz: np.ndarray, rel: np.ndarray, r: float,
+                       s: float) -> np.ndarray:
+    """Per row: is there a c with |c| <= s and off_k - n_k . c >= r for every edge k with rel[k]?
+
+    Exact: the point of the eroded polygon {c: n_k . c <= off_k - r} closest to the origin is the projection of
+    the origin on one of its lines or the intersection of two of them; we test all those candidates.
+    """
+    e = np.where(rel, off - r, 1e9)  # unused slots: n = 0, e huge -> never violated
+    ny, nz = np.where(rel, ny, 0.0), np.where(rel, nz, 0.0)
+    H = off.shape[1]
+    cy, cz, cv = [e * ny], [e * nz], [rel]  # projections of the origin on each eroded line
+    if H >= 2:
+        k, l = np.triu_indices(H, 1)
+        det = ny[:, k] * nz[:, l] - nz[:, k] * ny[:, l]
+        ok = rel[:, k] & rel[:, l] & (np.abs(det) > 1e-12)
+        det = np.where(ok, det, 1.0)
+        cy.append(np.where(ok, (nz[:, l] * e[:, k] - nz[:, k] * e[:, l]) / det, 0.0))
+        cz.append(np.where(ok, (ny[:, k] * e[:, l] - ny[:, l] * e[:, k]) / det, 0.0))
+        cv.append(ok)
+    cy, cz, cv = (np.concatenate(x, axis=1) for x in (cy, cz, cv))  # (n, C)
+    viol = ny[:, None, :] * cy[:, :, None] + nz[:, None, :] * cz[:, :, None] - e[:, None, :]
+    feas = cv & np.all(viol <= 1e-12, axis=2)
+    dist = np.where(feas, np.hypot(cy, cz), np.inf)
+    return dist.min(axis=1) <= s + 1e-12
+
+
+def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, params: PatchParams,
+             pairs: np.ndarray | None = None, tree: cKDTree | None = None) -> np.ndarray:
+    """Contact-patch test of 3.3 step 2 for the points `candidates` (indices); returns a boolean per candidate.
+
+    The original rasterises the object points within the box |x| <= 5 mm, |y|, |z| <= 30 mm of the point's
+    tangent frame at 1 mm/px, fills their convex hull, intersects it with an 18 mm disc about the point and
+    asks whether an OpenCV 5x5 distance transform reaches 13.68 px. We answer the same question in continuous
+    geometry: does a circle of radius 13.68 mm fit inside hull(points) AND inside the 18 mm disc? That is:
+    is there a centre c with |c| <= 18 - 13.68 = 4.32 mm and dist(c, hull boundary) >= 13.68 mm?
+
+    Fast equivalent (vectorised over all points at once, no raster, no per-point Python):
+    1. neighbours: every object point within the box (from one radius-0.0427 pair list), in tangent coordinates;
+    2. hull summary: in each of `sectors` angular sectors about the point keep the farthest neighbour (the hull
+       of those is the patch hull up to slivers within one 5.6 deg sector; it agreed with a per-point
+       scipy ConvexHull + linprog reference on every sampled point of the YCB clouds we tried);
+    3. a gap over 180 deg between consecutive sector points means the point lies on its patch's boundary
+       (inscribed radius 0 there, so no circle within 4.32 mm of it can reach 13.68 mm): reject;
+    3b. fast accept: the star polygon through the farthest points of 16 coarse sectors lies inside the hull;
+       if it surrounds the point at >= 13.68 mm the patch passes (most points of flat faces);
+    4. exact hull of the sector points: drop reflex vertices until none is left (all rows at once, ragged
+       arrays with prev/next pointers);
+    5. f(c) = min over hull edges of the distance from c to the edge line (exact for a convex polygon):
+       accept if f(0) >= r, reject if f(0) < r - 4.32 mm (f is 1-Lipschitz), otherwise decide exactly whether
+       the hull eroded by r meets the 4.32 mm disc; only edges closer than r + 4.32 mm can matter.
+    """
+    P = np.asarray(points, float)
+    cand = np.asarray(candidates, np.int64)
+    nc = len(cand)
+    out = np.zeros(nc, bool)
+    if nc == 0 or len(P) < 3:
+        return out
+    ht, hs = params.half_thickness, params.half_size
+    r_need = params.min_radius
+    slack = params.disc_radius - r_need
+    if slack < 0:
+        return out
+    if pairs is None:
+        tree = tree or kdtree(P)
+        pairs = tree.query_pairs(math.sqrt(ht * ht + 2 * hs * hs), output_type="ndarray")
+    row_of = np.full(len(P), -1)
+    row_of[cand] = np.arange(nc)
+    # 1. directed edges (row -> neighbour) in the row's tangent frame; float32 (errors ~1e-7 m)
+    pa, pb = pairs[:, 0], pairs[:, 1]
+    ra, rb = np.take(row_of, pa), np.take(row_of, pb)
+    use = (ra >= 0) | (rb >= 0)
+    pa, pb, ra, rb = pa[use], pb[use], ra[use], rb[use]
+    P32 = np.ascontiguousarray(P.T, dtype=np.float32)
+    d = [np.take(P32[k], pb) - np.take(P32[k], pa) for k in range(3)]  # a -> b
+    n = np.asarray(normals, float)[cand]
+    ey, ez = tangent_frames(n)
+    F = [np.ascontiguousarray(f.T, dtype=np.float32) for f in (n, ey, ez)]
+    rows_l, yl_l, zl_l = [], [], []
+    for r_, sgn in ((ra, 1.0), (rb, -1.0)):
+        m = r_ >= 0
+        rr = r_[m]
+        dd = [x[m] for x in d]
+        xl = dd[0] * np.take(F[0][0], rr) + dd[1] * np.take(F[0][1], rr) + dd[2] * np.take(F[0][2], rr)
+        k2 = np.abs(xl) <= ht
+        rr = rr[k2]
+        dd = [x[k2] for x in dd]
+        y_ = (dd[0] * np.take(F[1][0], rr) + dd[1] * np.take(F[1][1], rr) + dd[2] * np.take(F[1][2], rr)) * sgn
+        z_ = (dd[0] * np.take(F[2][0], rr) + dd[1] * np.take(F[2][1], rr) + dd[2] * np.take(F[2][2], rr)) * sgn
+        k3 = (np.abs(y_) <= hs) & (np.abs(z_) <= hs)
+        rows_l.append(rr[k3])
+        yl_l.append(y_[k3])
+        zl_l.append(z_[k3])
+    rows = np.concatenate(rows_l)
+    yl = np.concatenate(yl_l).astype(float)
+    zl = np.concatenate(zl_l).astype(float)
+    # 2. farthest neighbour per sector -> ragged vertex lists sorted by (row, sector)
+    rho2 = yl * yl + zl * zl  # squared radius: same farthest point, no sqrt
+    M = params.sectors
+    sec = np.minimum(((np.arctan2(zl, yl) + math.pi) * (M / (2 * math.pi))).astype(np.int64), M - 1)
+    key = rows * M + sec
+    rmax = np.zeros(nc * M)
+    np.maximum.at(rmax, key, rho2)
+    win = np.flatnonzero((rho2 > 0) & (rho2 == np.take(rmax, key)))
+    VY = np.zeros(nc * M)
+    VZ = np.zeros(nc * M)
+    kw = np.take(key, win)
+    np.put(VY, kw, np.take(yl, win))
+    np.put(VZ, kw, np.take(zl, win))
+    # 2b. fast accept (most points of flat faces): the star polygon through the farthest point of each of
+    # 16 coarse sectors lies inside the hull; if it surrounds the origin at >= r, the patch is fine
+    g = 4 if M % 4 == 0 else 1
+    rm = rmax.reshape(nc, M // g, g)
+    pick = (rm.argmax(axis=2) + np.arange(0, M, g)).reshape(-1) + np.repeat(np.arange(nc) * M, M // g)
+    cflat = np.flatnonzero(rm.max(axis=2).reshape(-1) > 0)
+    if len(cflat):
+        cy, cz, crow = VY[pick[cflat]], VZ[pick[cflat]], cflat // (M // g)
+        _, cn, cst, _ = _segments(crow)
+        cang = np.arctan2(cz, cy)
+        cgap = np.where(cn == np.arange(len(cn)), 2 * math.pi, (cang[cn] - cang) % (2 * math.pi))
+        cdist = _segment_distance(cy, cz, cy[cn], cz[cn])
+        urow = crow[cst]
+        acc = (np.maximum.reduceat(cgap, cst) < math.pi - 1e-9) & (np.minimum.reduceat(cdist, cst) >= r_need)
+        out[urow[acc]] = True
+        rmax.reshape(nc, M)[urow[acc]] = 0.0  # accepted rows leave the exact path
+    flat = np.flatnonzero(rmax > 0)
+    if len(flat) == 0:
+        return out
+    vy, vz, vrow = VY[flat], VZ[flat], flat // M
+    # 3. angular gaps between consecutive sector points
+    prev, nxt, starts, seg = _segments(vrow)
+    ang = np.arctan2(vz, vy)
+    gap = np.where(nxt == np.arange(len(nxt)), 2 * math.pi, (ang[nxt] - ang) % (2 * math.pi))
+    seg_ok = (np.maximum.reduceat(gap, starts) < math.pi - 1e-9) & (np.diff(np.r_[starts, len(vrow)]) >= 3)
+    keepv = seg_ok[seg]
+    vy, vz, vrow = vy[keepv], vz[keepv], vrow[keepv]
+    if len(vrow) == 0:
+        return out
+    # 4. exact hull: drop reflex (or straight) vertices until none is left; pointers re-linked by jumping
+    prev, nxt, _, _ = _segments(vrow)
+    alive = np.ones(len(vrow), bool)
+    live = np.arange(len(vrow))
+    for _ in range(M):
+        pl, nl = prev[live], nxt[live]
+        y0, z0 = vy[live], vz[live]
+        cross = (y0 - vy[pl]) * (vz[nl] - z0) - (z0 - vz[pl]) * (vy[nl] - y0)
+        reflex = cross <= 1e-14
+        if not reflex.any():
+            break
+        alive[live[reflex]] = False
+        live = live[~reflex]
+        for ptr in (prev, nxt):
+            t = ptr[live]
+            dead = ~alive[t]
+            while dead.any():
+                t[dead] = ptr[t[dead]]
+                dead = ~alive[t]
+            ptr[live] = t
+    # 5. hull edges live -> nxt[live], outward normals (CCW), distances from the origin
+    ny_, nz_ = vz[nxt[live]] - vz[live], -(vy[nxt[live]] - vy[live])
+    L = np.hypot(ny_, nz_)
+    good = L > 0
+    live, ny_, nz_ = live[good], ny_[good] / L[good], nz_[good] / L[good]
+    off = ny_ * vy[live] + nz_ * vz[live]
+    erow = vrow[live]
+    urows, estart = np.unique(erow, return_index=True)
+    f0 = np.minimum.reduceat(off, estart)
+    res = f0 >= r_need
+    amb = ~res & (f0 >= r_need - slack)
+    if amb.any():
+        # only edges closer than r + slack can bind inside the disc; rows grouped by their count of such edges
+        amb_rows = np.flatnonzero(amb)
+        amb_id = np.full(nc, -1)
+        amb_id[urows[amb_rows]] = np.arange(len(amb_rows))
+        sel = (amb_id[erow] >= 0) & (off < r_need + slack)
+        eid = amb_id[erow[sel]]
+        o_s, y_s, z_s = off[sel], ny_[sel], nz_[sel]
+        cnt = np.bincount(eid, minlength=len(amb_rows))
+        for lo_, hi_ in ((0, 3), (4, 5), (6, 8), (9, 10 ** 9)):
+            grp = np.flatnonzero((cnt >= lo_) & (cnt <= hi_))
+            if len(grp) == 0:
+                continue
+            gid = np.full(len(amb_rows), -1)
+            gid[grp] = np.arange(len(grp))
+            es = gid[eid] >= 0
+            o_, y_, z_, m_ = _pad_rows(gid[eid[es]], len(grp), o_s[es], y_s[es], z_s[es], fill=np.inf)
+            res[amb_rows[grp]] = _disc_meets_eroded(o_, y_, z_, m_, r_need, slack)
+    out[urows] = res
+    return out
+
+

@@ -1,0 +1,332 @@
+"""Self-supervised training data and the PCA+LDA / PCA+LR policies (paper 4.3.1; docs/method.md M4.8, M5).
+
+Data generation, per random object pose (one benchmark task, policy "ssl"):
+  * the pose: pose number i of object o draws (stable pose, integer yaw in that pose's range) from a numpy
+    Generator seeded with (seed, crc32(o), i), so poses do not depend on how many are generated;
+  * home poses: the D2 tree from the start viewpoint. We use the benchmark start (azimuth 180, polar 180/7) of
+    docs/method.md M1.2 (one start for every policy); the original collected its data from (180, 45). Node 0 = start,
+    nodes 1..8 = one step in direction 0..7, nodes 9..16 = a second step in the same direction (tree "d2"; "d1"
+    drops the grandchildren, "d0" keeps only the start). A node is the fused state of the views along its
+    path. Nodes whose state already has a grasp are dropped, with their descendants; invalid moves too;
+  * each home pose, deepest first: one step in each of the 8 directions (seeded random order, stop at the
+    first grasp); if none, `rounds` (3) rounds of random walks of up to `max_walk` (4) moves from each one-step
+    child (each move uniform among the valid directions; stop at a grasp), the walk budget shrinking to beat
+    the best path found so far; a child home pose's solution (one step more) counts too. Shortest path wins
+    (ties: higher grasp quality). Rows are kept for 1..max_steps (5) moves;
+  * row = HAF vector (avlib.policies.haf, 52 long) of the home pose's state seen from the home viewpoint, label
+    = first direction (0..7) taken from the home pose, steps, path, grasp quality.
+Every viewpoint of a pose is rendered once (ViewCache) and grasp synthesis is memoised by the set of views.
+
+Storage (``out`` = results/models/ssl by default):
+  gen/            the resumable benchmark store (avlib.study.run_benchmark): one row per pose with its rows
+                  as JSON; gen/ssl_params.json records the generation parameters (a mismatch is refused)
+  data.parquet    the flat training table (one row per home pose: ids, label, steps, s00..s51)
+  pca_lda.joblib, pca_lr.joblib + pca_lda.json, pca_lr.json (metadata)
+
+Fitting the PCA pipelines on this table: avlib.learning.fitting.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from avlib.files import atomic_write
+from avlib.policies.models import SSL_TRAIN_HINT as TRAIN_HINT
+from avlib.policies.models import ssl_model_dir as model_dir
+from avlib.study.presets import TRAIN_PRISMS
+from avlib.study.tasks import name_crc
+
+DATA_FILE = "data.parquet"
+GEN_DIR = "gen"
+PARAMS_FILE = "ssl_params.json"
+STATE_LEN = 52
+STATE_COLUMNS = tuple(f"s{i:02d}" for i in range(STATE_LEN))
+POLICY = "ssl"
+N_POSES_OPEN = 0  # Task.n_poses of the ssl grid: poses are seeded one by one, so the grid has no fixed size
+
+
+class SSLError(RuntimeError):
+    """Bad generation/training input (too little data, mixed parameters, ...); the message says what to do."""
+
+
+
+# ------------------------------------------------------------------------------------------------ generation
+@dataclass(frozen=True)
+class GenParams:
+    """Data-generation settings (module docstring)."""
+
+    tree: str = "d2"  # d0: start only; d1: + the 8 one-step poses; d2: + their same-direction grandchildren
+    rounds: int = 3  # random-walk rounds
+    max_walk: int = 4  # moves per random walk (from a one-step child)
+    max_steps: int = 5  # rows kept for 1..max_steps moves
+
+    def __post_init__(self) -> None:
+        if self.tree not in ("d0", "d1", "d2"):
+            raise ValueError(f"tree must be d0, d1 or d2, got {self.tree!r}")
+        if self.rounds < 0 or self.max_walk < 0 or self.max_steps < 1:
+            raise ValueError(f"bad generation parameters {self}")
+
+
+
+
+def random_pose(object_id: str, pose_number: int, seed: int = 0) -> tuple[int, float]:
+    """(stable pose index, integer yaw in its range) of pose number `pose_number`, seeded per pose."""
+    from avlib.sim.objects import get_object
+
+    poses = get_object(object_id).poses
+    rng = np.random.default_rng([seed, name_crc(object_id), pose_number])
+    p = int(rng.integers(len(poses)))
+    yaw = int(rng.integers(int(poses[p].yaw_min), int(poses[p].yaw_max), endpoint=True))
+    return p, float(yaw)
+
+
+def make_ssl_tasks(objects: Sequence[str] = TRAIN_PRISMS, n_poses: int = 1000, seed: int = 0) -> list:
+    """One benchmark Task per (object, pose number 0..n_poses-1), policy "ssl"."""
+    from avlib.study.tasks import Task, episode_seed
+
+    if n_poses < 0 or seed < 0:
+        raise ValueError(f"need n_poses >= 0 and seed >= 0 (got {n_poses}, {seed})")
+    out = []
+    for o in objects:
+        for i in range(n_poses):
+            p, yaw = random_pose(o, i, seed)
+            out.append(Task(o, p, i, yaw, POLICY, episode_seed(seed, o, i, POLICY), seed, N_POSES_OPEN))
+    return out
+
+
+def _tree(tree: str) -> list[tuple[int, int | None, list[int]]]:
+    """(node id, parent id, directions from the start) of the D2 tree, original numbering."""
+    nodes: list[tuple[int, int | None, list[int]]] = [(0, None, [])]
+    if tree in ("d1", "d2"):
+        nodes += [(1 + d, 0, [d]) for d in range(8)]
+    if tree == "d2":
+        nodes += [(9 + d, 1 + d, [d, d]) for d in range(8)]
+    return nodes
+
+
+def generate_pose(cache, seed: int, params: GenParams = GenParams(), start=None,
+                  synthesizer: Callable | None = None) -> dict:
+    """Training rows of one scene (module docstring). Returns {"rows": [...], stats...}."""
+    from avlib.episode.engine import default_synthesizer
+    from avlib.episode.memo import GraspMemo
+    from avlib.geometry import Viewpoint, is_valid, move
+    from avlib.policies.haf import state_vector
+
+    t0 = time.perf_counter()
+    synth = synthesizer or default_synthesizer()
+    vcfg = cache.config.viewsphere
+    start = start or Viewpoint(*vcfg.start)
+    rng = np.random.default_rng(seed)
+    base = cache.start_state(start)
+    memo = GraspMemo(synth)
+    grasp = memo.grasp
+
+    def extend(st, keys: frozenset, vp):
+        return cache.add(st, vp), keys | {vp.key()}
+
+    def quality(g) -> float:
+        return float(getattr(g, "quality", 0.0))
+
+    # home poses in index order; a node with a grasp is dropped with its descendants
+    home: dict[int, dict] = {}
+    dropped: set[int] = set()
+    n_grasp = n_invalid = 0
+    for nid, parent, dirs in _tree(params.tree):
+        if parent is not None and parent not in home:
+            dropped.add(nid)
+            continue
+        if parent is None:
+            vp, st, keys = start, base, frozenset({start.key()})
+            path = [start]
+        else:
+            ph = home[parent]
+            vp = move(ph["path"][-1], dirs[-1], vcfg.step_deg)
+            if not is_valid(vp, vcfg):
+                n_invalid += 1
+                dropped.add(nid)
+                continue
+            st, keys = extend(ph["state"], ph["keys"], vp)
+            path = ph["path"] + [vp]
+        if grasp(keys, st) is not None:
+            n_grasp += 1
+            dropped.add(nid)
+            continue
+        home[nid] = {"id": nid, "parent": parent, "dirs": dirs, "path": path, "state": st, "keys": keys,
+                     "solution": None}
+
+    rows = []
+    n_no_object = 0
+    for nid in sorted(home, key=lambda k: (-len(home[k]["dirs"]), k)):  # deepest first
+        h = home[nid]
+        cur, st_h, keys_h = h["path"][-1], h["state"], h["keys"]
+        best: tuple | None = None  # (steps, -quality, dirs)
+
+        def offer(dirs: list[int], q: float) -> None:
+            nonlocal best
+            cand = (len(dirs), -q, dirs)
+            if best is None or cand[:2] < best[:2]:
+                best = cand
+
+        for c in home.values():  # a child home pose's solution, one step more
+            if c["parent"] == nid and c["solution"] is not None:
+                offer([c["dirs"][-1]] + c["solution"][2], -c["solution"][1])
+        children = []
+        for d in rng.permutation(8):
+            d = int(d)
+            vp = move(cur, d, vcfg.step_deg)
+            if not is_valid(vp, vcfg):
+                continue
+            st, keys = extend(st_h, keys_h, vp)
+            g = grasp(keys, st)
+            if g is not None:
+                offer([d], quality(g))
+                break
+            children.append((d, vp, st, keys))
+        if best is None or best[0] > 1:
+            limit = params.max_walk if best is None else min(params.max_walk, best[0] - 2)
+            for _ in range(params.rounds):
+                for d, vp, st, keys in children:
+                    if limit < 1:
+                        break
+                    pos, st_w, keys_w, dirs = vp, st, keys, [d]
+                    for _step in range(limit):
+                        valid = [(dd, nv) for dd in range(8)
+                                 if is_valid(nv := move(pos, dd, vcfg.step_deg), vcfg)]
+                        if not valid:
+                            break
+                        dd, pos = valid[int(rng.integers(len(valid)))]
+                        st_w, keys_w = extend(st_w, keys_w, pos)
+                        dirs = dirs + [dd]
+                        g = grasp(keys_w, st_w)
+                        if g is not None:
+                            offer(dirs, quality(g))
+                            limit = min(limit, best[0] - 2)
+                            break
+        h["solution"] = best
+        if best is None or not 1 <= best[0] <= params.max_steps:
+            continue
+        if len(st_h.object_points) == 0:  # no object points in the home state: no HAF vector
+            n_no_object += 1
+            continue
+        x = state_vector(st_h, cur)
+        rows.append({"home_node": nid, "home_depth": len(h["dirs"]),
+                     "home_path": [[round(v.azimuth, 6), round(v.polar, 6)] for v in h["path"]],
+                     "label": int(best[2][0]), "steps": int(best[0]), "path_dirs": [int(d) for d in best[2]],
+                     "quality": float(-best[1]), "state": [round(float(v), 6) for v in x]})
+    rows.sort(key=lambda r: r["home_node"])
+    return {"rows": rows, "n_home": len(home), "n_home_with_grasp": n_grasp, "n_invalid": n_invalid,
+            "n_no_object": n_no_object, "n_syntheses": len(memo), "n_views": len(cache.views),
+            "gen_s": time.perf_counter() - t0}
+
+
+def generate_task(task, config=None, params: GenParams = GenParams()) -> dict:
+    """avlib.study episode function: the training rows of one (object, pose_index, yaw) in one row."""
+    from avlib.config import paper
+    from avlib.episode.engine import ViewCache
+    from avlib.sim.scene import Scene
+
+    cfg = config or paper()
+    t0 = time.perf_counter()
+    with Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index, config=cfg) as scene:
+        out = generate_pose(ViewCache(scene, cfg), task.seed, params)
+    return {"success": True, "n_rows": len(out["rows"]), **out,
+            "time_s": time.perf_counter() - t0}
+
+
+def _check_params(gen_dir: Path, params: GenParams, objects: Sequence[str], force: bool) -> None:
+    p = gen_dir / PARAMS_FILE
+    want = {"params": dataclasses.asdict(params)}
+    if p.is_file():
+        have = json.loads(p.read_text())
+        if have.get("params") != want["params"] and not force:
+            raise SSLError(f"{gen_dir} holds data generated with {have.get('params')}, not {want['params']}: "
+                           "use another --out folder (or force=True to mix)")
+        objs = list(dict.fromkeys([*have.get("objects", []), *objects]))
+    else:
+        objs = list(objects)
+    gen_dir.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps({**want, "objects": objs}, indent=2))
+
+
+def generate(n_poses: int, out: str | Path | None = None, *, objects: Sequence[str] = TRAIN_PRISMS,
+             seed: int = 0, workers: int = 1, executor: str | None = None, params: GenParams = GenParams(),
+             config=None, progress: bool = True, force: bool = False) -> "Any":
+    """Generate (resumably) the rows of poses 0..n_poses-1 of each object into <out>/gen and write the flat
+    <out>/data.parquet of every pose stored there. Returns the flat DataFrame."""
+    from avlib.study.runner import run_benchmark
+
+    out = model_dir(out)
+    gen_dir = out / GEN_DIR
+    _check_params(gen_dir, params, objects, force)
+    tasks = make_ssl_tasks(objects, n_poses, seed)
+    executor = executor or ("serial" if workers == 1 else "process")
+    run_benchmark(tasks, gen_dir, config=config, executor=executor, workers=workers,
+                  episode_fn=functools.partial(generate_task, params=params), chunk_size=4, progress=progress,
+                  force=force)
+    df = load_generated(gen_dir)
+    write_data(df, out / DATA_FILE)
+    return df
+
+
+def load_generated(gen_dir: str | Path):
+    """Flat training table (one row per home pose) of a generation store, sorted by (object, pose, node)."""
+    import pandas as pd
+
+    from avlib.study.store import load_results
+
+    res = load_results(gen_dir)
+    recs = []
+    for r in res.itertuples(index=False):
+        if getattr(r, "error", "") or not isinstance(getattr(r, "rows", None), list):
+            continue
+        for row in r.rows:
+            st = row["state"]
+            recs.append({"object": r.object, "pose_number": int(r.pose_number), "pose_index": int(r.pose_index),
+                         "yaw_deg": float(r.yaw_deg), "home_node": int(row["home_node"]),
+                         "home_depth": int(row["home_depth"]), "label": int(row["label"]),
+                         "steps": int(row["steps"]), "quality": float(row["quality"]),
+                         "home_path": json.dumps(row["home_path"]), "path_dirs": json.dumps(row["path_dirs"]),
+                         **dict(zip(STATE_COLUMNS, (float(v) for v in st)))})
+    cols = ["object", "pose_number", "pose_index", "yaw_deg", "home_node", "home_depth", "label", "steps",
+            "quality", "home_path", "path_dirs", *STATE_COLUMNS]
+    df = pd.DataFrame(recs, columns=cols)
+    return df.sort_values(["object", "pose_number", "home_node"], kind="stable").reset_index(drop=True)
+
+
+def generation_stats(gen_dir: str | Path) -> dict:
+    """Per-pose timing and counts of a generation store."""
+    from avlib.study.store import load_results
+
+    res = load_results(gen_dir)
+    ok = res[res["error"].fillna("").astype(str) == ""] if len(res) else res
+    t = ok["time_s"].astype(float) if "time_s" in ok else None
+    return {"poses": int(len(res)), "poses_ok": int(len(ok)),
+            "errors": int(len(res) - len(ok)),
+            "rows": int(ok["n_rows"].sum()) if len(ok) else 0,
+            "time_s_median": float(t.median()) if t is not None and len(t) else None,
+            "time_s_mean": float(t.mean()) if t is not None and len(t) else None,
+            "syntheses_median": float(ok["n_syntheses"].median()) if len(ok) else None,
+            "views_median": float(ok["n_views"].median()) if len(ok) else None}
+
+
+def write_data(df, path: str | Path) -> Path:
+    return atomic_write(path, lambda fh: df.to_parquet(fh, index=False, compression="zstd"))
+
+
+def load_data(path: str | Path | None = None):
+    """The flat training table (default <model dir>/data.parquet)."""
+    import pandas as pd
+
+    p = Path(path) if path is not None else model_dir() / DATA_FILE
+    if p.is_dir():
+        p = p / DATA_FILE
+    if not p.is_file():
+        raise SSLError(f"no training data at {p}: generate it with `{TRAIN_HINT}`")
+    return pd.read_parquet(p)

@@ -1,0 +1,327 @@
+"""Depth frame -> world cloud, PCL-style voxel grid, table/object segmentation, the unexplored lattice and
+its occlusion update, and the fused environment state (docs/method.md M2.4-M2.7).
+
+All points are in the world frame, metres. A `View` is one depth frame reduced to what fusion needs (the
+object points as voxel sums, the table plane). An `EnvironmentState` is a lattice (made once, from the
+episode's first view) plus a set of views: its object cloud is the voxel grid of the union of the views'
+object points and its unexplored set is the lattice points that every view keeps. Both depend only on the
+set of views, never on their order, so states compose (BFS can build them from cached views).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from avlib.config import AvConfig, CameraConfig, PerceptionConfig, paper
+from avlib.geometry import Viewpoint
+
+
+class PerceptionError(RuntimeError):
+    """A frame that cannot be used (empty depth, no table, no object); the message says what to check."""
+
+
+class EmptyDepthError(PerceptionError):
+    """The depth image has no valid pixel."""
+
+
+class NoObjectError(PerceptionError):
+    """A view (needed to build the unexplored lattice) sees no object points."""
+
+
+# ---------------------------------------------------------------------------------------------------------
+# clouds and voxels
+
+
+@lru_cache(maxsize=8)
+def _pixel_factors(cam: CameraConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Flattened (u - cx)/fx and (v - cy)/fy per pixel (row-major)."""
+    u = (np.arange(cam.width) - cam.cx) / cam.fx
+    v = (np.arange(cam.height) - cam.cy) / cam.fy
+    return np.tile(u, cam.height), np.repeat(v, cam.width)
+
+
+def depth_to_camera(depth: np.ndarray, cam: CameraConfig) -> np.ndarray:
+    """(N,3) camera-frame points of the valid pixels (row-major pixel order)."""
+    depth = np.asarray(depth)
+    if depth.shape != (cam.height, cam.width):
+        raise ValueError(f"depth image must be {cam.height}x{cam.width}, got {depth.shape}")
+    flat = depth.reshape(-1)
+    idx = np.flatnonzero(np.isfinite(flat))
+    z = flat[idx].astype(np.float64)
+    xf, yf = _pixel_factors(cam)
+    return np.stack([xf[idx] * z, yf[idx] * z, z], axis=1)
+
+
+def apply_transform(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """T (4x4) applied to (N,3) points, written out per coordinate (faster than BLAS for 3x3 here)."""
+    x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+    out = np.empty((len(pts), 3))
+    for k in range(3):
+        out[:, k] = T[k, 0] * x + T[k, 1] * y + T[k, 2] * z + T[k, 3]
+    return out
+
+
+def depth_to_world(depth: np.ndarray, T_wc: np.ndarray, cam: CameraConfig) -> np.ndarray:
+    """(N,3) world points of the valid pixels of a z-depth image taken from world-from-camera T_wc."""
+    return apply_transform(np.asarray(T_wc, float), depth_to_camera(depth, cam))
+
+
+@dataclass(frozen=True)
+class VoxelSums:
+    """Per-voxel point sums: integer voxel keys (n,3), coordinate sums (n,3), point counts (n,)."""
+
+    keys: np.ndarray
+    sums: np.ndarray
+    counts: np.ndarray
+
+    @staticmethod
+    def empty() -> "VoxelSums":
+        return VoxelSums(np.zeros((0, 3), np.int64), np.zeros((0, 3)), np.zeros(0, np.int64))
+
+    @property
+    def centroids(self) -> np.ndarray:
+        """(n,3) voxel centroids, m."""
+        return self.sums / self.counts[:, None] if len(self.counts) else np.zeros((0, 3))
+
+
+def _pack(keys: np.ndarray) -> np.ndarray:
+    """Voxel index triples -> one sortable int64 (indices must lie within +-2**20)."""
+    off = keys + (1 << 20)
+    return (off[:, 0] << 42) | (off[:, 1] << 21) | off[:, 2]
+
+
+def _unpack(packed: np.ndarray) -> np.ndarray:
+    mask = (1 << 21) - 1
+    return np.stack([(packed >> 42) & mask, (packed >> 21) & mask, packed & mask], axis=1) - (1 << 20)
+
+
+def voxel_sums(points: np.ndarray, leaf: float) -> VoxelSums:
+    """PCL VoxelGrid bookkeeping: voxel = floor(p / leaf); voxels sorted by key (deterministic)."""
+    points = np.asarray(points, float)
+    if len(points) == 0:
+        return VoxelSums.empty()
+    keys = np.floor(points / leaf).astype(np.int64)
+    uniq, inv = np.unique(_pack(keys), return_inverse=True)
+    sums = np.stack([np.bincount(inv, weights=points[:, k], minlength=len(uniq)) for k in range(3)], axis=1)
+    counts = np.bincount(inv, minlength=len(uniq)).astype(np.int64)
+    return VoxelSums(_unpack(uniq), sums, counts)
+
+
+def merge_voxel_sums(parts: list[VoxelSums]) -> VoxelSums:
+    """Voxel sums of the union of the clouds behind `parts` (sums added in the order given)."""
+    parts = [p for p in parts if len(p.counts)]
+    if not parts:
+        return VoxelSums.empty()
+    if len(parts) == 1:
+        return parts[0]
+    keys = np.concatenate([_pack(p.keys) for p in parts])
+    uniq, inv = np.unique(keys, return_inverse=True)
+    sums = np.zeros((len(uniq), 3))
+    counts = np.zeros(len(uniq), np.int64)
+    start = 0
+    for p in parts:  # fixed part order => bit-identical sums
+        idx = inv[start:start + len(p.counts)]
+        sums[idx] += p.sums  # keys are unique within a part, so no repeated index here
+        counts[idx] += p.counts
+        start += len(p.counts)
+    return VoxelSums(_unpack(uniq), sums, counts)
+
+
+def voxel_downsample(points: np.ndarray, leaf: float = 0.0075) -> np.ndarray:
+    """PCL-style voxel grid: one point per occupied voxel at the centroid of its points."""
+    return voxel_sums(points, leaf).centroids
+
+
+# ---------------------------------------------------------------------------------------------------------
+# table and object
+
+
+@dataclass(frozen=True)
+class TablePlane:
+    """Plane z = a x + b y + c fitted to the table top; `z0` is the mean height of its inliers (m)."""
+
+    a: float
+    b: float
+    c: float
+    z0: float
+    n_inliers: int
+
+    def height(self, pts: np.ndarray) -> np.ndarray:
+        """Signed height of points above the plane (m, approximately: vertical distance)."""
+        return pts[:, 2] - (self.a * pts[:, 0] + self.b * pts[:, 1] + self.c)
+
+    @property
+    def tilt_deg(self) -> float:
+        """Angle between the plane normal and +z (deg)."""
+        return math.degrees(math.atan(math.hypot(self.a, self.b)))
+
+
+def _fit_plane_lstsq(pts: np.ndarray) -> tuple[float, float, float]:
+    A = np.column_stack([pts[:, 0], pts[:, 1], np.ones(len(pts))])
+    sol, *_ = np.linalg.lstsq(A, pts[:, 2], rcond=None)
+    return float(sol[0]), float(sol[1]), float(sol[2])
+
+
+def fit_table_plane(points: np.ndarray, table_z: float, cfg: PerceptionConfig,
+                    rng: np.random.Generator | None = None) -> TablePlane:
+    """Find the table plane (normal within `ransac_max_tilt_deg` of +z) near the configured height.
+
+    "histogram": the densest 2.5 mm height slab within +-table_search of table_z, then a least-squares refit on
+    its inliers. "ransac": seeded RANSAC over 3-point samples (a PCL SACMODEL_PERPENDICULAR_PLANE analogue).
+    """
+    near = points[np.abs(points[:, 2] - table_z) <= cfg.table_search]
+    min_inliers = 200
+    if len(near) < min_inliers:
+        raise PerceptionError(f"no table plane found: only {len(near)} points lie within {cfg.table_search} m "
+                              f"of the table height {table_z} m; check the viewpoint looks at the table")
+    step = max(1, len(near) // 20000)
+    sample = near[::step]
+    if cfg.table_method == "histogram":
+        bins = np.arange(table_z - cfg.table_search, table_z + cfg.table_search + 1e-9, 0.0025)
+        hist, edges = np.histogram(sample[:, 2], bins=bins)
+        k = int(np.argmax(hist))
+        zc = 0.5 * (edges[k] + edges[k + 1])
+        a, b, c = 0.0, 0.0, zc
+    elif cfg.table_method == "ransac":
+        rng = rng or np.random.default_rng(cfg.seed)
+        best, best_n = (0.0, 0.0, table_z), -1
+        max_tilt = math.tan(math.radians(cfg.ransac_max_tilt_deg))
+        for _ in range(cfg.ransac_iterations):
+            tri = sample[rng.choice(len(sample), 3, replace=False)]
+            n = np.cross(tri[1] - tri[0], tri[2] - tri[0])
+            if abs(n[2]) < 1e-12:
+                continue
+            a_, b_ = -n[0] / n[2], -n[1] / n[2]
+            if math.hypot(a_, b_) > max_tilt:
+                continue
+            c_ = tri[0, 2] - a_ * tri[0, 0] - b_ * tri[0, 1]
+            cnt = int(np.count_nonzero(np.abs(sample[:, 2] - (a_ * sample[:, 0] + b_ * sample[:, 1] + c_))
+                                       <= cfg.table_inlier))
+            if cnt > best_n:
+                best, best_n = (a_, b_, c_), cnt
+        a, b, c = best
+    else:
+        raise ValueError(f"unknown table method {cfg.table_method!r}; use 'histogram' or 'ransac'")
+    for _ in range(2):  # refine on the inliers of the current plane
+        inl = sample[np.abs(sample[:, 2] - (a * sample[:, 0] + b * sample[:, 1] + c)) <= cfg.table_inlier]
+        if len(inl) < min_inliers // 4:
+            raise PerceptionError("no table plane found: too few points on a horizontal plane near the table "
+                                  "height; check the viewpoint looks at the table")
+        a, b, c = _fit_plane_lstsq(inl)
+    plane = TablePlane(a, b, c, float(inl[:, 2].mean()), len(inl) * step)
+    if plane.tilt_deg > cfg.ransac_max_tilt_deg:
+        raise PerceptionError(f"table plane tilted {plane.tilt_deg:.1f} deg from horizontal (limit "
+                              f"{cfg.ransac_max_tilt_deg}); the scene does not look like an object on a table")
+    return plane
+
+
+def crop_box(points: np.ndarray, centre: np.ndarray, half_xy: tuple[float, float],
+             z_range: tuple[float, float]) -> np.ndarray:
+    """Boolean mask of points with |x-cx|<=hx, |y-cy|<=hy and cz+z0 <= z <= cz+z1."""
+    return ((np.abs(points[:, 0] - centre[0]) <= half_xy[0]) & (np.abs(points[:, 1] - centre[1]) <= half_xy[1])
+            & (points[:, 2] >= centre[2] + z_range[0]) & (points[:, 2] <= centre[2] + z_range[1]))
+
+
+def extract_object(points: np.ndarray, plane: TablePlane, table_centre: np.ndarray,
+                   cfg: PerceptionConfig, table_points: np.ndarray | None = None) -> np.ndarray:
+    """Points above the table plane by object_min_height..object_max_height, within the object crop and over
+    the 2-D convex hull of the table's inliers (docs/method.md M2.5)."""
+    h = plane.height(points)
+    keep = (h > cfg.object_min_height) & (h <= cfg.object_max_height)
+    keep &= crop_box(points, table_centre, cfg.object_half_xy, (-1.0, 10.0))
+    cand = points[keep]
+    if len(cand) == 0:
+        return cand
+    tp = points if table_points is None else table_points
+    inl = tp[np.abs(plane.height(tp)) <= cfg.table_inlier]
+    if len(inl) >= 3:
+        from scipy.spatial import ConvexHull, QhullError
+
+        sub = inl[:: max(1, len(inl) // 2000), :2]
+        try:
+            hull = ConvexHull(sub)
+            x, y = cand[:, 0], cand[:, 1]
+            inside = np.ones(len(cand), bool)
+            for a, b, c in hull.equations:  # a x + b y + c <= 0 inside
+                inside &= a * x + b * y + c <= 1e-9
+            cand = cand[inside]
+        except QhullError:
+            pass  # degenerate table view: keep the crop result
+    return cand
+
+
+# ---------------------------------------------------------------------------------------------------------
+# one view
+
+
+@dataclass(frozen=True, eq=False)
+class View:
+    """One depth frame reduced for fusion. Points world frame, m."""
+
+    viewpoint: Viewpoint
+    camera_pose: np.ndarray  # (4,4) world-from-camera
+    depth: np.ndarray  # (H,W) z-depth, m, NaN = no return
+    plane: TablePlane
+    object_voxels: VoxelSums
+    n_object_points: int
+    time_s: float = 0.0  # cloud + segmentation seconds
+
+    @property
+    def key(self) -> tuple[float, float]:
+        return self.viewpoint.key()
+
+
+def observe(depth: np.ndarray, T_wc: np.ndarray, viewpoint: Viewpoint, config: AvConfig | None = None,
+            table_hint: TablePlane | None = None) -> View:
+    """Depth frame -> View: world cloud, pass-through crop, table plane, object points, voxel sums.
+
+    `table_hint`: the plane to use when this frame shows too little table to fit one (e.g. a close view of a
+    large object filling the image); episodes pass the start view's plane. Without a hint that is an error."""
+    t0 = time.perf_counter()
+    cfg = config or paper()
+    pc = cfg.perception
+    depth = np.asarray(depth, np.float32)
+    if depth.ndim != 2 or not np.isfinite(depth).any():
+        raise EmptyDepthError(f"the depth image at {viewpoint} has no valid pixel (nothing within "
+                              f"{cfg.camera.near}-{cfg.camera.far} m): check the viewpoint aims at the table")
+    tc = np.asarray(cfg.table.centre, float)
+    T = np.asarray(T_wc, float)
+    cam = cfg.camera
+    if depth.shape != (cam.height, cam.width):
+        raise ValueError(f"depth image must be {cam.height}x{cam.width}, got {depth.shape}")
+    flat = depth.reshape(-1)
+    xf, yf = _pixel_factors(cam)
+
+    def world(idx: np.ndarray) -> np.ndarray:
+        z = flat[idx].astype(np.float64)
+        return apply_transform(T, np.stack([xf[idx] * z, yf[idx] * z, z], axis=1))
+
+    # world height of every pixel first (one row of T); most pixels are table and only a strided sample of
+    # them is needed for the plane, and only pixels above it become points
+    with np.errstate(invalid="ignore"):
+        zw = flat * (T[2, 0] * xf + T[2, 1] * yf + T[2, 2]) + T[2, 3]
+        table_idx = np.flatnonzero(np.abs(zw - tc[2]) <= pc.table_search)
+    table_pts = world(table_idx[:: max(1, len(table_idx) // 20000)])
+    table_pts = table_pts[crop_box(table_pts, tc, pc.crop_half_xy, pc.crop_z)]
+    try:
+        plane = fit_table_plane(table_pts, float(tc[2]), pc)
+        plane = TablePlane(plane.a, plane.b, plane.c, plane.z0,
+                           int(plane.n_inliers * len(table_idx) / max(1, len(table_pts))))
+    except PerceptionError:
+        if table_hint is None:
+            raise
+        plane = TablePlane(table_hint.a, table_hint.b, table_hint.c, table_hint.z0, 0)
+    # lowest plane height over the crop, so that the pre-selection by world z keeps every object point
+    reach = (abs(plane.a) + abs(plane.b)) * (max(pc.crop_half_xy) + np.abs(tc[:2]).max())
+    z_floor = plane.c + plane.a * tc[0] + plane.b * tc[1] - reach + pc.object_min_height
+    with np.errstate(invalid="ignore"):
+        obj_idx = np.flatnonzero(zw > z_floor - 1e-6)
+    pts = world(obj_idx)
+    pts = pts[crop_box(pts, tc, pc.crop_half_xy, pc.crop_z)]
+    obj = extract_object(pts, plane, tc, pc, table_pts)
+    return View(viewpoint, np.asarray(T_wc, float), depth, plane, voxel_sums(obj, pc.voxel), len(obj),
+                time.perf_counter() - t0)

@@ -1,0 +1,190 @@
+"""The unexplored lattice, its occlusion update, and the fused environment state (docs/method.md M2.6-M2.8).
+
+An `EnvironmentState` is a lattice (made once, from the episode's first view) plus a set of views: its object
+cloud is the voxel grid of the union of the views' object points and its unexplored set is the lattice points
+that every view keeps. Both depend only on the set of views, never on their order, so states compose (BFS can
+build them from cached views). World frame, metres.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from avlib.config import AvConfig, CameraConfig, PerceptionConfig, paper
+from avlib.geometry import Viewpoint, invert
+from avlib.perception.cloud import (
+    NoObjectError,
+    View,
+    VoxelSums,
+    apply_transform,
+    merge_voxel_sums,
+)
+
+# ---------------------------------------------------------------------------------------------------------
+# unexplored lattice
+
+
+@dataclass(frozen=True, eq=False)
+class Lattice:
+    """Regular unexplored lattice (2.6): origin (min corner, m), shape (nx,ny,nz), spacing (m).
+
+    `table_z`: lattice points below it are never removed (they stand in for the table).
+    `candidates`: (M,3) lattice points kept by the reference view (everything else is explored from then on).
+    """
+
+    origin: np.ndarray
+    shape: tuple[int, int, int]
+    spacing: float
+    table_z: float
+    candidates: np.ndarray
+    reference: Viewpoint
+
+    def all_points(self) -> np.ndarray:
+        """All lattice points (N,3), x fastest-varying last (C order over (ix, iy, iz))."""
+        axes = [self.origin[k] + self.spacing * np.arange(self.shape[k]) for k in range(3)]
+        g = np.meshgrid(*axes, indexing="ij")
+        return np.stack([a.reshape(-1) for a in g], axis=1)
+
+
+def lattice_extent(obj_min: np.ndarray, obj_max: np.ndarray, table_centre: np.ndarray,
+                   cfg: PerceptionConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Min and max corners of the unexplored lattice from an object bbox (2.6)."""
+    size = obj_max - obj_min
+    m = np.maximum((cfg.unexplored_scale - 1) * size / 2,
+                   [cfg.unexplored_min_margin_xy, cfg.unexplored_min_margin_xy, cfg.unexplored_min_margin_z])
+    lo = np.array([obj_min[0] - m[0], obj_min[1] - m[1], table_centre[2] - cfg.unexplored_below_table])
+    hi = np.array([obj_max[0] + m[0], obj_max[1] + m[1], obj_max[2] + m[2]])
+    return lo, hi
+
+
+def keep_mask(points: np.ndarray, view: View, table_z: float, cam: CameraConfig,
+              occlusion_factor: float = 0.99, keep_outside: bool | np.ndarray = False) -> np.ndarray:
+    """Occlusion update of one view (2.7): True for points the view cannot show to be free.
+
+    Kept: points below table_z, and points whose pixel holds a valid depth d with near < d <= factor * Z.
+    Deleted: points in front of the measured surface or on a pixel without return (NaN). Points outside the
+    image (or behind the camera) are deleted when keep_outside is False (the original's rule, which we apply
+    to the first view: it bounds the region of interest) and kept otherwise (later views did not see them);
+    a boolean mask keeps exactly the outside points where it is True.
+    """
+    pc = apply_transform(invert(view.camera_pose), points)
+    Z = pc[:, 2]
+    keep = points[:, 2] < table_z
+    front = Z > 1e-9
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.rint(cam.fx * pc[:, 0] / Z + cam.cx)
+        v = np.rint(cam.fy * pc[:, 1] / Z + cam.cy)
+    inside = front & (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)
+    if isinstance(keep_outside, np.ndarray):
+        keep |= keep_outside & ~inside
+    elif keep_outside:
+        keep |= ~inside
+    idx = np.nonzero(inside & ~keep)[0]
+    d = view.depth[v[idx].astype(np.int64), u[idx].astype(np.int64)]
+    occluded = (d > cam.near) & (d <= occlusion_factor * Z[idx])  # NaN compares False -> deleted
+    keep[idx[occluded]] = True
+    return keep
+
+
+def make_lattice(reference: View, config: AvConfig | None = None) -> Lattice:
+    """Build the unexplored lattice from the reference (first) view's object bbox; needs object points."""
+    cfg = config or paper()
+    pc = cfg.perception
+    obj = reference.object_voxels.centroids
+    if len(obj) == 0:
+        raise NoObjectError(f"the view at {reference.viewpoint} sees no object points above the table: "
+                            "is the object on the table and inside the camera's field of view?")
+    tc = np.asarray(cfg.table.centre, float)
+    lo, hi = lattice_extent(obj.min(0), obj.max(0), tc, pc)
+    sp = pc.unexplored_spacing
+    shape = tuple(int(max(1, math.ceil((hi[k] - lo[k]) / sp - 1e-9))) for k in range(3))
+    lat = Lattice(lo, shape, sp, reference.plane.z0, np.zeros((0, 3)), reference.viewpoint)
+    pts = lat.all_points()
+    keep_outside: bool | np.ndarray = not pc.first_view_bounds
+    if pc.first_view_bounds and pc.first_view_column_margin is not None:
+        # the far side of tall objects' interior projects outside the start image: points outside the image
+        # within the object's footprint (grown by the margin), up to its visible top + column height, stay
+        # unexplored, so the interior is never declared free
+        m = pc.first_view_column_margin
+        omin, omax = obj.min(0), obj.max(0)
+        keep_outside = ((pts[:, 0] >= omin[0] - m) & (pts[:, 0] <= omax[0] + m)
+                        & (pts[:, 1] >= omin[1] - m) & (pts[:, 1] <= omax[1] + m)
+                        & (pts[:, 2] <= omax[2] + pc.first_view_column_height))
+    keep = keep_mask(pts, reference, lat.table_z, cfg.camera, pc.occlusion_factor, keep_outside=keep_outside)
+    return Lattice(lo, shape, sp, reference.plane.z0, pts[keep], reference.viewpoint)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# fused state
+
+
+@dataclass(frozen=True, eq=False)
+class EnvironmentState:
+    """Lattice + a set of views (kept in canonical viewpoint order). Immutable; `add` returns a new state."""
+
+    lattice: Lattice
+    views: tuple[View, ...]
+    masks: tuple[np.ndarray, ...]  # keep mask over lattice.candidates, one per view
+    config: AvConfig = field(default_factory=paper)
+
+    @staticmethod
+    def start(first: View, config: AvConfig | None = None) -> "EnvironmentState":
+        """A state from the episode's first view (which also defines the lattice)."""
+        cfg = config or paper()
+        lat = make_lattice(first, cfg)
+        return EnvironmentState(lat, (), (), cfg).add(first)
+
+    def add(self, view: View, mask: np.ndarray | None = None) -> "EnvironmentState":
+        """State after also integrating `view` (a view already in the state changes nothing)."""
+        if any(v.key == view.key for v in self.views):
+            return self
+        if mask is None:
+            mask = self.view_mask(view)
+        items = sorted(zip(self.views + (view,), self.masks + (mask,)), key=lambda vm: vm[0].key)
+        return EnvironmentState(self.lattice, tuple(v for v, _ in items), tuple(m for _, m in items),
+                                self.config)
+
+    def view_mask(self, view: View) -> np.ndarray:
+        """The keep mask of `view` over lattice.candidates (depends only on the lattice and the view)."""
+        pc = self.config.perception
+        return keep_mask(self.lattice.candidates, view, self.lattice.table_z, self.config.camera,
+                         pc.occlusion_factor, keep_outside=not pc.delete_outside_image)
+
+    @property
+    def viewpoints(self) -> list[Viewpoint]:
+        return [v.viewpoint for v in self.views]
+
+    @cached_property
+    def object_voxels(self) -> VoxelSums:
+        return merge_voxel_sums([v.object_voxels for v in self.views])
+
+    @cached_property
+    def object_points(self) -> np.ndarray:
+        """(N,3) fused object cloud (voxel centroids of the union of the views' object points), world m."""
+        return self.object_voxels.centroids
+
+    @cached_property
+    def unexplored_mask(self) -> np.ndarray:
+        """Boolean mask over lattice.candidates of the points no view has shown to be free."""
+        m = np.ones(len(self.lattice.candidates), bool)
+        for k in self.masks:
+            m &= k
+        return m
+
+    @cached_property
+    def unexplored_points(self) -> np.ndarray:
+        """(M,3) unexplored lattice points (including the layers below the table), world m."""
+        return self.lattice.candidates[self.unexplored_mask]
+
+    @property
+    def table_height(self) -> float:
+        """Table-top height from the reference view's plane (m)."""
+        return self.lattice.table_z
+
+    def same_as(self, other: "EnvironmentState") -> bool:
+        """True iff both states have bit-identical object clouds and unexplored sets."""
+        return (np.array_equal(self.object_points, other.object_points)
+                and np.array_equal(self.unexplored_points, other.unexplored_points))

@@ -1,0 +1,73 @@
+"""Loading the learned policies' models: where the files are, their metadata, and clear errors when one is missing.
+
+Model folders come from avlib.paths.models_dir: $AVLIB_MODELS/<kind> when AVLIB_MODELS is set, else
+<repo>/results/models/<kind>. Self-supervised pipelines are <ssl dir>/pca_lda.joblib and pca_lr.joblib (with a
+.json of metadata each, written by avlib.learning.fitting); the Q-network is <dqn dir>/dqn.pt (with dqn.json,
+written by avlib.learning.dqn). Training code lives in avlib.learning; nothing here imports it.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from avlib.paths import models_dir, models_hint
+from avlib.policies.base import PolicyError
+
+if TYPE_CHECKING:
+    from sklearn.pipeline import Pipeline
+
+    from avlib.policies.qnetwork import QNetwork
+
+SSL_KINDS: tuple[str, ...] = ("pca_lda", "pca_lr")
+SSL_TRAIN_HINT = "python -m avlib train ssl --poses 1000"
+DQN_TRAIN_HINT = "python -m avlib train dqn --episodes 1300"
+DQN_MODEL_FILE = "dqn.pt"
+DQN_METADATA_FILE = "dqn.json"
+
+
+def ssl_model_dir(path: str | Path | None = None) -> Path:
+    """Where the self-supervised models live: `path`, else models_dir("ssl")."""
+    return Path(path) if path is not None else models_dir("ssl")
+
+
+def ssl_model_path(kind: str, directory: str | Path | None = None) -> Path:
+    """<ssl model dir>/<kind>.joblib."""
+    return ssl_model_dir(directory) / f"{kind}.joblib"
+
+
+def load_ssl_model(kind: str, path: str | Path | None = None) -> Pipeline:
+    """A saved pipeline: `path` (a .joblib file or a model folder), else <ssl model dir>/<kind>.joblib.
+    Missing -> PolicyError saying how to train it and where it looked."""
+    import joblib
+
+    if kind not in SSL_KINDS:
+        raise PolicyError(f"unknown self-supervised model {kind!r}: {', '.join(SSL_KINDS)}")
+    p = Path(path) if path is not None else ssl_model_path(kind)
+    if p.is_dir():
+        p = p / f"{kind}.joblib"
+    if not p.is_file():
+        raise PolicyError(f"no trained {kind} model at {p}: train it with `{SSL_TRAIN_HINT}` (writes "
+                          f"{ssl_model_dir()}; {models_hint('ssl')})")
+    return joblib.load(p)
+
+
+def dqn_model_path(model: str | Path | None = None) -> Path:
+    """The dqn.pt in use: `model` (a file, or a folder holding dqn.pt), else models_dir("dqn")/dqn.pt."""
+    if model is None:
+        return models_dir("dqn") / DQN_MODEL_FILE
+    p = Path(model).expanduser()
+    return p / DQN_MODEL_FILE if p.is_dir() or p.suffix == "" else p
+
+
+def load_dqn_model(path: str | Path) -> tuple[QNetwork, dict]:
+    """(network in eval mode, metadata) from a dqn.pt written by avlib.learning.dqn.save_model."""
+    import torch
+
+    from avlib.policies.qnetwork import QNetwork
+
+    d = torch.load(Path(path), map_location="cpu", weights_only=True)
+    meta = d["metadata"]
+    q = QNetwork(meta["obs_dim"], meta["n_actions"], meta["hidden"], init="torch")
+    q.load_state_dict(d["state_dict"])
+    q.eval()
+    return q, meta

@@ -1,0 +1,221 @@
+"""Object catalogue: YCB objects found under the YCB root, and procedural objects (docs/method.md M8).
+
+Mesh frames are the files' own (metres). A stable pose is applied as R = Rz(yaw) Ry(pitch) Rx(roll) about
+the object's centre of mass before the object is dropped on the table and settled by physics.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from avlib.paths import assets_dir
+
+YCB_ENV = "AVLIB_YCB_ROOT"
+
+
+class ObjectError(ValueError):
+    """Unknown object, missing YCB root or unreadable mesh; the message says what to do."""
+
+
+@dataclass(frozen=True)
+class StablePose:
+    """A resting orientation: roll/pitch in rad, yaw range in deg, spawn offset of the COM above the table (m)."""
+
+    z_offset: float
+    roll: float
+    pitch: float
+    yaw_min: float
+    yaw_max: float
+
+    @property
+    def yaw_key(self) -> str:
+        """The original's yaw-table key, e.g. "0-179"."""
+        return f"{int(self.yaw_min)}-{int(self.yaw_max)}"
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """Everything the simulator needs to build an object."""
+
+    id: str
+    source: Literal["ycb", "procedural"]
+    mesh_path: Path
+    poses: tuple[StablePose, ...]
+    mass: float  # kg
+    com: tuple[float, float, float] | None = None  # mesh frame, m (None: computed from the mesh)
+    description: str = ""
+    role: str = ""  # "test", "train", ""
+    part_paths: tuple[Path, ...] = field(default_factory=tuple)  # convex parts (procedural), mesh frame
+
+    def pose(self, index: int = 0) -> StablePose:
+        """Stable pose by index, with a clear error."""
+        if not 0 <= index < len(self.poses):
+            raise ObjectError(f"{self.id} has {len(self.poses)} stable pose(s) (indices 0..{len(self.poses) - 1}); "
+                              f"got pose index {index}")
+        return self.poses[index]
+
+
+_P = StablePose
+_D = math.radians
+# 8.2 / 8.3: id -> (poses, mass kg, COM m, description)
+YCB_OBJECTS: dict[str, tuple[tuple[StablePose, ...], float, tuple[float, float, float], str]] = {
+    "003_cracker_box": ((_P(0.106, 0, 0, 0, 359),), 0.411, (-0.0149, -0.0142, 0.1022), "cracker box"),
+    "005_tomato_soup_can": ((_P(0.05, 0, 0, 0, 89),), 0.349, (-0.0093, 0.0842, 0.0500), "tomato soup can"),
+    "006_mustard_bottle": ((_P(0.079, 0, 0, 0, 179),), 0.603, (-0.0151, -0.0231, 0.0750), "mustard bottle"),
+    "008_pudding_box": ((_P(0.06, -1.468, 1.0788, 0, 179),), 0.187, (0.0015, 0.0188, 0.0187), "pudding box"),
+    "010_potted_meat_can": ((_P(0.04, 0, 0, 0, 179),), 0.370, (-0.0328, -0.0264, 0.0378), "potted meat can"),
+    "013_apple": ((_P(0.04, 0, 0, 0, 89),), 0.068, (0.0013, -0.0039, 0.0363), "apple"),
+    "021_bleach_cleanser": ((_P(0.1, 0, 0, 0, 179),), 1.131, (-0.0171, 0.0116, 0.0997), "bleach cleanser"),
+    "024_bowl": ((_P(0.03, 0, 0, 0, 89),), 0.147, (-0.0143, -0.0457, 0.0268), "bowl"),
+    "025_mug": ((_P(0.03, 0, 0, 0, 89),), 0.118, (-0.0189, 0.0166, 0.0269), "mug"),
+    "035_power_drill": ((_P(0.11, 1.596, 0.026, 0, 179),), 0.895, (-0.0307, 0.0244, 0.0236), "power drill"),
+    "055_baseball": ((_P(0.036, 0, 0, 0, 89),), 0.148, (-0.0099, -0.0481, 0.0359), "baseball"),
+    "072-a_toy_airplane": ((_P(0.092, 0, 0, 0, 359),), 1.09, (0.0357, 0.0308, 0.0909), "toy airplane"),
+    # not in the original's objects.yaml; used in the paper's real-robot table (a ball: any yaw)
+    "057_racquetball": ((_P(0.03, 0, 0, 0, 359),), 0.041, None, "racquetball"),
+}
+PAPER12: tuple[str, ...] = tuple(k for k in YCB_OBJECTS if k != "057_racquetball")
+
+# procedural objects: name -> (poses, role); masses come from avlib.sim.procedural
+PROCEDURAL_POSES: dict[str, tuple[tuple[StablePose, ...], str]] = {
+    "prism_6x6x6": ((_P(0.050, 0, 0, 0, 89),), "train"),
+    "prism_10x8x4": ((_P(0.060, 1.570, 0, 0, 179), _P(0.070, 1.570, 1.570, 0, 179)), "train"),
+    "prism_20x6x5": ((_P(0.040, 0, 0, 0, 179), _P(0.050, 1.570, 0, 0, 179), _P(0.120, 1.570, 1.570, 0, 179)),
+                     "train"),
+    "cinder_block": ((_P(0.015, 0, 0, 0, 89),), "train"),
+    "door_handle": ((_P(0.015, 0, 0, 0, 359),), "train"),
+    "gasket": ((_P(0.015, 0, 0, 0, 179),), "train"),
+    "lego_2x4_stack": ((_P(0.02, 0, 0, 0, 179),), ""),
+    "lego_l_assembly": ((_P(0.02, 0, 0, 0, 359),), ""),
+}
+TRAIN_OBJECTS: tuple[str, ...] = ("prism_6x6x6", "prism_10x8x4", "prism_20x6x5", "cinder_block", "door_handle",
+                                  "gasket")
+_DEFAULT_OTHER_YCB_MASS = 0.2  # kg, for YCB objects outside the paper's list
+
+
+def _ycb_root_hint() -> str:
+    return (f"set {YCB_ENV}=/path/to/ycb (layout <id>/google_16k/textured.obj), or put the meshes under "
+            f"{assets_dir() / 'ycb'}, or download them with `python -m avlib assets fetch-ycb`")
+
+
+def ycb_root(root: str | Path | None = None) -> Path | None:
+    """The YCB root in use: `root`, else $AVLIB_YCB_ROOT, else <assets>/ycb if it exists, else None."""
+    if root is None and os.environ.get(YCB_ENV):
+        root = os.environ[YCB_ENV]
+        if not Path(root).is_dir():
+            raise ObjectError(f"{YCB_ENV}={root} is not a folder; {_ycb_root_hint()}, or unset {YCB_ENV} "
+                              "to use the procedural objects only")
+    if root is not None:
+        root = Path(root)
+        if not root.is_dir():
+            raise ObjectError(f"YCB root {root} is not a folder; {_ycb_root_hint()}")
+        return root
+    default = assets_dir() / "ycb"
+    return default if default.is_dir() else None
+
+
+def ycb_mesh_path(root: Path, object_id: str) -> Path:
+    """<root>/<id>/google_16k/textured.obj"""
+    return root / object_id / "google_16k" / "textured.obj"
+
+
+def ycb_ids(root: str | Path | None = None) -> list[str]:
+    """YCB object ids found under the root (sorted); empty without a root."""
+    r = ycb_root(root)
+    if r is None:
+        return []
+    return sorted(p.name for p in r.iterdir() if ycb_mesh_path(r, p.name).is_file())
+
+
+def procedural_ids() -> list[str]:
+    """Names of the procedural objects."""
+    return list(PROCEDURAL_POSES)
+
+
+def available_objects(root: str | Path | None = None) -> list[str]:
+    """All object ids: YCB ones under the root, then the procedural ones."""
+    return ycb_ids(root) + procedural_ids()
+
+
+def get_object(object_id: str, root: str | Path | None = None) -> ObjectSpec:
+    """Look up an object id; unknown ids and a missing YCB root give an ObjectError saying what to do."""
+    if object_id in PROCEDURAL_POSES:
+        from avlib.sim import procedural
+
+        poses, role = PROCEDURAL_POSES[object_id]
+        obj = procedural.build(object_id)
+        mesh = procedural.write_assets(object_id, assets_dir())
+        parts = tuple(sorted(mesh.parent.glob("part_*.obj"), key=lambda p: int(p.stem.split("_")[1])))
+        com = tuple(float(c) for c in obj.center_mass)
+        return ObjectSpec(object_id, "procedural", mesh, poses, obj.mass, com, obj.description, role, parts)
+    r = ycb_root(root)
+    if r is not None and ycb_mesh_path(r, object_id).is_file():
+        if object_id in YCB_OBJECTS:
+            poses, mass, com, desc = YCB_OBJECTS[object_id]
+            role = "test" if object_id in PAPER12 else ""
+        else:
+            poses, mass, com, desc, role = (_P(0.0, 0, 0, 0, 359),), _DEFAULT_OTHER_YCB_MASS, None, object_id, ""
+        return ObjectSpec(object_id, "ycb", ycb_mesh_path(r, object_id), poses, mass, com, desc, role)
+    available = available_objects(root)
+    if r is None and (object_id in YCB_OBJECTS or object_id[:3].isdigit()):
+        raise ObjectError(f"object {object_id!r} is a YCB object but no YCB root is set: {_ycb_root_hint()}. "
+                          f"Available now: {', '.join(available)}")
+    where = f" (YCB root: {r})" if r is not None else f" (no YCB root: {_ycb_root_hint()})"
+    raise ObjectError(f"unknown object {object_id!r}{where}. Available: {', '.join(available)}")
+
+
+def resolve_objects(spec: str, root: str | Path | None = None) -> list[str]:
+    """Expand an object list: comma-separated ids, or the names paper12 / train / all."""
+    out: list[str] = []
+    for token in (t.strip() for t in spec.split(",") if t.strip()):
+        if token == "paper12":
+            out += list(PAPER12)
+        elif token == "train":
+            out += list(TRAIN_OBJECTS)
+        elif token == "all":
+            out += available_objects(root)
+        else:
+            out.append(token)
+    for o in out:
+        get_object(o, root)  # validate early, with the clear error
+    return out
+
+
+def load_mesh(spec: ObjectSpec):
+    """Load and validate the object's mesh (trimesh.Trimesh, mesh frame, m); clear error when corrupt."""
+    import trimesh
+
+    path = Path(spec.mesh_path)
+    hint = (f"re-download it with `python -m avlib assets fetch-ycb --objects {spec.id}`" if spec.source == "ycb"
+            else f"delete {path.parent} so that it is regenerated")
+    if not path.is_file():
+        raise ObjectError(f"mesh file {path} for {spec.id} is missing; {hint}")
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many kinds of errors on bad files
+        raise ObjectError(f"mesh file {path} for {spec.id} could not be read ({type(exc).__name__}: {exc}); "
+                          f"{hint}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ObjectError(f"mesh file {path} for {spec.id} holds no triangles; {hint}")
+    verts = np.asarray(mesh.vertices)
+    if not np.isfinite(verts).all():
+        raise ObjectError(f"mesh file {path} for {spec.id} has non-finite vertices; {hint}")
+    ext = verts.max(0) - verts.min(0)
+    if ext.max() > 1.0 or ext.max() < 0.005:
+        raise ObjectError(f"mesh file {path} for {spec.id} is {ext.max():.3g} units across; meshes must be in "
+                          f"metres and between 5 mm and 1 m in size; {hint}")
+    return mesh
+
+
+def centre_of_mass(spec: ObjectSpec, mesh) -> np.ndarray:
+    """COM in the mesh frame (m): the listed one, else the volume centroid if watertight, else the bbox centre."""
+    if spec.com is not None:
+        return np.asarray(spec.com, float)
+    if mesh.is_watertight and mesh.volume > 0:
+        return np.asarray(mesh.center_mass, float)
+    return np.asarray(mesh.bounds.mean(0), float)

@@ -1,0 +1,51 @@
+"""The one place that runs a named episode: "bfs" runs the exact search, any other name the registered policy.
+
+`run_task` is the benchmark's default episode function (avlib.study.runner.run_benchmark): one task -> one flat
+row. The scene and its view cache stay in the worker's cache while consecutive tasks share (object, stable pose,
+yaw), so every policy run on a pose reuses the same rendered views.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+from avlib.config import AvConfig, paper
+from avlib.episode.bfs import run_bfs_episode
+from avlib.episode.engine import EpisodeRecord, ViewCache, record_to_row, run_episode
+from avlib.policies import make_policy
+from avlib.sim.scene import Scene
+from avlib.study.executors import worker_cache
+from avlib.study.tasks import Task
+
+BFS = "bfs"
+
+
+def check_episode_names(names: Sequence[str], config: AvConfig | None = None) -> None:
+    """Raise the registry's clear error for an unknown or unavailable policy (e.g. a missing model), early."""
+    for name in names:
+        if name != BFS:
+            make_policy(name, config)
+
+
+def run_named_episode(scene: Scene, name: str, seed: int = 0, config: AvConfig | None = None,
+                      cache: ViewCache | None = None) -> EpisodeRecord:
+    """One episode of `name` in `scene`: BFS ("bfs", the optimum) or the registered policy of that name."""
+    cfg = config or scene.config
+    if name == BFS:
+        return run_bfs_episode(scene, seed=seed, config=cfg, cache=cache)
+    return run_episode(scene, make_policy(name, cfg), seed=seed, config=cfg, cache=cache)
+
+
+def run_task(task: Task, config: AvConfig | None = None) -> dict:
+    """One benchmark task -> one flat row (avlib.episode.engine.record_to_row)."""
+    cfg = config or paper()
+    wc = worker_cache()
+    key = (task.object, task.pose_index, round(float(task.yaw_deg), 6), id(cfg))
+    if wc.get("scene_key") != key:
+        old = wc.pop("scene", None)
+        if old is not None:
+            old.close()
+        wc["scene_key"] = None
+        wc["scene"] = Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index, config=cfg)
+        wc["view_cache"] = ViewCache(wc["scene"], cfg)
+        wc["scene_key"] = key
+    return record_to_row(run_named_episode(wc["scene"], task.policy, task.seed, cfg, wc["view_cache"]))

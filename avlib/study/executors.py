@@ -1,0 +1,193 @@
+"""Executors of the benchmark: run one task into a normalised row (errors become failure rows), and the
+serial / spawned-process / ray ways of running many. Workers use one BLAS/OpenMP thread each; a worker process
+that dies is retried alone once, then recorded as error "WorkerCrash: ...".
+"""
+from __future__ import annotations
+
+import contextlib
+import functools
+import os
+import pickle
+import sys
+import time
+import traceback
+from collections import deque
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Mapping
+
+from avlib.config import FAILED_STEPS
+from avlib.study.store import (
+    TASK_COLUMNS,
+    BenchmarkError,
+    _cell,
+    _rows_table,
+    _write_table,
+)
+from avlib.study.tasks import Task
+
+if TYPE_CHECKING:  # pandas/pyarrow are imported lazily: worker processes never need pandas
+
+    from avlib.config import AvConfig
+THREAD_ENV = {v: "1" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+                               "VECLIB_MAXIMUM_THREADS")}
+
+
+def failure_fields(exc: BaseException) -> dict:
+    """Row fields of an episode that raised: a failure (steps 6) with the error text."""
+    return {"success": False, "steps": FAILED_STEPS, "error": f"{type(exc).__name__}: {exc}",
+            "traceback": "".join(traceback.format_exception(exc))[-2000:]}
+
+
+def run_one(episode_fn: Callable, config: "AvConfig", task: Task) -> dict:
+    """Run one episode; return its normalised row (task fields first). Exceptions become failure rows."""
+    try:
+        out = episode_fn(task, config)
+        if not isinstance(out, Mapping):
+            raise TypeError(f"the episode function returned {type(out).__name__}, expected a dict")
+        row = {str(k): _cell(v) for k, v in out.items() if k not in TASK_COLUMNS}  # the task's fields win
+    except Exception as exc:  # noqa: BLE001 - a long run records the failed episode and carries on
+        row = failure_fields(exc)
+    row.setdefault("error", "")
+    return {**task.fields(), **row}
+
+
+_WORKER: dict[str, Any] = {}
+_CACHE: dict[Any, Any] = {}
+
+
+def worker_cache() -> dict:
+    """A per-process dict where episode functions may keep state (scenes, models) across tasks."""
+    return _CACHE
+
+
+def fn_ref(fn: Callable) -> str:
+    """"module:qualname" naming an episode function in the manifest (stable across runs)."""
+    if isinstance(fn, functools.partial):
+        return f"partial({fn_ref(fn.func)})"
+    target = fn if hasattr(fn, "__qualname__") else type(fn)
+    return f"{target.__module__}:{target.__qualname__}"
+
+
+def _worker_init(fn_bytes: bytes, config_bytes: bytes) -> None:
+    """Worker initializer: one BLAS/OpenMP thread, then load the episode function and the config once."""
+    os.environ.update(THREAD_ENV)
+    with contextlib.suppress(Exception):
+        from threadpoolctl import threadpool_limits
+        threadpool_limits(1)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+    _WORKER.update(fn=pickle.loads(fn_bytes), config=pickle.loads(config_bytes), key=(fn_bytes, config_bytes))
+
+
+def _worker_run(task: Task, fn_bytes: bytes | None = None, config_bytes: bytes = b"") -> dict:
+    """Run a task in a worker; ray passes (function, config) with every task and the worker loads them once."""
+    if fn_bytes is not None and _WORKER.get("key") != (fn_bytes, config_bytes):
+        _worker_init(fn_bytes, config_bytes)
+    return run_one(_WORKER["fn"], _WORKER["config"], task)
+
+
+class _Sink:
+    """Buffers rows in the parent; flushes them as atomic chunks every chunk_size rows or flush_s seconds."""
+
+    def __init__(self, out_dir: Path, chunk_size: int, flush_s: float, bar):
+        self.out_dir, self.chunk_size, self.flush_s, self.bar = out_dir, max(1, chunk_size), flush_s, bar
+        self.buf: list[dict] = []
+        self.t0 = time.monotonic()
+        self.n_new = self.n_failed = self.n_errors = 0
+
+    def add(self, row: dict) -> None:
+        self.t0 = time.monotonic() if not self.buf else self.t0
+        self.buf.append(row)
+        self.n_new, self.n_failed, self.n_errors = (self.n_new + 1, self.n_failed + (not row.get("success")),
+                                                    self.n_errors + bool(row.get("error")))
+        self.bar.update(1)
+        self.bar.set_postfix(failed=self.n_failed, errors=self.n_errors, refresh=False)
+        self.tick()
+
+    def tick(self) -> None:
+        if len(self.buf) >= self.chunk_size or (self.buf and time.monotonic() - self.t0 >= self.flush_s):
+            self.flush()
+
+    def flush(self) -> None:
+        if self.buf:
+            _write_table(self.out_dir, _rows_table(self.buf))
+            self.buf = []
+
+
+
+def _run_process(todo: list[Task], fn_bytes: bytes, cfg_bytes: bytes, workers: int, sink: _Sink) -> None:
+    """Spawned process pool, bounded in-flight window. A dead worker (segfault, OOM kill) breaks the pool: the tasks
+    in flight are retried one at a time in a fresh pool; a task that kills a worker alone is a failure row."""
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    def new_pool():
+        return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_worker_init, initargs=(fn_bytes, cfg_bytes))
+
+    order = {t.key: i for i, t in enumerate(todo)}
+    queue, suspects, inflight = deque(todo), set(), {}
+    saved = {k: os.environ.get(k) for k in THREAD_ENV}
+    os.environ.update(THREAD_ENV)  # spawned workers inherit it before they import numpy; restored below
+    pool = new_pool()
+    try:
+        while queue or inflight:
+            while queue and len(inflight) < 2 * workers and not (queue[0].key in suspects and inflight):
+                t = queue.popleft()
+                inflight[pool.submit(_worker_run, t)] = t
+                if t.key in suspects:
+                    break  # suspects run alone
+            done, _ = wait(list(inflight), timeout=sink.flush_s, return_when=FIRST_COMPLETED)
+            if any(isinstance(f.exception(), BrokenProcessPool) for f in done):
+                wait(list(inflight))  # a broken pool fails every pending future
+                done = set(inflight)
+            crashed = []
+            for f in sorted(done, key=lambda f: order[inflight[f].key]):
+                t, exc = inflight.pop(f), f.exception()
+                if exc is None:
+                    sink.add(f.result())
+                elif isinstance(exc, BrokenProcessPool):
+                    crashed.append(t)
+                elif isinstance(exc, Exception):  # e.g. a result that cannot be pickled
+                    sink.add({**t.fields(), **failure_fields(exc)})
+                # KeyboardInterrupt/SystemExit inside a worker: not recorded, the task stays pending
+            sink.tick()
+            if crashed:
+                pool.shutdown(wait=True, cancel_futures=True)
+                if len(crashed) == 1 and crashed[0].key in suspects:
+                    sink.add({**crashed[0].fields(), "success": False, "steps": FAILED_STEPS,
+                              "error": "WorkerCrash: the worker process died while running this task alone"})
+                else:
+                    suspects.update(t.key for t in crashed)
+                    queue.extendleft(reversed(crashed))
+                pool = new_pool()
+    finally:
+        pool.shutdown(wait=not inflight, cancel_futures=True)
+        for k, v in saved.items():
+            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+
+
+def _run_ray(todo: list[Task], fn_bytes: bytes, cfg_bytes: bytes, workers: int, sink: _Sink) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise BenchmarkError("executor 'ray' needs ray: pip install 'avlib[ray]' (or use executor 'process')") from None
+    if not ray.is_initialized():  # call ray.init(address=...) first to use a cluster
+        ray.init(num_cpus=workers, include_dashboard=False, runtime_env={"env_vars": dict(THREAD_ENV)})
+    remote = ray.remote(num_cpus=1)(_worker_run)
+    queue, inflight = deque(todo), {}
+    while queue or inflight:
+        while queue and len(inflight) < 2 * workers:
+            t = queue.popleft()
+            inflight[remote.remote(t, fn_bytes, cfg_bytes)] = t
+        done, _ = ray.wait(list(inflight), num_returns=1, timeout=sink.flush_s)
+        for obj in done:
+            t = inflight.pop(obj)
+            try:
+                sink.add(ray.get(obj))
+            except Exception as exc:  # noqa: BLE001 - e.g. the worker died: record it and carry on
+                sink.add({**t.fields(), **failure_fields(exc)})
+        sink.tick()
+
+

@@ -1,0 +1,314 @@
+"""Benchmark: pose sets, the task grid, executors and a resumable, crash-safe result store.
+
+Pose sets (docs/method.md M6.1). The original ran 100 yaws per *stable pose*; we run ``n`` per *object*,
+split evenly over its stable poses, the remainder to the first ones (prism_20x6x5, n = 100: 34, 33, 33). Per
+stable pose: the grid yawMin, yawMin + 45, ... while < yawMax, then seeded random integer yaws in [yawMin, yawMax]
+(numpy Generator seeded from (seed, crc32(object id), pose index)) up to the pose's share. Pose sets do not depend
+on the policy. A Task is one (object, pose number, policy); its episode seed derives from (seed, object, pose
+number, policy) and ``task.key`` = "object|pose_number|policy" identifies its row.
+
+Result store (``out_dir``):
+  * ``part-<uuid>.parquet`` chunks. Only the parent process writes; a run skips the keys already stored and
+    submits each task once, so no key is written twice. Chunks go to a hidden temp file, fsync, ``os.replace``:
+    a run killed at any moment (SIGKILL too) leaves whole chunks only; a restart redoes the unflushed episodes. A
+    complete run merges the chunks into one file that names the chunks it replaces (kill-safe too).
+  * rows: the task fields (key, object, pose_index, pose_number, yaw_deg, policy, seed), the episode function's
+    flat dict, and ``error`` ("" when none). Scalars are stored natively; lists, tuples, dicts and arrays as JSON
+    text (robust to ragged values, all-null chunks and schema drift between chunks); the chunk metadata names
+    those columns and ``load_results`` decodes them back to lists/dicts (``decode=False`` keeps the text). An
+    episode that raises gives a failure row (success False, steps 6, error "Type: message", traceback); the run
+    carries on. A worker process that dies is retried alone once, then recorded as error "WorkerCrash: ...".
+  * ``manifest.json``: configuration, grid (seed, n_poses, objects, policies), episode function, code and package
+    versions, host, start/finish times and one entry per run. A run whose configuration, grid seed, n_poses or
+    episode function differs is refused (IncompatibleResultsError; ``force=True`` mixes anyway, recorded). Adding
+    objects or policies is allowed: rows are keyed, and equal (seed, n_poses) give equal pose sets.
+  * ``.lock``: an flock held while a run writes; a second concurrent run into the folder is refused.
+"""
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import math
+import os
+import platform
+import subprocess
+import uuid
+import warnings
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Sequence
+
+import numpy as np
+
+from avlib.files import atomic_write, fsync_dir
+from avlib.study.tasks import Task
+
+if TYPE_CHECKING:  # pandas/pyarrow are imported lazily: worker processes never need pandas
+    import pandas as pd
+
+TASK_COLUMNS = ("key", "object", "pose_index", "pose_number", "yaw_deg", "policy", "seed")
+EPISODE_COLUMNS = ("success", "steps", "path", "grasp_quality", "grasp_width", "grasp", "effective_steps", "render_s",
+                   "perception_s", "grasp_s", "policy_s", "versions", "error", "traceback")
+MANIFEST = "manifest.json"
+# episode functions recorded by avlib 0.1.0 before the package was layered: the same functions under new names
+LEGACY_EPISODE_FNS = {"avlib.episode:run_task": "avlib.study.dispatch:run_task",
+                      "partial(avlib.ssl:generate_task)": "partial(avlib.learning.selfsup:generate_task)",
+                      "partial(__main__:generate_task)": "partial(avlib.learning.selfsup:generate_task)"}
+_META_JSON, _META_REPLACES = b"avlib.json_columns", b"avlib.replaces"
+
+
+class BenchmarkError(RuntimeError):
+    """Base class of the benchmark's errors; messages say what to do."""
+
+
+class IncompatibleResultsError(BenchmarkError):
+    """The output folder holds results of a different configuration or grid."""
+
+
+class DuplicateResultsError(BenchmarkError):
+    """The store holds two different rows for one task key."""
+
+
+class ResultsLockedError(BenchmarkError):
+    """Another run is writing to the same output folder."""
+
+
+# ------------------------------------------------------------------------------------------- running one episode
+class _Json(str):
+    """A value stored as JSON text (lists, tuples, dicts, arrays)."""
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, (np.ndarray, np.generic)):
+        return v.tolist()
+    if isinstance(v, Path):
+        return str(v)
+    raise TypeError(f"row values must be scalars, strings, lists or dicts; got {type(v).__name__}")
+
+
+def _cell(v: Any) -> Any:
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    return _Json(json.dumps(v, default=_plain)) if isinstance(v, (list, tuple, dict, np.ndarray)) else _plain(v)
+
+
+
+
+# ------------------------------------------------------------------------------------------------- result store
+def _rows_table(rows: Sequence[dict]):
+    import pyarrow as pa
+    cols = list(dict.fromkeys(k for r in rows for k in r))
+    arrays, json_cols = {}, []
+    for c in cols:
+        vals = [r.get(c) for r in rows]
+        if not any(isinstance(v, _Json) for v in vals):
+            with contextlib.suppress(pa.ArrowException, OverflowError, TypeError, ValueError):
+                arrays[c] = pa.array(vals)
+                continue
+        json_cols.append(c)  # lists/dicts, or mixed types: JSON text
+        arrays[c] = pa.array([None if v is None else str(v) if isinstance(v, _Json) else json.dumps(v, default=_plain)
+                              for v in vals], pa.string())
+    return pa.table(arrays).replace_schema_metadata({_META_JSON: json.dumps(json_cols)})
+
+
+def _write_table(out_dir: Path, table) -> Path:
+    import pyarrow.parquet as pq
+    path = out_dir / f"part-{uuid.uuid4().hex}.parquet"
+    atomic_write(path, lambda fh: pq.write_table(table, fh), durable=True)
+    return path
+
+
+def _meta(schema, key: bytes) -> list:
+    return json.loads((schema.metadata or {}).get(key, b"[]"))
+
+
+def _live_parts(out_dir: Path) -> tuple[list[Path], list[Path]]:
+    """(live chunks, chunks superseded by a merged file); reads only the parquet footers."""
+    import pyarrow.parquet as pq
+    parts = sorted(Path(out_dir).glob("part-*.parquet"))
+    replaced = {n for p in parts for n in _meta(pq.read_schema(p), _META_REPLACES)}
+    return [p for p in parts if p.name not in replaced], [p for p in parts if p.name in replaced]
+
+
+def _concat(tables: list):
+    """(arrow table, None), or (None, DataFrame) when the chunks' types cannot be unified."""
+    import pyarrow as pa
+    try:
+        return pa.concat_tables(tables, promote_options="permissive"), None
+    except (pa.ArrowException, TypeError, ValueError):
+        import pandas as pd
+        return None, pd.concat([t.to_pandas() for t in tables], ignore_index=True)
+
+
+def _decode(v: Any) -> Any:
+    if isinstance(v, str):
+        return json.loads(v)
+    return None if v is None or (isinstance(v, float) and math.isnan(v)) else v
+
+
+def load_results(out_dir: str | Path, *, decode: bool = True, strict: bool = True) -> "pd.DataFrame":
+    """All rows of a result folder, sorted by (object, pose_number, policy).
+
+    decode: JSON-stored columns back to Python lists/dicts (missing: None). Duplicate keys cannot arise from
+    run_benchmark's writes; defensively, exact duplicates are dropped with a warning and differing rows for one key
+    raise DuplicateResultsError (strict=False keeps the first, with a warning).
+    """
+    import pandas as pd
+    import pyarrow.parquet as pq
+    for attempt in range(3):  # a concurrent merge may delete a chunk between listing and reading: list again
+        try:
+            tables = [pq.read_table(p) for p in _live_parts(Path(out_dir))[0]]
+            break
+        except FileNotFoundError:
+            if attempt == 2:
+                raise
+    if not tables:
+        return pd.DataFrame({c: pd.Series(dtype=object) for c in TASK_COLUMNS})
+    json_cols = {c for t in tables for c in _meta(t.schema, _META_JSON)}
+    table, df = _concat(tables)
+    if df is None:
+        df = table.replace_schema_metadata(None).to_pandas()
+    if df["key"].duplicated().any():
+        exact = df.duplicated(keep="first")
+        df = df[~exact]
+        still = df["key"].duplicated(keep="first")
+        if still.any():
+            keys = sorted(set(df.loc[still, "key"]))
+            msg = f"{len(keys)} task key(s) have differing rows in {out_dir}: {keys[:5]}"
+            if strict:
+                raise DuplicateResultsError(msg + " (load_results(..., strict=False) keeps the first)")
+            warnings.warn(msg + "; keeping the first", stacklevel=2)
+            df = df[~still]
+        if exact.any():
+            warnings.warn(f"dropped {int(exact.sum())} exact duplicate row(s) in {out_dir}", stacklevel=2)
+    if decode:
+        for c in json_cols & set(df.columns):
+            df[c] = pd.Series([_decode(v) for v in df[c]], index=df.index, dtype=object)
+    first = [c for c in (*TASK_COLUMNS, *EPISODE_COLUMNS) if c in df.columns]
+    df = df[first + sorted(c for c in df.columns if c not in first)]
+    return df.sort_values(["object", "pose_number", "policy"], kind="stable").reset_index(drop=True)
+
+
+def compact(out_dir: str | Path) -> Path | None:
+    """Merge all chunks into one; kill-safe (the merged file lists the chunks it replaces). Hold the lock."""
+    import pyarrow.parquet as pq
+    out_dir = Path(out_dir)
+    live, _ = _live_parts(out_dir)
+    tables = [pq.read_table(p) for p in live]
+    if len(tables) < 2:
+        return None
+    table, _ = _concat(tables)
+    if table is None:
+        return None
+    meta = {_META_JSON: json.dumps(sorted({c for t in tables for c in _meta(t.schema, _META_JSON)})),
+            _META_REPLACES: json.dumps([p.name for p in live])}
+    path = _write_table(out_dir, table.replace_schema_metadata(meta))
+    _cleanup(out_dir)
+    return path
+
+
+def _cleanup(out_dir: Path) -> None:
+    """Remove temp files of killed writes and the chunks superseded by a merged file."""
+    for p in [*out_dir.glob(".*.tmp"), *_live_parts(out_dir)[1]]:
+        p.unlink(missing_ok=True)
+    fsync_dir(out_dir)
+
+
+@contextlib.contextmanager
+def _locked(out_dir: Path):
+    import fcntl  # POSIX (the project targets Linux)
+    fd = os.open(out_dir / ".lock", os.O_CREAT | os.O_RDWR, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ResultsLockedError(f"another avlib bench run is writing to {out_dir}; wait for it to finish or "
+                                     "use another --out folder") from None
+        yield
+    finally:
+        os.close(fd)
+
+
+def _stored_tasks(out_dir: Path) -> dict[str, tuple]:
+    """key -> (pose_index, yaw_deg, seed) of the stored rows."""
+    import pyarrow.parquet as pq
+    out: dict[str, tuple] = {}
+    for p in _live_parts(out_dir)[0]:
+        cols = pq.read_table(p, columns=["key", "pose_index", "yaw_deg", "seed"]).to_pydict()
+        out.update((k, (i, float(y), int(s))) for k, i, y, s in zip(*cols.values()))
+    return out
+
+
+def pending_tasks(tasks: Sequence[Task], out_dir: str | Path) -> list[Task]:
+    """The tasks whose rows are not stored in out_dir yet."""
+    done = _stored_tasks(Path(out_dir))
+    return [t for t in tasks if t.key not in done]
+
+
+# ----------------------------------------------------------------------------------------------------- manifest
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def environment_info() -> dict:
+    """Code version (avlib.__version__, `git describe --always --dirty` or "unknown"), package versions, host."""
+    from importlib import metadata
+
+    from avlib import __version__
+    git, pkgs = "unknown", {}
+    with contextlib.suppress(OSError, subprocess.SubprocessError):
+        r = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).resolve().parent,
+                           capture_output=True, text=True, timeout=10)
+        git = r.stdout.strip() if r.returncode == 0 and r.stdout.strip() else git
+    for name in ("numpy", "pandas", "pyarrow", "pybullet", "open3d", "scipy", "torch"):
+        try:
+            pkgs[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pkgs[name] = None
+    return {"code_version": {"avlib": __version__, "git": git}, "packages": pkgs,
+            "python": platform.python_version(),
+            "host": {"node": platform.node(), "cpu_count": os.cpu_count(), "platform": platform.platform()}}
+
+
+def read_manifest(out_dir: str | Path) -> dict | None:
+    p = Path(out_dir) / MANIFEST
+    return json.loads(p.read_text()) if p.is_file() else None
+
+
+def _write_manifest(out_dir: Path, man: dict) -> None:
+    data = json.dumps(man, indent=2, default=_plain).encode()
+    atomic_write(out_dir / MANIFEST, lambda fh: fh.write(data), durable=True)
+
+
+def _open_manifest(out_dir: Path, tasks: list[Task], cfg: dict, ref: str, force: bool, run: dict) -> tuple[dict, set]:
+    """Check the folder against this run (refuse to mix) and record the run; returns (manifest, stored keys)."""
+    seeds, ns = {t.grid_seed for t in tasks}, {t.n_poses for t in tasks}
+    if len(seeds) > 1 or len(ns) > 1:
+        raise ValueError(f"the tasks come from several grids (seeds {sorted(seeds)}, n_poses {sorted(ns)}); "
+                         "run each grid into its own folder")
+    grid = {"seed": seeds.pop(), "n_poses": ns.pop(), "objects": list(dict.fromkeys(t.object for t in tasks)),
+            "policies": list(dict.fromkeys(t.policy for t in tasks))}
+    old, done, new = read_manifest(out_dir), _stored_tasks(out_dir), {"config": cfg, "grid": grid, "episode_fn": ref}
+    why = ["it has result chunks but no manifest.json"] if old is None and done else []
+    if old is not None:
+        oc, og = old.get("config") or {}, old.get("grid", {})
+        diff = sorted(k for k in {*oc, *cfg} if oc.get(k) != cfg.get(k))
+        why += [f"configuration differs (sections: {', '.join(diff)})"] if diff else []
+        why += [f"grid {k} {og.get(k)!r} != {grid[k]!r}" for k in ("seed", "n_poses") if og.get(k) != grid[k]]
+        old_ref = LEGACY_EPISODE_FNS.get(old.get("episode_fn"), old.get("episode_fn"))
+        why += [f"episode function {old.get('episode_fn')!r} != {ref!r}"] if old_ref != ref else []
+    why += [f"task {t.key} is stored with other (pose_index, yaw_deg, seed) {done[t.key]}" for t in tasks
+            if t.key in done and done[t.key] != (t.pose_index, float(t.yaw_deg), int(t.seed))][:3]
+    if why and not force:
+        raise IncompatibleResultsError(f"{out_dir} holds results of a different run: {'; '.join(why)}. Refusing to "
+                                       "mix them: use a new --out folder (or force=True to mix anyway)")
+    man = old if old is not None else {"format": "avlib-bench/1", **new, "created": _now()}
+    mg = man.setdefault("grid", grid)
+    for k in ("objects", "policies"):
+        mg[k] = list(dict.fromkeys([*mg.get(k, []), *grid[k]]))
+    run.update(started=_now(), finished=None, n_tasks=len(tasks), already_done=sum(t.key in done for t in tasks),
+               forced=bool(why), **({"forced_why": why, "config": cfg} if why else {}), **environment_info())
+    man.update({k: run[k] for k in ("code_version", "packages", "python", "host", "started", "finished")})
+    man.setdefault("runs", []).append(run)
+    _write_manifest(out_dir, man)
+    return man, set(done)
