@@ -14,9 +14,12 @@ import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from rerun import RecordingStream
 
 # ----------------------------------------------------------------------------------------------------------
 # Rerun recordings
@@ -83,7 +86,11 @@ def _check_pose(name: str, pose: Any) -> np.ndarray:
     return T
 
 
-def _check_view(i: int, v: RrdView) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+_CheckedView = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # pose, K, depth, object, unexplored
+_CheckedBox = tuple[np.ndarray, np.ndarray, np.ndarray]  # pose, min corner, max corner
+
+
+def _check_view(i: int, v: RrdView) -> _CheckedView:
     """Validate one view; return (pose, K, depth float32 with no-data = 0, object pts, unexplored pts)."""
     name = f"views[{i}]"
     pose = _check_pose(f"{name}.camera_pose", v.camera_pose)
@@ -110,7 +117,7 @@ def _check_view(i: int, v: RrdView) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     return pose, K, depth, obj, unx
 
 
-def _check_box(i: int, b: RrdBox) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _check_box(i: int, b: RrdBox) -> _CheckedBox:
     name = f"boxes[{i}]"
     if not isinstance(b.label, str) or not b.label:
         raise ValueError(f"{name}.label must be a non-empty str, got {b.label!r}")
@@ -159,16 +166,7 @@ def write_views_rrd(
     import rerun as rr
 
     path = Path(path)
-    if len(views) == 0:
-        raise ValueError("views must contain at least one RrdView")
-    if isinstance(max_unexplored, bool) or not isinstance(max_unexplored, (int, np.integer)) or max_unexplored < 1:
-        raise ValueError(f"max_unexplored must be a positive int, got {max_unexplored!r}")
-    checked = [_check_view(i, v) for i, v in enumerate(views)]
-    table = None if table_points is None else _check_points("table_points", table_points)
-    checked_boxes = [_check_box(i, b) for i, b in enumerate(boxes)]
-    labels = [b.label for b in boxes]
-    if len(set(labels)) != len(labels):
-        raise ValueError(f"box labels must be unique, got {labels}")
+    checked, table, checked_boxes = _check_rrd_inputs(views, table_points, boxes, max_unexplored)
 
     path.parent.mkdir(parents=True, exist_ok=True)
     recording_id = str(uuid.uuid4())  # kept to verify the file after writing
@@ -179,57 +177,95 @@ def write_views_rrd(
         if table is not None:
             rec.log("world/table", rr.Points3D(table, colors=TABLE_COLOR, radii=TABLE_RADIUS), static=True)
         cam_positions: list[np.ndarray] = []
-        for step, (view, (pose, K, depth, obj, unx)) in enumerate(zip(views, checked)):
+        for step, (view, checked_view) in enumerate(zip(views, checked)):
             rec.set_time(VIEW_TIMELINE, sequence=step)
-            rec.log("log", rr.TextLog(view.label, level=rr.TextLogLevel.INFO))
-            rec.log(
-                "world/camera",
-                rr.Transform3D(
-                    translation=pose[:3, 3], mat3x3=pose[:3, :3], relation=rr.TransformRelation.ParentFromChild
-                ),
-            )
-            rec.log(
-                "world/camera/image",
-                rr.Pinhole(
-                    image_from_camera=K,
-                    resolution=[view.width, view.height],
-                    camera_xyz=rr.ViewCoordinates.RDF,
-                ),
-            )
-            rec.log("world/camera/image/depth", rr.DepthImage(depth, meter=1.0))
-            rec.log("world/object", rr.Points3D(obj, colors=OBJECT_COLOR, radii=OBJECT_RADIUS))
-            if len(unx) > max_unexplored:
-                rec.log(
-                    "log",
-                    rr.TextLog(
-                        f"world/unexplored: subsampled evenly from {len(unx)} to {max_unexplored} points",
-                        level=rr.TextLogLevel.WARN,
-                    ),
-                )
-                unx = subsample_evenly(unx, max_unexplored)
-            rec.log("world/unexplored", rr.Points3D(unx, colors=UNEXPLORED_COLOR, radii=UNEXPLORED_RADIUS))
-            cam_positions.append(pose[:3, 3])
-            rec.log(
-                "world/camera_path",
-                rr.LineStrips3D([np.array(cam_positions)], colors=CAMERA_PATH_COLOR, radii=CAMERA_PATH_RADIUS),
-            )
+            _log_view(rec, view, checked_view, cam_positions, max_unexplored)
         for box, (pose, lo, hi) in zip(boxes, checked_boxes):
-            entity = "world/grasp/" + rr.escape_entity_path_part(box.label)
-            rec.log(
-                entity,
-                rr.Transform3D(
-                    translation=pose[:3, 3], mat3x3=pose[:3, :3], relation=rr.TransformRelation.ParentFromChild
-                ),
-            )
-            rec.log(
-                entity,
-                rr.Boxes3D(centers=[(lo + hi) / 2], half_sizes=[(hi - lo) / 2], colors=BOX_COLOR, labels=[box.label]),
-            )
+            _log_box(rec, box.label, pose, lo, hi)
         rec.flush()
     finally:
         rec.disconnect()  # closes the file sink and writes the footer
     _check_rrd_complete(path, recording_id)
     return path
+
+
+def _check_rrd_inputs(views: Sequence[RrdView], table_points: np.ndarray | None, boxes: Sequence[RrdBox],
+                      max_unexplored: int) -> tuple[list[_CheckedView], np.ndarray | None, list[_CheckedBox]]:
+    """Validate every input of `write_views_rrd` (ValueError on bad shapes / values) before a file is created.
+
+    Returns (checked views: pose, K, depth, object points, unexplored points; table points (N,3) world m or None;
+    checked boxes: world-from-box pose, min corner, max corner in m).
+    """
+    if len(views) == 0:
+        raise ValueError("views must contain at least one RrdView")
+    if isinstance(max_unexplored, bool) or not isinstance(max_unexplored, (int, np.integer)) or max_unexplored < 1:
+        raise ValueError(f"max_unexplored must be a positive int, got {max_unexplored!r}")
+    checked = [_check_view(i, v) for i, v in enumerate(views)]
+    table = None if table_points is None else _check_points("table_points", table_points)
+    checked_boxes = [_check_box(i, b) for i, b in enumerate(boxes)]
+    labels = [b.label for b in boxes]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"box labels must be unique, got {labels}")
+    return checked, table, checked_boxes
+
+
+def _log_pose(rec: RecordingStream, entity: str, pose: np.ndarray) -> None:
+    """Log a world-from-frame 4x4 pose as the entity's Transform3D (parent-from-child)."""
+    import rerun as rr
+
+    rec.log(
+        entity,
+        rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3], relation=rr.TransformRelation.ParentFromChild),
+    )
+
+
+def _log_view(rec: RecordingStream, view: RrdView, checked_view: _CheckedView, cam_positions: list[np.ndarray],
+              max_unexplored: int) -> None:
+    """Log one view at the current step: label, camera pose and pinhole (RDF), depth (m), fused object and
+    unexplored points (world m; unexplored subsampled evenly to max_unexplored, with a WARN log), and the camera
+    path so far (appends this camera's position, world m, to `cam_positions`)."""
+    import rerun as rr
+
+    pose, K, depth, obj, unx = checked_view
+    rec.log("log", rr.TextLog(view.label, level=rr.TextLogLevel.INFO))
+    _log_pose(rec, "world/camera", pose)
+    rec.log(
+        "world/camera/image",
+        rr.Pinhole(
+            image_from_camera=K,
+            resolution=[view.width, view.height],
+            camera_xyz=rr.ViewCoordinates.RDF,
+        ),
+    )
+    rec.log("world/camera/image/depth", rr.DepthImage(depth, meter=1.0))
+    rec.log("world/object", rr.Points3D(obj, colors=OBJECT_COLOR, radii=OBJECT_RADIUS))
+    if len(unx) > max_unexplored:
+        rec.log(
+            "log",
+            rr.TextLog(
+                f"world/unexplored: subsampled evenly from {len(unx)} to {max_unexplored} points",
+                level=rr.TextLogLevel.WARN,
+            ),
+        )
+        unx = subsample_evenly(unx, max_unexplored)
+    rec.log("world/unexplored", rr.Points3D(unx, colors=UNEXPLORED_COLOR, radii=UNEXPLORED_RADIUS))
+    cam_positions.append(pose[:3, 3])
+    rec.log(
+        "world/camera_path",
+        rr.LineStrips3D([np.array(cam_positions)], colors=CAMERA_PATH_COLOR, radii=CAMERA_PATH_RADIUS),
+    )
+
+
+def _log_box(rec: RecordingStream, label: str, pose: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Log one box as world/grasp/<label>: its world-from-box pose and its box-frame corners (m)."""
+    import rerun as rr
+
+    entity = "world/grasp/" + rr.escape_entity_path_part(label)
+    _log_pose(rec, entity, pose)
+    rec.log(
+        entity,
+        rr.Boxes3D(centers=[(lo + hi) / 2], half_sizes=[(hi - lo) / 2], colors=BOX_COLOR, labels=[label]),
+    )
 
 
 def _check_rrd_complete(path: Path, recording_id: str) -> None:
@@ -252,7 +288,25 @@ def _check_rrd_complete(path: Path, recording_id: str) -> None:
         raise RuntimeError(f"{path} holds recordings {ids}, expected only {recording_id} (stale file?)")
 
 
-def rrd_summary(path: str | Path) -> dict[str, Any]:
+class RrdSummary(TypedDict):
+    """What `rrd_summary` reads back from a recording (see there)."""
+
+    application_id: str
+    recording_id: str
+    entities: list[str]
+    static_entities: list[str]
+    steps: list[int]
+    num_steps: int
+    point_counts: dict[str, list[int | None]]
+    camera_path_lengths: list[int | None]
+    log_texts: list[list[str]]
+
+
+# (entity, component) -> [(step, row id bytes, value)]
+_StepRows = dict[tuple[str, str], list[tuple[int, bytes, Any]]]
+
+
+def rrd_summary(path: str | Path) -> RrdSummary:
     """Read a .rrd back (rerun.chunk.RrdReader) and summarise it.
 
     Returns a dict with
@@ -265,7 +319,6 @@ def rrd_summary(path: str | Path) -> dict[str, Any]:
       ``camera_path_lengths``: vertices of the ``world/camera_path`` strip at each step (None if absent);
       ``log_texts``: [[TextLog texts of ``log`` at that step, in logging order] per step].
     """
-    import pyarrow.compute as pc
     from rerun.chunk import RrdReader
 
     reader = RrdReader(str(path))
@@ -273,12 +326,45 @@ def rrd_summary(path: str | Path) -> dict[str, Any]:
     if not recs:
         raise ValueError(f"{path} contains no recording")
     store = recs[0]
+    entities, static_entities, steps, per_step = _read_step_rows(reader, store)
+
+    step_list = sorted(steps)
+    index = {t: i for i, t in enumerate(step_list)}
+
+    def latest(ent: str, comp: str) -> list[Any]:
+        out: list[Any] = [None] * len(step_list)
+        for t, _rid, val in sorted(per_step.get((ent, comp), []), key=lambda r: (r[0], r[1])):
+            out[index[t]] = val  # last row (by row id) at a step wins, like rerun's latest-at
+        return out
+
+    point_counts = {e: latest(e, c) for (e, c) in per_step if c == "Points3D:positions"}
+    log_texts: list[list[str]] = [[] for _ in step_list]
+    for t, _rid, val in sorted(per_step.get(("log", "TextLog:text"), []), key=lambda r: (r[0], r[1])):
+        log_texts[index[t]].extend(val)
+    return {
+        "application_id": store.application_id,
+        "recording_id": store.recording_id,
+        "entities": sorted(entities),
+        "static_entities": sorted(static_entities),
+        "steps": step_list,
+        "num_steps": len(step_list),
+        "point_counts": dict(sorted(point_counts.items())),
+        "camera_path_lengths": latest("world/camera_path", "LineStrips3D:strips"),
+        "log_texts": log_texts,
+    }
+
+
+def _read_step_rows(reader: Any, store: Any) -> tuple[set[str], set[str], set[int], _StepRows]:
+    """One pass over the chunks of `store`: (entities, entities with static data, steps of the "view" timeline,
+    per (entity, component) the (step, row id, value) rows of Points3D counts, first-strip vertex counts of
+    LineStrips3D and TextLog texts)."""
+    import pyarrow.compute as pc
 
     entities: set[str] = set()
     static_entities: set[str] = set()
     steps: set[int] = set()
     # (entity, component) -> list of (step, row_id bytes, value)
-    per_step: dict[tuple[str, str], list[tuple[int, bytes, Any]]] = {}
+    per_step: _StepRows = {}
     wanted = {"Points3D:positions": "count", "LineStrips3D:strips": "strip_len", "TextLog:text": "text"}
 
     for chunk in reader.stream(store=store):
@@ -309,28 +395,4 @@ def rrd_summary(path: str | Path) -> dict[str, Any]:
             for t, rid, val in zip(times, row_ids, vals):
                 if t is not None and val is not None:
                     bucket.append((t, rid, val))
-
-    step_list = sorted(steps)
-    index = {t: i for i, t in enumerate(step_list)}
-
-    def latest(ent: str, comp: str) -> list[Any]:
-        out: list[Any] = [None] * len(step_list)
-        for t, _rid, val in sorted(per_step.get((ent, comp), []), key=lambda r: (r[0], r[1])):
-            out[index[t]] = val  # last row (by row id) at a step wins, like rerun's latest-at
-        return out
-
-    point_counts = {e: latest(e, c) for (e, c) in per_step if c == "Points3D:positions"}
-    log_texts: list[list[str]] = [[] for _ in step_list]
-    for t, _rid, val in sorted(per_step.get(("log", "TextLog:text"), []), key=lambda r: (r[0], r[1])):
-        log_texts[index[t]].extend(val)
-    return {
-        "application_id": store.application_id,
-        "recording_id": store.recording_id,
-        "entities": sorted(entities),
-        "static_entities": sorted(static_entities),
-        "steps": step_list,
-        "num_steps": len(step_list),
-        "point_counts": dict(sorted(point_counts.items())),
-        "camera_path_lengths": latest("world/camera_path", "LineStrips3D:strips"),
-        "log_texts": log_texts,
-    }
+    return entities, static_entities, steps, per_step

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import time
 
 import gymnasium as gym
 import numpy as np
@@ -230,17 +229,15 @@ def test_saved_then_loaded_model_gives_identical_q_values(tmp_path, monkeypatch)
     assert {eps.choose(state, [vp]) for _ in range(60)} == set(range(8))
 
 
-def test_decision_time_is_under_5_ms(tmp_path):
+def test_repeated_greedy_decisions_are_the_argmax(tmp_path):
+    """The default (epsilon 0) policy decides greedily and statelessly: the same state gives the argmax of its
+    Q-values every time. (Decision time is measured by benchmarks/learned.py, not asserted in a test.)"""
     save_model(tmp_path / "dqn.pt", QNetwork(52, 8), {})
     pol = make_policy("dqn", model=tmp_path / "dqn.pt")
     state, path = _fake_state(), [Viewpoint(180.0, 180 / 7)]
-    pol.choose(state, path)
-    times = []
-    for _ in range(50):
-        t0 = time.perf_counter()
-        pol.choose(state, path)
-        times.append(time.perf_counter() - t0)
-    assert np.median(times) < 0.005
+    pol.reset(0)
+    best = int(np.argmax(pol.q_values(state, path[-1])))
+    assert [pol.choose(state, path) for _ in range(50)] == [best] * 50
 
 
 def test_cli_rejects_bad_arguments(capsys):

@@ -1,11 +1,12 @@
 """Episode engine and exact BFS on a grasp oracle that depends only on the set of views (and with the real
 synthesiser where it matters)."""
 import itertools
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from _oracles import FakeGrasp, FarViewOracle, ViewSetCache, angle_deg, seen_from_three_sides
 
+from avlib.config import MAX_MOVES
 from avlib.episode.bfs import bfs_search, run_bfs_episode
 from avlib.episode.engine import ViewCache, effective_steps, run_episode
 from avlib.geometry import Viewpoint, chord_distance, is_valid, move, step_arc_length
@@ -14,15 +15,6 @@ from avlib.policies.base import PolicyError
 from avlib.sim.scene import Scene
 
 START = Viewpoint(180.0, 180.0 / 7.0)
-
-
-@dataclass
-class FakeGrasp:
-    quality: float = 170.0
-    width: float = 0.05
-
-    def to_json(self):
-        return {"quality": self.quality, "width": self.width}
 
 
 def oracle(state):
@@ -60,6 +52,23 @@ def brute_force(start, depth, pred):
     return None, None
 
 
+def some_path_within(start, depth, pred):
+    """A path of <= depth valid moves whose view set satisfies pred (depth-first over every move sequence), or
+    None."""
+    def walk(path):
+        if pred(path):
+            return path
+        if len(path) > depth:
+            return None
+        for d in range(8):
+            nv = move(path[-1], d)
+            if is_valid(nv) and (found := walk(path + [nv])) is not None:
+                return found
+        return None
+
+    return walk([start])
+
+
 def test_bfs_equals_brute_force(cache):
     def pred(path):
         class S:
@@ -79,20 +88,61 @@ def test_bfs_reports_failure_and_budget(cache):
     never = lambda state: None  # noqa: E731
     res = bfs_search(cache, START, max_moves=2, synthesizer=never)
     assert not res.success and res.steps is None and not res.budget_exhausted
-    assert res.nodes_per_level[0] == 1 and res.nodes_per_level[1] == 8
+    assert res.nodes_per_level[:2] == [1, 8] and len(res.nodes_per_level) == 2 + 1  # levels 0..2 searched
     capped = bfs_search(cache, START, max_moves=3, synthesizer=never, max_evaluations=20)
     assert capped.budget_exhausted and capped.evaluations == 20
 
 
+def assert_valid_move_path(path):
+    """Every step of `path` is one of the 8 compass moves (a 20 deg great-circle arc) to a valid viewpoint."""
+    for a, b in zip(path, path[1:]):
+        assert any(move(a, d).key() == b.key() for d in range(8)) and is_valid(b)
+
+
+def test_bfs_on_an_oracle_solvable_only_with_exactly_5_moves():
+    """A grasp needs a view more than 85 deg from the start: 4 moves reach at most 80 deg, so BFS must search all
+    5 levels (the whole episode budget) and return 5 moves."""
+    orc = FarViewOracle(START, 85.0)
+    # the oracle's minimum, independently of BFS: no sequence of <= 4 moves satisfies it
+    assert some_path_within(START, 4, orc.satisfied_by) is None
+    res = bfs_search(ViewSetCache(), START, synthesizer=orc)
+    assert MAX_MOVES == 5 and res.success and res.steps == 5 and not res.budget_exhausted
+    assert len(res.nodes_per_level) == 5 + 1  # levels 0..5 explored
+    assert len(res.path) == 6 and res.path[0] == START and orc.satisfied_by(res.path[-1:])
+    assert not orc.satisfied_by(res.path[:-1])  # only the 5th move gets there
+    assert_valid_move_path(res.path)
+    assert angle_deg(START, res.path[-1]) <= 100.0 + 1e-9
+
+
+def test_bfs_on_an_unsolvable_oracle_explores_all_5_levels():
+    """A view more than 105 deg from the start is out of reach of 5 moves (at most 100 deg): BFS reports failure
+    after exploring every level up to MAX_MOVES = 5, with view sets of 6 distinct viewpoints. The start is on
+    the lowest valid ring (polar 85), where only N, NE and NW are valid, which keeps the exhaustive search small;
+    the search is exact, so no evaluation budget."""
+    start = Viewpoint(180.0, 85.0)
+    orc = FarViewOracle(start, 105.0)
+    res = bfs_search(ViewSetCache(), start, synthesizer=orc, max_evaluations=None)
+    assert not res.success and res.steps is None and res.grasp is None and not res.budget_exhausted
+    assert len(res.nodes_per_level) == MAX_MOVES + 1 == 6  # levels 0..5
+    assert res.nodes_per_level[:2] == [1, 3]  # S, SE, SW, E, W all go below polar 85
+    assert all(n > 0 for n in res.nodes_per_level)  # the search did not run dry before level 5
+    assert orc.largest_view_set == 6 and res.evaluations == orc.calls  # 5-move view sets were evaluated
+
+
 def test_bfs_never_needs_more_steps_than_a_policy(scene, cache):
-    bfs = bfs_search(cache, START, synthesizer=oracle)
-    assert bfs.success
-    for seed in range(6):
-        rec = run_episode(scene, RandomPolicy(), seed=seed, cache=cache, synthesizer=oracle)
-        if rec.success:
-            assert rec.steps >= bfs.steps
-    rec = run_episode(scene, BrickPolicy(), cache=cache, synthesizer=oracle)
-    assert (not rec.success) or rec.steps >= bfs.steps
+    """Episodes chosen so that each policy succeeds under the oracle (the object seen from three sides): every
+    one of them is compared with BFS, whose optimum is never beaten."""
+    bfs = bfs_search(cache, START, synthesizer=seen_from_three_sides)
+    assert bfs.success and bfs.steps >= 1
+    cases = [(RandomPolicy(), 3), (RandomPolicy(), 4), (RandomPolicy(), 7), (BrickPolicy(), 0),
+             (make_policy("heuristic2d"), 0), (make_policy("heuristic3d"), 0)]
+    compared = 0
+    for policy, seed in cases:
+        rec = run_episode(scene, policy, seed=seed, cache=cache, synthesizer=seen_from_three_sides)
+        assert rec.success, f"{policy.name} seed {seed} no longer succeeds here: pick a case that does"
+        assert rec.steps >= bfs.steps, (policy.name, seed, rec.steps, bfs.steps)
+        compared += 1
+    assert compared == len(cases)
 
 
 def test_random_is_reproducible_and_moves_are_valid_arcs(scene, cache):
@@ -151,21 +201,26 @@ def test_unknown_policy_is_a_clear_error():
         make_policy("telepathy")
 
 
+COMPASS_POLICIES = ("random", "brick", "heuristic2d", "heuristic3d")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("obj,yaw", [("prism_10x8x4", 0.0), ("prism_20x6x5", 100.0), ("door_handle", 45.0),
+@pytest.mark.parametrize("obj,yaw", [("prism_10x8x4", 0.0), ("prism_20x6x5", 100.0), ("lego_2x4_stack", 45.0),
                                      ("lego_l_assembly", 200.0)])
 def test_bfs_needs_no_more_steps_than_any_policy_real_grasps(obj, yaw):
-    """With the real synthesiser: on every pose tried, BFS's step count is <= every policy's."""
+    """With the real synthesiser, on poses where every compass-move policy finds a grasp (seed 3): BFS's step
+    count is <= each one's. (infogain jumps between 34 fixed viewpoints, not compass moves, so BFS does not
+    bound it; on door_handle at yaw 45 no policy succeeds, so it compared nothing.)"""
     with Scene(obj, yaw_deg=yaw) as scene:
         cache = ViewCache(scene)
         bfs = run_bfs_episode(scene, cache=cache)
-        assert not bfs.extra["bfs_budget_exhausted"]
-        for name in ("random", "brick", "heuristic2d", "heuristic3d", "infogain"):
+        assert bfs.success and not bfs.extra["bfs_budget_exhausted"]
+        assert_valid_move_path(bfs.path)
+        compared = []
+        for name in COMPASS_POLICIES:
             rec = run_episode(scene, make_policy(name), seed=3, cache=cache)
-            if name == "infogain":  # it jumps between 34 fixed viewpoints: not a compass-move path
-                continue
-            if rec.success:
-                assert bfs.success and bfs.steps <= rec.steps, (name, rec.steps, bfs.steps)
-            else:  # every step-wise move is a 20 deg great-circle arc, polar <= 85
-                for a, b in zip(rec.path, rec.path[1:]):
-                    assert any(move(a, d).key() == b.key() for d in range(8)) and b.polar <= 85
+            assert rec.success, f"{name} finds no grasp on {obj} at yaw {yaw}: pick a pose where it does"
+            assert_valid_move_path(rec.path)
+            assert bfs.steps <= rec.steps, (name, rec.steps, bfs.steps)
+            compared.append(name)
+        assert compared == list(COMPASS_POLICIES)

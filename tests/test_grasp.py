@@ -38,7 +38,7 @@ from avlib.grasp.synthesis import (
     synthesize,
 )
 from avlib.perception.capture import capture
-from avlib.perception.normals import orient_normals, tangent_frames
+from avlib.perception.normals import normals_and_curvature, orient_normals, tangent_frames
 from avlib.sim.objects import PAPER12
 from avlib.sim.scene import Scene
 
@@ -137,10 +137,90 @@ def test_cube_6cm_is_grasped_across_two_opposite_faces():
     assert_collision_free(g, fused_collision_points(cloud))
 
 
-def test_cube_12cm_is_too_wide_everywhere():
+@pytest.mark.parametrize("side", [0.10, 0.12])
+def test_cube_wider_than_the_8cm_gripper_gives_no_pair(side):
+    """Opposite faces 10 or 12 cm apart do not fit between the fingers (at most 8 cm open); flat faces are fine,
+    they are just too far apart."""
     info = {}
-    assert synthesize(cube_cloud(0.12), info=info) is None
-    assert info["n_pairs"] == 0 and info["n_usable"] > 0  # flat faces are fine, they are just too far apart
+    assert synthesize(cube_cloud(side), info=info) is None
+    assert info["n_pairs"] == 0 and info["n_usable"] > 0
+
+
+def test_cube_just_under_the_gripper_width_is_grasped():
+    """7 cm + one voxel = 7.75 cm <= 8 cm: the face pair fits (the control of the test above)."""
+    info = {}
+    g = synthesize(cube_cloud(0.07), info=info)
+    assert g is not None and info["n_pairs"] > 0 and g.width == pytest.approx(0.07 + V, abs=1e-9)
+    assert g.width <= 0.08
+
+
+def trapezoid_prism_surface(bottom_width, height, length, tilt_deg, sp=V, centre=CENTRE, z0=TABLE_Z):
+    """Points (grid of spacing ~sp) on a prism standing on z0 whose cross-section in the xz plane is an isosceles
+    trapezoid: bottom width `bottom_width`, sides leaning inwards by `tilt_deg` from vertical; it extends
+    `length` along y. The two slanted sides, the top and the two end caps; no bottom (it is on the table)."""
+    t = math.tan(math.radians(tilt_deg))
+    half_w = lambda z: bottom_width / 2 - z * t  # noqa: E731
+    zs = np.linspace(0.0, height, int(round(height / math.cos(math.radians(tilt_deg)) / sp)) + 1)
+    ys = np.linspace(-length / 2, length / 2, int(round(length / sp)) + 1)
+    Z, Y = np.meshgrid(zs, ys, indexing="ij")
+    sides = [np.stack([s * half_w(Z.ravel()), Y.ravel(), Z.ravel()], 1) for s in (-1.0, 1.0)]
+    top_w = 2 * half_w(height)
+    xs = np.linspace(-top_w / 2, top_w / 2, max(2, int(round(top_w / sp)) + 1))
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    top = np.stack([X.ravel(), Y.ravel(), np.full(X.size, height)], 1)
+    caps = []
+    for z in np.arange(0.0, height + 1e-12, sp):
+        xs = np.linspace(-half_w(z), half_w(z), int(round(2 * half_w(z) / sp)) + 1)
+        caps += [np.stack([xs, np.full(len(xs), y), np.full(len(xs), z)], 1) for y in (-length / 2, length / 2)]
+    P = np.unique(np.round(np.concatenate(sides + [top] + caps), 9), axis=0)
+    return P + [centre[0], centre[1], z0]
+
+
+def test_faces_45_deg_from_parallel_give_no_pair_of_quality_150():
+    """Quality = 180 - (A + B), A and B the angles between the contact line and the two normals. The slanted sides
+    of this trapezoidal prism (each leaning 22.5 deg) have normals 45 deg from antiparallel, so every pair across
+    them has A + B >= 45: quality <= 135 < 150. Every other pair is worse or wider than the gripper (top and end
+    caps 9 and 10 cm from their opposite faces, perpendicular faces). So: no pair, no grasp."""
+    cloud = Cloud(trapezoid_prism_surface(0.10, 0.09, 0.10, 22.5), table_layers())
+    info = {}
+    assert synthesize(cloud, info=info) is None
+    assert info["n_pairs"] == 0 and info["n_usable"] > 0
+    # control: the best pairs across the sides are there, at quality 135
+    info = {}
+    g = synthesize(cloud, GraspConfig(min_quality=130.0), info=info)
+    assert info["n_pairs"] > 0 and g is not None and g.quality == pytest.approx(135.0, abs=1e-6)
+
+
+def box_edge_points(P, size, centre=CENTRE, z0=TABLE_Z) -> np.ndarray:
+    """Mask of the points of box_surface(size) on an edge (on two or three faces)."""
+    c = np.array([centre[0], centre[1], z0 + size[2] / 2])
+    return (np.abs(np.abs(P - c) - np.asarray(size) / 2) < 1e-9).sum(axis=1) >= 2
+
+
+def candidate_contact_points(cloud, cfg) -> np.ndarray:
+    """The cloud points used as contacts by every (candidate, pitch) that passes the collision check: pairs touch
+    two points, a single-point ("thin") candidate is centred on one."""
+    offered: list[Grasp] = []
+    synthesize(cloud, cfg, accept=lambda g: offered.append(g) or False)
+    pts = [p for g in offered for p in ([g.centre] if g.is_thin else list(g.contacts))]
+    dist, idx = cKDTree(cloud.object_points).query(np.asarray(pts).reshape(-1, 3))
+    assert np.all(dist < 1e-9)
+    return idx
+
+
+def test_no_contact_on_a_sharp_edge():
+    """On a 7.5 x 6 x 12 cm box every edge point is sharp (curvature above twice the mean curvature of the
+    cloud): the curvature filter keeps them all out of the candidates. The patch test (which would reject edges
+    too) is off, so the curvature filter alone decides; the control without it finds edge contacts."""
+    size = (0.075, 0.06, 0.12)
+    cloud = Cloud(box_surface(size), table_layers())
+    edge = box_edge_points(cloud.object_points, size)
+    _, curv = normals_and_curvature(cloud.object_points, 10)
+    assert edge.sum() > 100 and np.all(curv[edge] > 2 * curv.mean())
+    used = candidate_contact_points(cloud, GraspConfig(patch_filter=False))
+    assert len(used) > 0
+    assert not edge[used].any(), f"{np.count_nonzero(edge[used])} of {len(used)} contacts on an edge"
+    assert edge[candidate_contact_points(cloud, GraspConfig(patch_filter=False, curvature_filter=False))].any()
 
 
 def test_unexplored_block_beside_a_face_blocks_that_face_pair():

@@ -8,14 +8,20 @@ import pandas as pd
 import pytest
 
 from avlib.cli import main
+from avlib.episode.engine import ViewCache
+from avlib.geometry import Viewpoint, chord_distance, is_valid, move
+from avlib.grasp.synthesis import synthesize
 from avlib.learning import fitting, selfsup
 from avlib.policies import PolicyError, make_policy, models
+from avlib.policies.haf import state_vector
 from avlib.policies.learned import PCAPolicy
+from avlib.sim.scene import Scene
 from avlib.study import presets
 from avlib.study.store import load_results, read_manifest
 
 OBJ = ("prism_10x8x4",)
 LIGHT = selfsup.GenParams(tree="d1", rounds=0)  # start + 8 one-step home poses, one-step search only: fast
+START = Viewpoint(180.0, 180.0 / 7.0)  # the start of every generation (docs/method.md M1.2)
 
 
 @pytest.fixture(scope="module")
@@ -73,12 +79,16 @@ def test_random_pose_in_range():
 def test_generated_rows_and_training(generated, tmp_path):
     out, _, df = generated
     assert len(df) >= 5
-    assert df["label"].between(0, 7).all() and df["steps"].between(1, 5).all()
+    assert df["steps"].between(1, 5).all()
     X = df[list(selfsup.STATE_COLUMNS)].to_numpy()
     assert X.shape[1] == 52 and np.isfinite(X).all()
     assert (df["home_node"] == 0).any()
-    # one-step searches from home pose k: label = first move; path_dirs starts with it
-    assert all(json.loads(p)[0] == lab for p, lab in zip(df["path_dirs"], df["label"]))
+    # label = the first move of the path found from the home pose: a valid move from the home viewpoint, and
+    # path_dirs (steps moves) starts with it; the home path is the home node's moves from the start
+    for r in df.itertuples(index=False):
+        home, dirs = home_viewpoints(json.loads(r.home_path)), json.loads(r.path_dirs)
+        assert len(home) == r.home_depth + 1
+        assert dirs[0] == r.label and len(dirs) == r.steps and is_valid(move(home[-1], r.label))
     meta = fitting.train_all(out, n_components=26)
     for kind in models.SSL_KINDS:
         m = meta[kind]
@@ -90,6 +100,52 @@ def test_generated_rows_and_training(generated, tmp_path):
         assert set(pred) <= set(range(8))
         if len(set(df["label"])) >= 3:  # the folded affine form predicts exactly like the pipeline
             assert pol._affine is not None and np.array_equal(pol.predict(X), pred)
+
+
+def home_viewpoints(home_path) -> list[Viewpoint]:
+    """The home path (stored rounded to 1e-6 deg) as the exact viewpoints of its moves from the start viewpoint;
+    fails unless it begins at the start and each entry is one valid compass move from the previous one."""
+    vps = [START]
+    assert Viewpoint(*home_path[0]).key() == START.key()
+    for az, polar in home_path[1:]:
+        nxt = [nv for d in range(8) if is_valid(nv := move(vps[-1], d))
+               and chord_distance(nv, Viewpoint(az, polar)) < 1e-7]
+        assert len(nxt) == 1, (vps[-1], az, polar)
+        vps.append(nxt[0])
+    return vps
+
+
+@pytest.mark.slow
+def test_labels_start_paths_that_replay_to_a_grasp():
+    """A row's label is the first move of the shortest path found from its home pose (one-step search from each
+    home pose, plus a child's solution one step further). Replaying path_dirs on the home pose's views gives a
+    grasp of the stored quality after exactly `steps` moves and none before (the home pose itself has none);
+    a 2-move row means that no single valid move from its home pose gives a grasp."""
+    task = selfsup.make_ssl_tasks(OBJ, 1, 0)[0]
+    with Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index) as scene:
+        cache = ViewCache(scene)
+        rows = selfsup.generate_pose(cache, task.seed, LIGHT)["rows"]
+        assert rows and any(r["steps"] >= 2 for r in rows)  # both kinds of row occur on this pose
+        for r in rows:
+            home = home_viewpoints(r["home_path"])
+            state = cache.start_state(home[0])
+            for vp in home[1:]:
+                state = cache.add(state, vp)
+            assert synthesize(state) is None
+            home_state, cur = state, home[-1]
+            assert r["path_dirs"][0] == r["label"] and len(r["path_dirs"]) == r["steps"]
+            for k, d in enumerate(r["path_dirs"], start=1):
+                cur = move(cur, d)
+                assert is_valid(cur)
+                state = cache.add(state, cur)
+                g = synthesize(state)
+                assert (g is not None) == (k == r["steps"]), (r["home_node"], k)
+            assert g.quality == pytest.approx(r["quality"], abs=1e-9)
+            if r["steps"] >= 2:
+                for d in range(8):
+                    nv = move(home[-1], d)
+                    if is_valid(nv):
+                        assert synthesize(cache.add(home_state, nv)) is None, (r["home_node"], d)
 
 
 def _separable(n=400, seed=0):
@@ -176,21 +232,21 @@ class _State:
 
 
 def test_policy_choose(tmp_path):
-    from avlib.geometry import Viewpoint
-
-    _synthetic_store(tmp_path)
+    """The decision is the direction label the fitted model predicts for the HAF vector of the state seen from
+    the current (last) viewpoint; with no object points too (all-zero height maps plus the angles)."""
+    df = _synthetic_store(tmp_path)
     fitting.train_all(tmp_path)
     rng = np.random.default_rng(1)
     obj = rng.uniform([0.40, -0.05, 0.125], [0.50, 0.05, 0.20], (200, 3))
     unexp = rng.uniform([0.2, -0.3, 0.1], [0.7, 0.3, 0.3], (2000, 3))
-    path = [Viewpoint(180, 180 / 7)]
+    path = [START, move(START, "E")]
     for kind in models.SSL_KINDS:
         pol = make_policy(kind, model=tmp_path / f"{kind}.joblib")
         pol.reset(0)
-        d = pol.choose(_State(obj, unexp), path)
-        assert isinstance(d, int) and 0 <= d < 8
-        d0 = pol.choose(_State(np.zeros((0, 3)), unexp), path)  # no object points: still a direction
-        assert 0 <= d0 < 8
+        for state in (_State(obj, unexp), _State(np.zeros((0, 3)), unexp)):
+            d = pol.choose(state, path)
+            want = pol.model.predict(state_vector(state, path[-1])[None, :])[0]
+            assert isinstance(d, int) and d == want and d in set(df["label"])
 
 
 def test_cli_train_only(tmp_path, capsys):

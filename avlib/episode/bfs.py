@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import TYPE_CHECKING
 
 from avlib.config import MAX_MOVES, AvConfig
 from avlib.episode.engine import (
@@ -20,10 +20,13 @@ from avlib.episode.engine import (
     default_synthesizer,
     effective_steps,
 )
-from avlib.episode.memo import GraspMemo
+from avlib.episode.memo import GraspMemo, Synthesizer
 from avlib.geometry import Viewpoint, is_valid, move
-from avlib.grasp.synthesis import Grasp
+from avlib.grasp.synthesis import Grasp, GraspConfig
 from avlib.perception.state import EnvironmentState
+
+if TYPE_CHECKING:
+    from avlib.sim.scene import Scene
 
 
 @dataclass
@@ -33,7 +36,7 @@ class BfsResult:
     success: bool
     steps: int | None
     path: list[Viewpoint]
-    grasp: Any
+    grasp: Grasp | None
     evaluations: int  # grasp syntheses run (distinct view sets)
     views: int  # distinct viewpoints rendered
     nodes_per_level: list[int] = field(default_factory=list)
@@ -41,8 +44,9 @@ class BfsResult:
     time_s: float = 0.0
 
 
-def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES, grasp_config=None,
-               max_evaluations: int | None = 20000, synthesizer: Callable | None = None) -> BfsResult:
+def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES,
+               grasp_config: GraspConfig | None = None, max_evaluations: int | None = 20000,
+               synthesizer: Synthesizer | None = None) -> BfsResult:
     """Exact BFS (see module doc). `max_evaluations` caps the grasp syntheses; when it is hit the search
     stops and reports a failure with budget_exhausted=True (not a proven optimum)."""
     t0 = time.perf_counter()
@@ -100,9 +104,10 @@ def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES, g
                      time.perf_counter() - t0)
 
 
-def run_bfs_episode(scene, seed: int = 0, config: AvConfig | None = None, *, start: Viewpoint | None = None,
-                    max_moves: int = MAX_MOVES, grasp_config=None, renderer: str | None = None,
-                    max_evaluations: int | None = 20000, synthesizer: Callable | None = None,
+def run_bfs_episode(scene: Scene, seed: int = 0, config: AvConfig | None = None, *, start: Viewpoint | None = None,
+                    max_moves: int = MAX_MOVES, grasp_config: GraspConfig | None = None,
+                    renderer: str | None = None, max_evaluations: int | None = 20000,
+                    synthesizer: Synthesizer | None = None,
                     cache: ViewCache | None = None) -> EpisodeRecord:
     """BFS as an episode record (policy "bfs"): steps = the optimum, path = one optimal path."""
     cfg = config or scene.config

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -16,6 +16,12 @@ from avlib.config import MAX_MOVES, AvConfig
 from avlib.geometry import Viewpoint, check_valid, effective_steps, move_with_fallback
 from avlib.perception.cloud import View, observe
 from avlib.perception.state import EnvironmentState
+
+if TYPE_CHECKING:
+    from avlib.episode.memo import Synthesizer
+    from avlib.grasp.synthesis import Grasp, GraspConfig
+    from avlib.policies.base import Policy
+    from avlib.sim.scene import Scene
 
 
 class ViewCache:
@@ -25,7 +31,7 @@ class ViewCache:
     each later view's keep mask over it is computed once, so any set of views composes into a state cheaply.
     """
 
-    def __init__(self, scene, config: AvConfig | None = None, renderer: str | None = None):
+    def __init__(self, scene: Scene, config: AvConfig | None = None, renderer: str | None = None):
         self.scene = scene
         self.config = config or scene.config
         self.renderer = renderer
@@ -73,7 +79,7 @@ class EpisodeRecord:
     success: bool
     steps: int  # moves made
     path: list[Viewpoint]
-    grasp: Any = None  # avlib.grasp.Grasp or None
+    grasp: Grasp | None = None
     object_pose: np.ndarray | None = None
     mesh_path: str = ""
     timings: dict[str, list[float]] = field(default_factory=lambda: {"render_s": [], "perception_s": [],
@@ -81,9 +87,9 @@ class EpisodeRecord:
     effective_steps: float = 0.0
     error: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
-    final_state: Any = field(default=None, repr=False)  # EnvironmentState at the end (not serialised)
-    states: list = field(default_factory=list, repr=False)  # state after each view (not serialised)
-    views: list = field(default_factory=list, repr=False)  # the View of each path entry (not serialised)
+    final_state: EnvironmentState | None = field(default=None, repr=False)  # at the end (not serialised)
+    states: list[EnvironmentState] = field(default_factory=list, repr=False)  # after each view (not serialised)
+    views: list[View] = field(default_factory=list, repr=False)  # the View of each path entry (not serialised)
 
     def to_json(self) -> dict:
         """The `python -m avlib episode --json` object of docs/method.md M9.1."""
@@ -99,7 +105,7 @@ class EpisodeRecord:
         }
 
 
-def default_synthesizer(grasp_config=None) -> Callable[[EnvironmentState], Any]:
+def default_synthesizer(grasp_config: GraspConfig | None = None) -> Synthesizer:
     """avlib.grasp.synthesize with a fixed config, as a one-argument function of the state."""
     from avlib.grasp.synthesis import synthesize
 
@@ -108,9 +114,10 @@ def default_synthesizer(grasp_config=None) -> Callable[[EnvironmentState], Any]:
     return lambda state: synthesize(state, grasp_config)
 
 
-def run_episode(scene, policy, seed: int = 0, config: AvConfig | None = None, *, start: Viewpoint | None = None,
-                max_moves: int = MAX_MOVES, grasp_config=None, renderer: str | None = None,
-                cache: ViewCache | None = None, synthesizer: Callable | None = None) -> EpisodeRecord:
+def run_episode(scene: Scene, policy: Policy, seed: int = 0, config: AvConfig | None = None, *,
+                start: Viewpoint | None = None, max_moves: int = MAX_MOVES, grasp_config: GraspConfig | None = None,
+                renderer: str | None = None, cache: ViewCache | None = None,
+                synthesizer: Synthesizer | None = None) -> EpisodeRecord:
     """Run one episode of `policy` (avlib.policies.Policy) in `scene` from the start viewpoint.
 
     `synthesizer(state) -> grasp or None` defaults to avlib.grasp.synthesize with `grasp_config`."""
@@ -136,7 +143,7 @@ def run_episode(scene, policy, seed: int = 0, config: AvConfig | None = None, *,
         rec.views.append(cache.view(vp))
         return st
 
-    def grasp_of(st: EnvironmentState):
+    def grasp_of(st: EnvironmentState) -> Grasp | None:
         t0 = time.perf_counter()
         g = synth(st)
         tm["grasp_s"].append(time.perf_counter() - t0)

@@ -12,12 +12,13 @@ from avlib.grasp.synthesis import Grasp
 from avlib.perception.state import EnvironmentState
 
 ViewSet = frozenset  # of Viewpoint.key() tuples (azimuth, polar) in degrees
+Synthesizer = Callable[[EnvironmentState], Grasp | None]  # grasp synthesis as a function of the fused state
 
 
 class GraspMemo:
     """`grasp(keys, state)`: the synthesiser's result for the view set `keys`, computed on the first request."""
 
-    def __init__(self, synthesizer: Callable[[EnvironmentState], Grasp | None]):
+    def __init__(self, synthesizer: Synthesizer):
         self.synthesizer = synthesizer
         self.results: dict[ViewSet, Grasp | None] = {}
 

@@ -99,15 +99,17 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
     2. hull summary: in each of `sectors` angular sectors about the point keep the farthest neighbour (the hull
        of those is the patch hull up to slivers within one 5.6 deg sector; it agreed with a per-point
        scipy ConvexHull + linprog reference on every sampled point of the YCB clouds we tried);
+    2b. fast accept: the star polygon through the farthest points of 16 coarse sectors lies inside the hull;
+       if it surrounds the point at >= 13.68 mm the patch passes (most points of flat faces);
     3. a gap over 180 deg between consecutive sector points means the point lies on its patch's boundary
        (inscribed radius 0 there, so no circle within 4.32 mm of it can reach 13.68 mm): reject;
-    3b. fast accept: the star polygon through the farthest points of 16 coarse sectors lies inside the hull;
-       if it surrounds the point at >= 13.68 mm the patch passes (most points of flat faces);
     4. exact hull of the sector points: drop reflex vertices until none is left (all rows at once, ragged
        arrays with prev/next pointers);
     5. f(c) = min over hull edges of the distance from c to the edge line (exact for a convex polygon):
        accept if f(0) >= r, reject if f(0) < r - 4.32 mm (f is 1-Lipschitz), otherwise decide exactly whether
        the hull eroded by r meets the 4.32 mm disc; only edges closer than r + 4.32 mm can matter.
+    Each step is one helper below (`_box_neighbours`, `_sector_farthest`, `_star_accept`, `_surrounded_rows`,
+    `_convex_hull`, `_circle_fits`).
     """
     P = np.asarray(points, float)
     cand = np.asarray(candidates, np.int64)
@@ -123,9 +125,38 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
     if pairs is None:
         tree = tree or kdtree(P)
         pairs = tree.query_pairs(math.sqrt(ht * ht + 2 * hs * hs), output_type="ndarray")
+    M = params.sectors
+    rows, yl, zl = _box_neighbours(P, normals, cand, pairs, params)  # 1.
+    rmax, VY, VZ = _sector_farthest(rows, yl, zl, nc, M)  # 2.
+    accepted = _star_accept(rmax, VY, VZ, nc, M, r_need)  # 2b.
+    out[accepted] = True
+    rmax.reshape(nc, M)[accepted] = 0.0  # accepted rows leave the exact path
+    flat = np.flatnonzero(rmax > 0)
+    if len(flat) == 0:
+        return out
+    vy, vz, vrow = _surrounded_rows(VY[flat], VZ[flat], flat // M)  # 3.
+    if len(vrow) == 0:
+        return out
+    live, nxt = _convex_hull(vy, vz, vrow, M)  # 4.
+    urows, res = _circle_fits(vy, vz, vrow, live, nxt, nc, r_need, slack)  # 5.
+    out[urows] = res
+    return out
+
+
+def _box_neighbours(P: np.ndarray, normals: np.ndarray, cand: np.ndarray, pairs: np.ndarray,
+                    params: PatchParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 1: every neighbour of each candidate inside its patch box, in the candidate's tangent frame.
+
+    P: (N,3) world m; normals: (N,3); cand: candidate point indices (row r = cand[r]); pairs: (K,2) point index
+    pairs within the box's circumradius. Tangent frame of a row: x = its normal, (y, z) = tangent_frames(normal).
+    Returns (row, y, z) per kept directed edge row -> neighbour, y and z in m (float32 products cast to float64;
+    errors ~1e-7 m), for neighbours with |x| <= half_thickness and |y|, |z| <= half_size.
+    """
+    ht, hs = params.half_thickness, params.half_size
+    nc = len(cand)
     row_of = np.full(len(P), -1)
     row_of[cand] = np.arange(nc)
-    # 1. directed edges (row -> neighbour) in the row's tangent frame; float32 (errors ~1e-7 m)
+    # directed edges (row -> neighbour) in the row's tangent frame; float32 (errors ~1e-7 m)
     pa, pb = pairs[:, 0], pairs[:, 1]
     ra, rb = np.take(row_of, pa), np.take(row_of, pb)
     use = (ra >= 0) | (rb >= 0)
@@ -153,9 +184,17 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
     rows = np.concatenate(rows_l)
     yl = np.concatenate(yl_l).astype(float)
     zl = np.concatenate(zl_l).astype(float)
-    # 2. farthest neighbour per sector -> ragged vertex lists sorted by (row, sector)
+    return rows, yl, zl
+
+
+def _sector_farthest(rows: np.ndarray, yl: np.ndarray, zl: np.ndarray, nc: int,
+                     M: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 2: the farthest neighbour of each row in each of M angular sectors about the point (tangent frame).
+
+    Returns flat (nc * M,) arrays indexed row * M + sector: rmax = squared radius (m^2, 0 = empty sector) and
+    VY, VZ = the tangent coordinates (m) of that farthest neighbour.
+    """
     rho2 = yl * yl + zl * zl  # squared radius: same farthest point, no sqrt
-    M = params.sectors
     sec = np.minimum(((np.arctan2(zl, yl) + math.pi) * (M / (2 * math.pi))).astype(np.int64), M - 1)
     key = rows * M + sec
     rmax = np.zeros(nc * M)
@@ -166,36 +205,51 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
     kw = np.take(key, win)
     np.put(VY, kw, np.take(yl, win))
     np.put(VZ, kw, np.take(zl, win))
-    # 2b. fast accept (most points of flat faces): the star polygon through the farthest point of each of
-    # 16 coarse sectors lies inside the hull; if it surrounds the origin at >= r, the patch is fine
+    return rmax, VY, VZ
+
+
+def _star_accept(rmax: np.ndarray, VY: np.ndarray, VZ: np.ndarray, nc: int, M: int, r_need: float) -> np.ndarray:
+    """Step 2b, fast accept (most points of flat faces): rows whose star polygon through the farthest point of
+    each of 16 coarse sectors (groups of 4 sectors; M sectors if M is not a multiple of 4) lies inside the hull
+    and surrounds the origin at >= r_need (m) everywhere. Returns the accepted row indices.
+    """
     g = 4 if M % 4 == 0 else 1
     rm = rmax.reshape(nc, M // g, g)
     pick = (rm.argmax(axis=2) + np.arange(0, M, g)).reshape(-1) + np.repeat(np.arange(nc) * M, M // g)
     cflat = np.flatnonzero(rm.max(axis=2).reshape(-1) > 0)
-    if len(cflat):
-        cy, cz, crow = VY[pick[cflat]], VZ[pick[cflat]], cflat // (M // g)
-        _, cn, cst, _ = _segments(crow)
-        cang = np.arctan2(cz, cy)
-        cgap = np.where(cn == np.arange(len(cn)), 2 * math.pi, (cang[cn] - cang) % (2 * math.pi))
-        cdist = _segment_distance(cy, cz, cy[cn], cz[cn])
-        urow = crow[cst]
-        acc = (np.maximum.reduceat(cgap, cst) < math.pi - 1e-9) & (np.minimum.reduceat(cdist, cst) >= r_need)
-        out[urow[acc]] = True
-        rmax.reshape(nc, M)[urow[acc]] = 0.0  # accepted rows leave the exact path
-    flat = np.flatnonzero(rmax > 0)
-    if len(flat) == 0:
-        return out
-    vy, vz, vrow = VY[flat], VZ[flat], flat // M
-    # 3. angular gaps between consecutive sector points
+    if not len(cflat):
+        return np.zeros(0, np.int64)
+    cy, cz, crow = VY[pick[cflat]], VZ[pick[cflat]], cflat // (M // g)
+    _, cn, cst, _ = _segments(crow)
+    cang = np.arctan2(cz, cy)
+    cgap = np.where(cn == np.arange(len(cn)), 2 * math.pi, (cang[cn] - cang) % (2 * math.pi))
+    cdist = _segment_distance(cy, cz, cy[cn], cz[cn])
+    urow = crow[cst]
+    acc = (np.maximum.reduceat(cgap, cst) < math.pi - 1e-9) & (np.minimum.reduceat(cdist, cst) >= r_need)
+    return urow[acc]
+
+
+def _surrounded_rows(vy: np.ndarray, vz: np.ndarray, vrow: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 3: keep the sector points (tangent m, sorted by row then sector) of rows whose point is surrounded:
+    at least 3 sector points and no angular gap of 180 deg or more between consecutive ones (a point on its
+    patch's boundary has inscribed radius 0 there). Returns the kept (vy, vz, vrow).
+    """
     prev, nxt, starts, seg = _segments(vrow)
     ang = np.arctan2(vz, vy)
     gap = np.where(nxt == np.arange(len(nxt)), 2 * math.pi, (ang[nxt] - ang) % (2 * math.pi))
     seg_ok = (np.maximum.reduceat(gap, starts) < math.pi - 1e-9) & (np.diff(np.r_[starts, len(vrow)]) >= 3)
     keepv = seg_ok[seg]
-    vy, vz, vrow = vy[keepv], vz[keepv], vrow[keepv]
-    if len(vrow) == 0:
-        return out
-    # 4. exact hull: drop reflex (or straight) vertices until none is left; pointers re-linked by jumping
+    return vy[keepv], vz[keepv], vrow[keepv]
+
+
+def _convex_hull(vy: np.ndarray, vz: np.ndarray, vrow: np.ndarray, M: int) -> tuple[np.ndarray, np.ndarray]:
+    """Step 4: the exact convex hull of each row's sector points (tangent m, CCW by sector), all rows at once.
+
+    Drops reflex (or straight) vertices for up to M rounds until none is left, re-linking the cyclic prev/next
+    pointers by jumping over dropped vertices. Returns (live: the hull vertices, nxt: next-vertex pointers, valid
+    at live vertices).
+    """
     prev, nxt, _, _ = _segments(vrow)
     alive = np.ones(len(vrow), bool)
     live = np.arange(len(vrow))
@@ -215,7 +269,18 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
                 t[dead] = ptr[t[dead]]
                 dead = ~alive[t]
             ptr[live] = t
-    # 5. hull edges live -> nxt[live], outward normals (CCW), distances from the origin
+    return live, nxt
+
+
+def _circle_fits(vy: np.ndarray, vz: np.ndarray, vrow: np.ndarray, live: np.ndarray, nxt: np.ndarray, nc: int,
+                 r_need: float, slack: float) -> tuple[np.ndarray, np.ndarray]:
+    """Step 5: per hull row, does a circle of radius r_need (m) centred within `slack` (m) of the point fit in
+    the hull? Hull edges live -> nxt[live] (tangent m). Returns (rows, verdict per row).
+
+    f(c) = min over edges of the distance from c to the edge line: accept if f(0) >= r_need, reject if
+    f(0) < r_need - slack (f is 1-Lipschitz), otherwise decide exactly (`_decide_ambiguous`).
+    """
+    # hull edges live -> nxt[live], outward normals (CCW), distances from the origin
     ny_, nz_ = vz[nxt[live]] - vz[live], -(vy[nxt[live]] - vy[live])
     L = np.hypot(ny_, nz_)
     good = L > 0
@@ -227,24 +292,31 @@ def patch_ok(points: np.ndarray, normals: np.ndarray, candidates: np.ndarray, pa
     res = f0 >= r_need
     amb = ~res & (f0 >= r_need - slack)
     if amb.any():
-        # only edges closer than r + slack can bind inside the disc; rows grouped by their count of such edges
-        amb_rows = np.flatnonzero(amb)
-        amb_id = np.full(nc, -1)
-        amb_id[urows[amb_rows]] = np.arange(len(amb_rows))
-        sel = (amb_id[erow] >= 0) & (off < r_need + slack)
-        eid = amb_id[erow[sel]]
-        o_s, y_s, z_s = off[sel], ny_[sel], nz_[sel]
-        cnt = np.bincount(eid, minlength=len(amb_rows))
-        for lo_, hi_ in ((0, 3), (4, 5), (6, 8), (9, 10 ** 9)):
-            grp = np.flatnonzero((cnt >= lo_) & (cnt <= hi_))
-            if len(grp) == 0:
-                continue
-            gid = np.full(len(amb_rows), -1)
-            gid[grp] = np.arange(len(grp))
-            es = gid[eid] >= 0
-            o_, y_, z_, m_ = _pad_rows(gid[eid[es]], len(grp), o_s[es], y_s[es], z_s[es], fill=np.inf)
-            res[amb_rows[grp]] = _disc_meets_eroded(o_, y_, z_, m_, r_need, slack)
-    out[urows] = res
-    return out
+        _decide_ambiguous(res, amb, urows, erow, off, ny_, nz_, nc, r_need, slack)
+    return urows, res
 
 
+def _decide_ambiguous(res: np.ndarray, amb: np.ndarray, urows: np.ndarray, erow: np.ndarray, off: np.ndarray,
+                      ny: np.ndarray, nz: np.ndarray, nc: int, r_need: float, slack: float) -> None:
+    """Exact verdict (written into `res`) for the ambiguous rows `amb`: does the hull eroded by r_need meet the
+    disc of radius `slack` about the point? Edges: row erow, offset off (m), unit outward normal (ny, nz).
+
+    Only edges closer than r_need + slack can bind inside the disc; rows are grouped by their count of such
+    edges so that each group is padded to a small common width.
+    """
+    amb_rows = np.flatnonzero(amb)
+    amb_id = np.full(nc, -1)
+    amb_id[urows[amb_rows]] = np.arange(len(amb_rows))
+    sel = (amb_id[erow] >= 0) & (off < r_need + slack)
+    eid = amb_id[erow[sel]]
+    o_s, y_s, z_s = off[sel], ny[sel], nz[sel]
+    cnt = np.bincount(eid, minlength=len(amb_rows))
+    for lo_, hi_ in ((0, 3), (4, 5), (6, 8), (9, 10 ** 9)):
+        grp = np.flatnonzero((cnt >= lo_) & (cnt <= hi_))
+        if len(grp) == 0:
+            continue
+        gid = np.full(len(amb_rows), -1)
+        gid[grp] = np.arange(len(grp))
+        es = gid[eid] >= 0
+        o_, y_, z_, m_ = _pad_rows(gid[eid[es]], len(grp), o_s[es], y_s[es], z_s[es], fill=np.inf)
+        res[amb_rows[grp]] = _disc_meets_eroded(o_, y_, z_, m_, r_need, slack)

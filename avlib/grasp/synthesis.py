@@ -16,7 +16,7 @@ Where we differ from the original on purpose (each is a config switch or documen
 - normals point OUT of the object (unexplored-behind evidence, else away from the 3.2 centroid), not towards
   the robot base (`normal_orientation="origin"` restores that); quality and patch test ignore the sign;
 - the contact-patch test is the exact continuous inscribed-circle question instead of a 1 mm raster and an
-  OpenCV 5x5 distance transform (`grasp_geometry.patch_ok`);
+  OpenCV 5x5 distance transform (`avlib.grasp.patch.patch_ok`);
 - the approach pitches are the paper's 22.5 deg steps, not the code's typos (`ORIGINAL_PITCHES_DEG`);
 - a closing axis within ~0.06 deg of vertical has no gripper frame (3.6 degenerates): such candidates are
   skipped (they count in n_candidates; top-face thin candidates are the usual case);
@@ -296,7 +296,6 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
         info["t_total"] = time.perf_counter() - t0
         return None
     th = float(state.table_height)
-    v = cfg.voxel
 
     # 3.1-3.2
     normals, curv = normals_and_curvature(P, cfg.k_normals)
@@ -305,66 +304,18 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
     t1 = time.perf_counter()
 
     # 3.3
-    ok = P[:, 2] >= P[:, 2].min() + cfg.min_height
-    if cfg.curvature_filter:
-        ok &= curv <= cfg.curvature_factor * curv.mean()
-    info["n_curvature_height_ok"] = int(ok.sum())
-    if cfg.patch_filter and ok.any():
-        pp = cfg.patch
-        r = math.sqrt(pp.half_thickness ** 2 + 2 * pp.half_size ** 2)
-        idx = np.flatnonzero(ok)
-        ok[idx] = patch_ok(P, normals, idx, pp, pairs=kdtree(P).query_pairs(r, output_type="ndarray"))
-    usable = np.flatnonzero(ok)
+    usable = _usable_contacts(P, normals, curv, cfg, info)
     info["n_usable"] = len(usable)
     t2 = time.perf_counter()
 
     # 3.4 pairs
-    p1s, p2s, ws, qs = [], [], [], []
-    if len(usable) >= 2:
-        Pu, Nu = P[usable], normals[usable]
-        pr = kdtree(Pu).query_pairs(cfg.max_width - v, output_type="ndarray")
-        if len(pr):
-            i, j = pr[:, 0], pr[:, 1]
-            # float32 pre-filter with a generous margin (both angles <= 180 - min_quality), exact float64 after
-            c2 = math.cos(math.radians(min(90.0, max(0.0, 180.0 - cfg.min_quality)))) ** 2 * (1 - 1e-3)
-            P32 = np.ascontiguousarray(Pu.T, dtype=np.float32)
-            N32 = np.ascontiguousarray(Nu.T, dtype=np.float32)
-            d = [np.take(P32[k], j) - np.take(P32[k], i) for k in range(3)]
-            d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-            ca = d[0] * np.take(N32[0], i) + d[1] * np.take(N32[1], i) + d[2] * np.take(N32[2], i)
-            keep = ca * ca >= c2 * d2
-            i, j, d, d2 = i[keep], j[keep], [x[keep] for x in d], d2[keep]
-            cb = d[0] * np.take(N32[0], j) + d[1] * np.take(N32[1], j) + d[2] * np.take(N32[2], j)
-            keep = cb * cb >= c2 * d2
-            i, j = i[keep], j[keep]
-            d = Pu[j] - Pu[i]
-            dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-            keep = (dist > 0) & (dist + v <= cfg.max_width)
-            i, j, d, dist = i[keep], j[keep], d[keep], dist[keep]
-            ca = np.abs(np.einsum("ij,ij->i", d, Nu[i])) / dist
-            cb = np.abs(np.einsum("ij,ij->i", d, Nu[j])) / dist
-            A = np.degrees(np.arccos(np.clip(ca, 0.0, 1.0)))
-            B = np.degrees(np.arccos(np.clip(cb, 0.0, 1.0)))
-            q = 180.0 - (A + B)
-            keep = q >= cfg.min_quality
-            p1s, p2s, ws, qs = Pu[i[keep]], Pu[j[keep]], dist[keep] + v, q[keep]
+    p1s, p2s, ws, qs = _antipodal_pairs(P, normals, usable, cfg)
     n_pairs = len(qs)
     t3 = time.perf_counter()
-    if n_pairs:
-        c = 0.5 * (p1s + p2s)
-        L = np.hypot(c[:, 0] - centroid[0], c[:, 1] - centroid[1])
-        D = np.linalg.norm(c - centroid, axis=1)
-        order = sort_candidates(L, c[:, 2], D, qs, cfg)
-        p1s, p2s, ws, qs = p1s[order], p2s[order], ws[order], qs[order]
-    else:
-        p1s = p2s = np.zeros((0, 3))
-        ws = qs = np.zeros(0)
+    # 3.5 sort, then the thin candidates
+    p1s, p2s, ws, qs = _sorted_pairs(p1s, p2s, ws, qs, centroid, cfg)
     if cfg.thin_candidates and len(usable):
-        pt, nt = P[usable], normals[usable]
-        p1s = np.concatenate([p1s, pt + 0.5 * v * nt])
-        p2s = np.concatenate([p2s, pt - 0.5 * v * nt])
-        ws = np.concatenate([ws, np.full(len(usable), v)])
-        qs = np.concatenate([qs, np.full(len(usable), 180.0)])
+        p1s, p2s, ws, qs = _append_thin_candidates(p1s, p2s, ws, qs, P[usable], normals[usable], cfg.voxel)
     n_cand = len(qs)
     info.update(n_pairs=n_pairs, n_thin=n_cand - n_pairs, n_candidates=n_cand)
     t4 = time.perf_counter()
@@ -379,6 +330,91 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
     t5 = time.perf_counter()
     info.update(t_collision=t5 - t4, t_total=t5 - t0)
     return grasp
+
+
+# a candidate list: contacts p1s (n,3) and p2s (n,3) world m, widths (n,) m, qualities (n,) deg
+CandidateArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _usable_contacts(P: np.ndarray, normals: np.ndarray, curv: np.ndarray, cfg: GraspConfig,
+                     info: dict) -> np.ndarray:
+    """3.3: indices of the usable contact points of the object cloud P (world m): at least cfg.min_height above
+    its lowest point, curvature <= curvature_factor x the mean, and (patch_filter) passing the contact-patch
+    test. Records n_curvature_height_ok in `info`."""
+    ok = P[:, 2] >= P[:, 2].min() + cfg.min_height
+    if cfg.curvature_filter:
+        ok &= curv <= cfg.curvature_factor * curv.mean()
+    info["n_curvature_height_ok"] = int(ok.sum())
+    if cfg.patch_filter and ok.any():
+        pp = cfg.patch
+        r = math.sqrt(pp.half_thickness ** 2 + 2 * pp.half_size ** 2)
+        idx = np.flatnonzero(ok)
+        ok[idx] = patch_ok(P, normals, idx, pp, pairs=kdtree(P).query_pairs(r, output_type="ndarray"))
+    return np.flatnonzero(ok)
+
+
+def _antipodal_pairs(P: np.ndarray, normals: np.ndarray, usable: np.ndarray, cfg: GraspConfig) -> CandidateArrays:
+    """3.4: the antipodal pairs of usable points (world m): distance + voxel <= max_width and quality
+    GQ = 180 - (A + B) >= min_quality (deg; A, B = angles between the pair axis and either normal, sign ignored).
+
+    Returns (p1s, p2s, widths = distance + voxel (m), qualities (deg)), in k-d tree pair order (unsorted).
+    """
+    v = cfg.voxel
+    p1s, p2s, ws, qs = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+    if len(usable) < 2:
+        return p1s, p2s, ws, qs
+    Pu, Nu = P[usable], normals[usable]
+    pr = kdtree(Pu).query_pairs(cfg.max_width - v, output_type="ndarray")
+    if not len(pr):
+        return p1s, p2s, ws, qs
+    i, j = pr[:, 0], pr[:, 1]
+    # float32 pre-filter with a generous margin (both angles <= 180 - min_quality), exact float64 after
+    c2 = math.cos(math.radians(min(90.0, max(0.0, 180.0 - cfg.min_quality)))) ** 2 * (1 - 1e-3)
+    P32 = np.ascontiguousarray(Pu.T, dtype=np.float32)
+    N32 = np.ascontiguousarray(Nu.T, dtype=np.float32)
+    d = [np.take(P32[k], j) - np.take(P32[k], i) for k in range(3)]
+    d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+    ca = d[0] * np.take(N32[0], i) + d[1] * np.take(N32[1], i) + d[2] * np.take(N32[2], i)
+    keep = ca * ca >= c2 * d2
+    i, j, d, d2 = i[keep], j[keep], [x[keep] for x in d], d2[keep]
+    cb = d[0] * np.take(N32[0], j) + d[1] * np.take(N32[1], j) + d[2] * np.take(N32[2], j)
+    keep = cb * cb >= c2 * d2
+    i, j = i[keep], j[keep]
+    d = Pu[j] - Pu[i]
+    dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+    keep = (dist > 0) & (dist + v <= cfg.max_width)
+    i, j, d, dist = i[keep], j[keep], d[keep], dist[keep]
+    ca = np.abs(np.einsum("ij,ij->i", d, Nu[i])) / dist
+    cb = np.abs(np.einsum("ij,ij->i", d, Nu[j])) / dist
+    A = np.degrees(np.arccos(np.clip(ca, 0.0, 1.0)))
+    B = np.degrees(np.arccos(np.clip(cb, 0.0, 1.0)))
+    q = 180.0 - (A + B)
+    keep = q >= cfg.min_quality
+    return Pu[i[keep]], Pu[j[keep]], dist[keep] + v, q[keep]
+
+
+def _sorted_pairs(p1s: np.ndarray, p2s: np.ndarray, ws: np.ndarray, qs: np.ndarray, centroid: np.ndarray,
+                  cfg: GraspConfig) -> CandidateArrays:
+    """3.5: the pairs in Algorithm 2 order (`sort_candidates`) of their centres' horizontal distance, height and
+    3-D distance to the object centroid (world m) and their quality; empty (0,3)/(0,) arrays if there are none."""
+    if not len(qs):
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+    c = 0.5 * (p1s + p2s)
+    L = np.hypot(c[:, 0] - centroid[0], c[:, 1] - centroid[1])
+    D = np.linalg.norm(c - centroid, axis=1)
+    order = sort_candidates(L, c[:, 2], D, qs, cfg)
+    return p1s[order], p2s[order], ws[order], qs[order]
+
+
+def _append_thin_candidates(p1s: np.ndarray, p2s: np.ndarray, ws: np.ndarray, qs: np.ndarray, points: np.ndarray,
+                            normals: np.ndarray, voxel: float) -> CandidateArrays:
+    """The single-point "thin" candidates after the pairs: each usable point (world m) as a pair half a voxel
+    either side of it along its normal, width one voxel (m), quality 180 deg."""
+    p1s = np.concatenate([p1s, points + 0.5 * voxel * normals])
+    p2s = np.concatenate([p2s, points - 0.5 * voxel * normals])
+    ws = np.concatenate([ws, np.full(len(points), voxel)])
+    qs = np.concatenate([qs, np.full(len(points), 180.0)])
+    return p1s, p2s, ws, qs
 
 
 def _first_collision_free(P, U, p1s, p2s, ws, qs, cfg: GraspConfig, accept, info: dict,

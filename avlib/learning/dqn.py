@@ -38,8 +38,7 @@ import torch
 from torch import nn
 
 from avlib.files import atomic_write
-from avlib.policies.models import DQN_METADATA_FILE as METADATA_FILE
-from avlib.policies.models import DQN_MODEL_FILE as MODEL_FILE
+from avlib.policies.models import DQN_METADATA_FILE, DQN_MODEL_FILE
 from avlib.policies.qnetwork import QNetwork
 from avlib.study.tasks import derive_seed
 
@@ -221,7 +220,7 @@ def save_model(path: str | Path, q: QNetwork, metadata: dict) -> Path:
     meta = {**metadata, "obs_dim": q.obs_dim, "n_actions": q.n_actions, "hidden": list(q.hidden)}
     meta = json.loads(json.dumps(meta, default=str))  # plain types only, so weights_only loading works
     atomic_write(path, lambda fh: torch.save({"state_dict": q.state_dict(), "metadata": meta}, fh))
-    path.with_name(METADATA_FILE if path.name == MODEL_FILE else path.stem + ".json").write_text(
+    path.with_name(DQN_METADATA_FILE if path.name == DQN_MODEL_FILE else path.stem + ".json").write_text(
         json.dumps(meta, indent=2, default=str) + "\n")
     return path
 
@@ -247,11 +246,9 @@ def read_curve(path: str | Path) -> list[dict]:
 
 
 def plot_curve(rows: list[dict], path: str | Path, window: int = 50) -> Path:
-    """Return and steps per episode with a moving average, plus epsilon and loss (matplotlib Agg)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Return and steps per episode with a moving average, plus epsilon and loss, as a PNG at `path`. Uses a
+    matplotlib Figure without pyplot, so it never changes the backend of a running notebook."""
+    from matplotlib.figure import Figure
 
     ep = np.array([int(r["episode"]) for r in rows])
     ret = np.array([float(r["return"]) for r in rows])
@@ -264,7 +261,8 @@ def plot_curve(rows: list[dict], path: str | Path, window: int = 50) -> Path:
         c = np.cumsum(np.insert(np.nan_to_num(x), 0, 0.0))
         return (c[w:] - c[:-w]) / w, ep[w - 1:]
 
-    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    fig = Figure(figsize=(8, 8))
+    ax = fig.subplots(3, 1, sharex=True)
     ax[0].plot(ep, ret, ".", ms=2, alpha=0.3, label="return")
     m, e = smooth(ret)
     ax[0].plot(e, m, "C1", label=f"mean of {min(window, len(ret))}")
@@ -283,7 +281,6 @@ def plot_curve(rows: list[dict], path: str | Path, window: int = 50) -> Path:
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=80)
-    plt.close(fig)
     return path
 
 
@@ -353,7 +350,7 @@ def train_dqn(env, episodes: int = 1300, seed: int = 0, out_dir: str | Path = Pa
             "wall_time_s": round(wall(), 2), "env": desc, "versions": versions(),
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "last_100": curve_summary(rows[-100:])}
-    save_model(out / MODEL_FILE, agent.q, meta)
+    save_model(out / DQN_MODEL_FILE, agent.q, meta)
     _write_curve(out / CURVE_FILE, rows)
     if plot and rows:
         plot_curve(rows, out / PLOT_FILE)

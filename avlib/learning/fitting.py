@@ -10,7 +10,7 @@ import datetime as _dt
 import json
 import sys
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
@@ -24,9 +24,11 @@ from avlib.learning.selfsup import (
     load_data,
 )
 from avlib.paths import REPO_ROOT
-from avlib.policies.models import SSL_KINDS as KINDS
-from avlib.policies.models import SSL_TRAIN_HINT as TRAIN_HINT
-from avlib.policies.models import ssl_model_dir as model_dir
+from avlib.policies.models import SSL_KINDS, SSL_TRAIN_HINT, ssl_model_dir
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from sklearn.pipeline import Pipeline
 
 
 def parse_components(value: str | float | int) -> int | float:
@@ -39,7 +41,7 @@ def parse_components(value: str | float | int) -> int | float:
     raise ValueError(f"n_components must be an integer >= 1 or a variance fraction in (0, 1), got {value!r}")
 
 
-def make_pipeline(kind: str, n_components: int | float = 26, seed: int = 0):
+def make_pipeline(kind: str, n_components: int | float = 26, seed: int = 0) -> Pipeline:
     """StandardScaler -> PCA(n_components) -> LDA() (pca_lda) or one-vs-rest liblinear LR (pca_lr)."""
     from sklearn.decomposition import PCA
     from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
@@ -53,7 +55,7 @@ def make_pipeline(kind: str, n_components: int | float = 26, seed: int = 0):
     elif kind == "pca_lr":  # liblinear is binary only in sklearn >= 1.7: one-vs-rest made explicit
         clf = OneVsRestClassifier(LogisticRegression(solver="liblinear"))
     else:
-        raise ValueError(f"unknown model kind {kind!r}: {', '.join(KINDS)}")
+        raise ValueError(f"unknown model kind {kind!r}: {', '.join(SSL_KINDS)}")
     return Pipeline([("scale", StandardScaler()), ("pca", PCA(n_components=n_components, random_state=seed)),
                      ("clf", clf)])
 
@@ -62,12 +64,12 @@ def _xy(df) -> tuple[np.ndarray, np.ndarray]:
     return df[list(STATE_COLUMNS)].to_numpy(float), df["label"].to_numpy(int)
 
 
-def fit(kind: str, X: np.ndarray, y: np.ndarray, n_components: int | float = 26, seed: int = 0):
+def fit(kind: str, X: np.ndarray, y: np.ndarray, n_components: int | float = 26, seed: int = 0) -> Pipeline:
     """Fit a pipeline; an integer n_components is capped at min(rows, features) (small data sets)."""
     X, y = np.asarray(X, float), np.asarray(y, int)
     if len(np.unique(y)) < 2:
         raise SSLError(f"training needs at least two direction labels; the data has {np.unique(y).tolist()} "
-                       f"({len(y)} rows): generate more poses (`{TRAIN_HINT}`)")
+                       f"({len(y)} rows): generate more poses (`{SSL_TRAIN_HINT}`)")
     nc = parse_components(n_components)
     if isinstance(nc, int):
         nc = min(nc, X.shape[0], X.shape[1])
@@ -78,7 +80,8 @@ def _groups(df) -> np.ndarray:
     return (df["object"].astype(str) + "|" + df["pose_number"].astype(str)).to_numpy()
 
 
-def train(df, kind: str, n_components: int | float = 26, seed: int = 0, held_out: float = 0.2) -> tuple[Any, dict]:
+def train(df: pd.DataFrame, kind: str, n_components: int | float = 26, seed: int = 0, held_out: float = 0.2
+          ) -> tuple[Pipeline, dict]:
     """Fit `kind` on the whole table; metrics: accuracy on a pose-grouped held-out split (model fitted on the
     rest) and training accuracy of the final model. Returns (pipeline, metrics)."""
     from sklearn.model_selection import GroupShuffleSplit
@@ -110,18 +113,18 @@ def _display(path: Path) -> str:
 
 
 def train_all(out: str | Path | None = None, n_components: int | float = 26, seed: int = 0,
-              kinds: Sequence[str] = KINDS, data: str | Path | None = None) -> dict[str, dict]:
+              kinds: Sequence[str] = SSL_KINDS, data: str | Path | None = None) -> dict[str, dict]:
     """Train each kind on <out>/data.parquet (or `data`); save <out>/<kind>.joblib + <kind>.json."""
     import joblib
     import sklearn
 
     from avlib.geometry import DIRECTIONS
 
-    out = model_dir(out)
+    out = ssl_model_dir(out)
     data_path = Path(data) if data is not None else out / DATA_FILE
     df = load_data(data_path)
     if len(df) == 0:
-        raise SSLError(f"{data_path} has no rows: generate more poses (`{TRAIN_HINT}`)")
+        raise SSLError(f"{data_path} has no rows: generate more poses (`{SSL_TRAIN_HINT}`)")
     counts = np.bincount(df["label"].to_numpy(int), minlength=8)
     params_p = out / GEN_DIR / PARAMS_FILE
     gen = json.loads(params_p.read_text()) if params_p.is_file() else None

@@ -37,7 +37,7 @@ so gymnasium's env_checker can run on a fast fake.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, ClassVar, Sequence
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -54,6 +54,12 @@ from avlib.sim.objects import (
     ObjectSpec,
     StablePose,
 )
+
+if TYPE_CHECKING:
+    from avlib.episode.engine import ViewCache
+    from avlib.episode.memo import Synthesizer
+    from avlib.grasp.synthesis import GraspConfig
+    from avlib.sim.scene import Scene
 
 REWARD_GRASP = 5.0
 REWARD_MOVE = -1.0
@@ -78,13 +84,13 @@ def object_poses(obj: str | ObjectSpec) -> tuple[StablePose, ...]:
     return get_object(obj).poses
 
 
-def _default_make_scene(obj, yaw_deg: float, pose_index: int, config: AvConfig):
+def _default_make_scene(obj: str | ObjectSpec, yaw_deg: float, pose_index: int, config: AvConfig) -> Scene:
     from avlib.sim.scene import Scene
 
     return Scene(obj, yaw_deg=yaw_deg, pose_index=pose_index, config=config)
 
 
-def _default_make_cache(scene, config: AvConfig):
+def _default_make_cache(scene: Scene, config: AvConfig) -> ViewCache:
     from avlib.episode.engine import ViewCache
 
     return ViewCache(scene, config)
@@ -97,9 +103,9 @@ class ActiveVisionEnv(gym.Env):
 
     def __init__(self, objects: Sequence[str | ObjectSpec] | None = None, config: AvConfig | None = None, *,
                  start: tuple[float, float] | Viewpoint | None = None, max_moves: int = MAX_MOVES,
-                 max_resample: int = 20, synthesizer: Callable[[Any], Any] | None = None,
+                 max_resample: int = 20, synthesizer: Synthesizer | None = None,
                  make_scene: Callable[..., Any] | None = None, make_cache: Callable[..., Any] | None = None,
-                 grasp_config=None):
+                 grasp_config: GraspConfig | None = None):
         super().__init__()
         self.config = config or paper()
         self.objects = list(objects) if objects is not None else list(TRAIN_OBJECTS)

@@ -33,15 +33,25 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from avlib.files import atomic_write
-from avlib.policies.models import SSL_TRAIN_HINT as TRAIN_HINT
-from avlib.policies.models import ssl_model_dir as model_dir
+from avlib.policies.models import SSL_TRAIN_HINT, ssl_model_dir
 from avlib.study.presets import TRAIN_PRISMS
 from avlib.study.tasks import name_crc
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from avlib.config import AvConfig
+    from avlib.episode.engine import ViewCache
+    from avlib.episode.memo import GraspMemo, Synthesizer
+    from avlib.geometry import Viewpoint
+    from avlib.grasp.synthesis import Grasp
+    from avlib.perception.state import EnvironmentState
+    from avlib.study.tasks import Task
 
 DATA_FILE = "data.parquet"
 GEN_DIR = "gen"
@@ -87,7 +97,7 @@ def random_pose(object_id: str, pose_number: int, seed: int = 0) -> tuple[int, f
     return p, float(yaw)
 
 
-def make_ssl_tasks(objects: Sequence[str] = TRAIN_PRISMS, n_poses: int = 1000, seed: int = 0) -> list:
+def make_ssl_tasks(objects: Sequence[str] = TRAIN_PRISMS, n_poses: int = 1000, seed: int = 0) -> list[Task]:
     """One benchmark Task per (object, pose number 0..n_poses-1), policy "ssl"."""
     from avlib.study.tasks import Task, episode_seed
 
@@ -111,13 +121,12 @@ def _tree(tree: str) -> list[tuple[int, int | None, list[int]]]:
     return nodes
 
 
-def generate_pose(cache, seed: int, params: GenParams = GenParams(), start=None,
-                  synthesizer: Callable | None = None) -> dict:
+def generate_pose(cache: ViewCache, seed: int, params: GenParams = GenParams(), start: Viewpoint | None = None,
+                  synthesizer: Synthesizer | None = None) -> dict:
     """Training rows of one scene (module docstring). Returns {"rows": [...], stats...}."""
     from avlib.episode.engine import default_synthesizer
     from avlib.episode.memo import GraspMemo
-    from avlib.geometry import Viewpoint, is_valid, move
-    from avlib.policies.haf import state_vector
+    from avlib.geometry import Viewpoint
 
     t0 = time.perf_counter()
     synth = synthesizer or default_synthesizer()
@@ -126,107 +135,183 @@ def generate_pose(cache, seed: int, params: GenParams = GenParams(), start=None,
     rng = np.random.default_rng(seed)
     base = cache.start_state(start)
     memo = GraspMemo(synth)
-    grasp = memo.grasp
-
-    def extend(st, keys: frozenset, vp):
-        return cache.add(st, vp), keys | {vp.key()}
-
-    def quality(g) -> float:
-        return float(getattr(g, "quality", 0.0))
-
-    # home poses in index order; a node with a grasp is dropped with its descendants
-    home: dict[int, dict] = {}
-    dropped: set[int] = set()
-    n_grasp = n_invalid = 0
-    for nid, parent, dirs in _tree(params.tree):
-        if parent is not None and parent not in home:
-            dropped.add(nid)
-            continue
-        if parent is None:
-            vp, st, keys = start, base, frozenset({start.key()})
-            path = [start]
-        else:
-            ph = home[parent]
-            vp = move(ph["path"][-1], dirs[-1], vcfg.step_deg)
-            if not is_valid(vp, vcfg):
-                n_invalid += 1
-                dropped.add(nid)
-                continue
-            st, keys = extend(ph["state"], ph["keys"], vp)
-            path = ph["path"] + [vp]
-        if grasp(keys, st) is not None:
-            n_grasp += 1
-            dropped.add(nid)
-            continue
-        home[nid] = {"id": nid, "parent": parent, "dirs": dirs, "path": path, "state": st, "keys": keys,
-                     "solution": None}
+    home, n_grasp, n_invalid = _home_poses(cache, memo, base, start, params.tree)
 
     rows = []
     n_no_object = 0
-    for nid in sorted(home, key=lambda k: (-len(home[k]["dirs"]), k)):  # deepest first
+    for nid in sorted(home, key=lambda k: (-len(home[k].dirs), k)):  # deepest first
         h = home[nid]
-        cur, st_h, keys_h = h["path"][-1], h["state"], h["keys"]
-        best: tuple | None = None  # (steps, -quality, dirs)
-
-        def offer(dirs: list[int], q: float) -> None:
-            nonlocal best
-            cand = (len(dirs), -q, dirs)
-            if best is None or cand[:2] < best[:2]:
-                best = cand
-
-        for c in home.values():  # a child home pose's solution, one step more
-            if c["parent"] == nid and c["solution"] is not None:
-                offer([c["dirs"][-1]] + c["solution"][2], -c["solution"][1])
-        children = []
-        for d in rng.permutation(8):
-            d = int(d)
-            vp = move(cur, d, vcfg.step_deg)
-            if not is_valid(vp, vcfg):
-                continue
-            st, keys = extend(st_h, keys_h, vp)
-            g = grasp(keys, st)
-            if g is not None:
-                offer([d], quality(g))
-                break
-            children.append((d, vp, st, keys))
-        if best is None or best[0] > 1:
-            limit = params.max_walk if best is None else min(params.max_walk, best[0] - 2)
-            for _ in range(params.rounds):
-                for d, vp, st, keys in children:
-                    if limit < 1:
-                        break
-                    pos, st_w, keys_w, dirs = vp, st, keys, [d]
-                    for _step in range(limit):
-                        valid = [(dd, nv) for dd in range(8)
-                                 if is_valid(nv := move(pos, dd, vcfg.step_deg), vcfg)]
-                        if not valid:
-                            break
-                        dd, pos = valid[int(rng.integers(len(valid)))]
-                        st_w, keys_w = extend(st_w, keys_w, pos)
-                        dirs = dirs + [dd]
-                        g = grasp(keys_w, st_w)
-                        if g is not None:
-                            offer(dirs, quality(g))
-                            limit = min(limit, best[0] - 2)
-                            break
-        h["solution"] = best
+        best = _solve_home(cache, memo, home, h, rng, params)
+        h.solution = best
         if best is None or not 1 <= best[0] <= params.max_steps:
             continue
-        if len(st_h.object_points) == 0:  # no object points in the home state: no HAF vector
+        if len(h.state.object_points) == 0:  # no object points in the home state: no HAF vector
             n_no_object += 1
             continue
-        x = state_vector(st_h, cur)
-        rows.append({"home_node": nid, "home_depth": len(h["dirs"]),
-                     "home_path": [[round(v.azimuth, 6), round(v.polar, 6)] for v in h["path"]],
-                     "label": int(best[2][0]), "steps": int(best[0]), "path_dirs": [int(d) for d in best[2]],
-                     "quality": float(-best[1]), "state": [round(float(v), 6) for v in x]})
+        rows.append(_training_row(h, best))
     rows.sort(key=lambda r: r["home_node"])
     return {"rows": rows, "n_home": len(home), "n_home_with_grasp": n_grasp, "n_invalid": n_invalid,
             "n_no_object": n_no_object, "n_syntheses": len(memo), "n_views": len(cache.views),
             "gen_s": time.perf_counter() - t0}
 
 
-def generate_task(task, config=None, params: GenParams = GenParams()) -> dict:
+# (steps, -quality, directions): the best path found from a home pose; smaller (steps, -quality) is better
+_Solution = tuple[int, float, list[int]]
+
+
+@dataclass
+class _HomePose:
+    """A node of the home-pose tree: its parent node, the directions and viewpoints (start first) that reach it,
+    the fused state of those views and their view-set key, and the best path found from it (once solved)."""
+
+    id: int
+    parent: int | None
+    dirs: list[int]
+    path: list[Viewpoint]
+    state: EnvironmentState
+    keys: frozenset
+    solution: _Solution | None = None
+
+
+def _extend(cache: ViewCache, state: EnvironmentState, keys: frozenset, vp: Viewpoint
+            ) -> tuple[EnvironmentState, frozenset]:
+    """The state and view-set key after adding the view at `vp`."""
+    return cache.add(state, vp), keys | {vp.key()}
+
+
+def _quality(grasp: Grasp) -> float:
+    return float(getattr(grasp, "quality", 0.0))
+
+
+def _home_poses(cache: ViewCache, memo: GraspMemo, base: EnvironmentState, start: Viewpoint,
+                tree: str) -> tuple[dict[int, _HomePose], int, int]:
+    """The home poses of the tree (`_tree`) in node order: a node whose state already has a grasp is dropped
+    with its descendants, and so is a node reached by an invalid move. Returns (home poses by node id, number
+    dropped for a grasp, number dropped as invalid)."""
+    from avlib.geometry import is_valid, move
+
+    vcfg = cache.config.viewsphere
+    home: dict[int, _HomePose] = {}
+    n_grasp = n_invalid = 0
+    for nid, parent, dirs in _tree(tree):
+        if parent is not None and parent not in home:
+            continue
+        if parent is None:
+            vp, st, keys = start, base, frozenset({start.key()})
+            path = [start]
+        else:
+            ph = home[parent]
+            vp = move(ph.path[-1], dirs[-1], vcfg.step_deg)
+            if not is_valid(vp, vcfg):
+                n_invalid += 1
+                continue
+            st, keys = _extend(cache, ph.state, ph.keys, vp)
+            path = ph.path + [vp]
+        if memo.grasp(keys, st) is not None:
+            n_grasp += 1
+            continue
+        home[nid] = _HomePose(nid, parent, dirs, path, st, keys)
+    return home, n_grasp, n_invalid
+
+
+class _Best:
+    """The best solution offered so far: fewest steps, then the higher grasp quality (the first offer on ties)."""
+
+    def __init__(self) -> None:
+        self.solution: _Solution | None = None
+
+    def offer(self, dirs: list[int], q: float) -> None:
+        cand = (len(dirs), -q, dirs)
+        if self.solution is None or cand[:2] < self.solution[:2]:
+            self.solution = cand
+
+
+def _solve_home(cache: ViewCache, memo: GraspMemo, home: dict[int, _HomePose], h: _HomePose,
+                rng: np.random.Generator, params: GenParams) -> _Solution | None:
+    """The shortest path to a grasp from home pose `h`: a solved child home pose's solution (one step more),
+    one step in each direction (random order, stop at the first grasp), then random walks if no one-step
+    solution was found."""
+    best = _Best()
+    for c in home.values():  # a child home pose's solution, one step more
+        if c.parent == h.id and c.solution is not None:
+            best.offer([c.dirs[-1]] + c.solution[2], -c.solution[1])
+    children = _one_step(cache, memo, h, rng, best)
+    if best.solution is None or best.solution[0] > 1:
+        _random_walks(cache, memo, children, rng, params, best)
+    return best.solution
+
+
+def _one_step(cache: ViewCache, memo: GraspMemo, h: _HomePose, rng: np.random.Generator,
+              best: _Best) -> list[tuple[int, Viewpoint, EnvironmentState, frozenset]]:
+    """One step from the home pose in each of the 8 directions in a seeded random order; offers the first that
+    has a grasp and stops there. Returns the (direction, viewpoint, state, key) of the grasp-less valid steps."""
+    from avlib.geometry import is_valid, move
+
+    vcfg = cache.config.viewsphere
+    cur = h.path[-1]
+    children = []
+    for d in rng.permutation(8):
+        d = int(d)
+        vp = move(cur, d, vcfg.step_deg)
+        if not is_valid(vp, vcfg):
+            continue
+        st, keys = _extend(cache, h.state, h.keys, vp)
+        g = memo.grasp(keys, st)
+        if g is not None:
+            best.offer([d], _quality(g))
+            break
+        children.append((d, vp, st, keys))
+    return children
+
+
+def _random_walks(cache: ViewCache, memo: GraspMemo, children: list[tuple[int, Viewpoint, EnvironmentState, frozenset]],
+                  rng: np.random.Generator, params: GenParams, best: _Best) -> None:
+    """`params.rounds` rounds of one random walk from each one-step child; the walk budget (moves after the
+    first) starts at max_walk and shrinks so that a walk can only beat the best solution so far."""
+    limit = params.max_walk if best.solution is None else min(params.max_walk, best.solution[0] - 2)
+    for _ in range(params.rounds):
+        for d, vp, st, keys in children:
+            if limit < 1:
+                break
+            found = _random_walk(cache, memo, vp, st, keys, [d], limit, rng)
+            if found is not None:
+                best.offer(found[0], _quality(found[1]))
+                limit = min(limit, best.solution[0] - 2)
+
+
+def _random_walk(cache: ViewCache, memo: GraspMemo, pos: Viewpoint, state: EnvironmentState, keys: frozenset,
+                 dirs: list[int], limit: int, rng: np.random.Generator) -> tuple[list[int], Grasp] | None:
+    """Up to `limit` moves, each uniform among the valid directions from the current viewpoint; stops at the
+    first state with a grasp and returns (all directions from the home pose, grasp), else None."""
+    from avlib.geometry import is_valid, move
+
+    vcfg = cache.config.viewsphere
+    for _step in range(limit):
+        valid = [(dd, nv) for dd in range(8) if is_valid(nv := move(pos, dd, vcfg.step_deg), vcfg)]
+        if not valid:
+            return None
+        dd, pos = valid[int(rng.integers(len(valid)))]
+        state, keys = _extend(cache, state, keys, pos)
+        dirs = dirs + [dd]
+        g = memo.grasp(keys, state)
+        if g is not None:
+            return dirs, g
+    return None
+
+
+def _training_row(h: _HomePose, best: _Solution) -> dict:
+    """The stored row of a solved home pose: its HAF vector from the home viewpoint (rounded to 1e-6), label =
+    the first direction of the best path, steps, path directions, grasp quality (deg)."""
+    from avlib.policies.haf import state_vector
+
+    x = state_vector(h.state, h.path[-1])
+    return {"home_node": h.id, "home_depth": len(h.dirs),
+            "home_path": [[round(v.azimuth, 6), round(v.polar, 6)] for v in h.path],
+            "label": int(best[2][0]), "steps": int(best[0]), "path_dirs": [int(d) for d in best[2]],
+            "quality": float(-best[1]), "state": [round(float(v), 6) for v in x]}
+
+
+def generate_task(task: Task, config: AvConfig | None = None, params: GenParams = GenParams()) -> dict:
     """avlib.study episode function: the training rows of one (object, pose_index, yaw) in one row."""
     from avlib.config import paper
     from avlib.episode.engine import ViewCache
@@ -257,12 +342,12 @@ def _check_params(gen_dir: Path, params: GenParams, objects: Sequence[str], forc
 
 def generate(n_poses: int, out: str | Path | None = None, *, objects: Sequence[str] = TRAIN_PRISMS,
              seed: int = 0, workers: int = 1, executor: str | None = None, params: GenParams = GenParams(),
-             config=None, progress: bool = True, force: bool = False) -> "Any":
+             config: AvConfig | None = None, progress: bool = True, force: bool = False) -> pd.DataFrame:
     """Generate (resumably) the rows of poses 0..n_poses-1 of each object into <out>/gen and write the flat
     <out>/data.parquet of every pose stored there. Returns the flat DataFrame."""
     from avlib.study.runner import run_benchmark
 
-    out = model_dir(out)
+    out = ssl_model_dir(out)
     gen_dir = out / GEN_DIR
     _check_params(gen_dir, params, objects, force)
     tasks = make_ssl_tasks(objects, n_poses, seed)
@@ -275,7 +360,7 @@ def generate(n_poses: int, out: str | Path | None = None, *, objects: Sequence[s
     return df
 
 
-def load_generated(gen_dir: str | Path):
+def load_generated(gen_dir: str | Path) -> pd.DataFrame:
     """Flat training table (one row per home pose) of a generation store, sorted by (object, pose, node)."""
     import pandas as pd
 
@@ -316,17 +401,17 @@ def generation_stats(gen_dir: str | Path) -> dict:
             "views_median": float(ok["n_views"].median()) if len(ok) else None}
 
 
-def write_data(df, path: str | Path) -> Path:
+def write_data(df: pd.DataFrame, path: str | Path) -> Path:
     return atomic_write(path, lambda fh: df.to_parquet(fh, index=False, compression="zstd"))
 
 
-def load_data(path: str | Path | None = None):
+def load_data(path: str | Path | None = None) -> pd.DataFrame:
     """The flat training table (default <model dir>/data.parquet)."""
     import pandas as pd
 
-    p = Path(path) if path is not None else model_dir() / DATA_FILE
+    p = Path(path) if path is not None else ssl_model_dir() / DATA_FILE
     if p.is_dir():
         p = p / DATA_FILE
     if not p.is_file():
-        raise SSLError(f"no training data at {p}: generate it with `{TRAIN_HINT}`")
+        raise SSLError(f"no training data at {p}: generate it with `{SSL_TRAIN_HINT}`")
     return pd.read_parquet(p)

@@ -6,12 +6,15 @@ target `Viewpoint` to jump to. Policies never see the simulator.
 """
 from __future__ import annotations
 
-from typing import Protocol, Sequence, Union, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, Sequence, Union, runtime_checkable
 
 import numpy as np
 
 from avlib.config import AvConfig
 from avlib.geometry import Viewpoint
+
+if TYPE_CHECKING:
+    from avlib.perception.state import EnvironmentState
 
 Decision = Union[int, Viewpoint]
 
@@ -29,7 +32,7 @@ class Policy(Protocol):
     def reset(self, seed: int) -> None:
         """Start a new episode; all randomness must come from `seed`."""
 
-    def choose(self, state, path: Sequence[Viewpoint]) -> Decision:
+    def choose(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> Decision:
         """Next move from the fused state (object_points, unexplored_points, table_height, ...) and the
         viewpoints visited so far (start first, current last)."""
 
@@ -45,7 +48,7 @@ class RandomPolicy:
     def reset(self, seed: int) -> None:
         self.rng = np.random.default_rng(seed)
 
-    def choose(self, state, path: Sequence[Viewpoint]) -> int:
+    def choose(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> int:
         return int(self.rng.integers(0, 8))
 
 
@@ -60,5 +63,5 @@ class BrickPolicy:
     def reset(self, seed: int) -> None:
         pass
 
-    def choose(self, state, path: Sequence[Viewpoint]) -> int:
+    def choose(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> int:
         return 1

@@ -9,7 +9,7 @@ Test-time exploration: `epsilon=0.0` by default (pure greedy); the original depl
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from avlib.paths import models_hint
 from avlib.policies.base import PolicyError
 from avlib.policies.haf import haf_observation
 from avlib.policies.models import DQN_TRAIN_HINT, dqn_model_path, load_dqn_model
+
+if TYPE_CHECKING:
+    from avlib.perception.state import EnvironmentState
 
 
 class DQNPolicy:
@@ -57,13 +60,13 @@ class DQNPolicy:
     def reset(self, seed: int) -> None:
         self.rng = np.random.default_rng(seed)
 
-    def q_values(self, state, viewpoint: Viewpoint) -> np.ndarray:
+    def q_values(self, state: EnvironmentState, viewpoint: Viewpoint) -> np.ndarray:
         """Q-values of the 8 directions for `state` seen from `viewpoint`."""
         x = self._torch.from_numpy(haf_observation(state, viewpoint)[None])
         with self._torch.inference_mode():
             return self.q(x)[0].numpy()
 
-    def choose(self, state, path: Sequence[Viewpoint]) -> int:
+    def choose(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> int:
         if self.epsilon > 0.0 and self.rng.random() < self.epsilon:
             self.last_q = None
             return int(self.rng.integers(8))

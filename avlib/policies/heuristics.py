@@ -18,7 +18,7 @@ the original used the configured 0.125 m, the same in simulation); the useful po
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 from scipy import ndimage
@@ -42,6 +42,9 @@ from avlib.policies.visibility import (
     sample_stride,
     useful_unexplored,
 )
+
+if TYPE_CHECKING:
+    from avlib.perception.state import EnvironmentState
 
 DIAGONALS = frozenset({1, 3, 5, 7})  # NE, SE, SW, NW
 
@@ -69,7 +72,7 @@ class Trace:
     order: list[int] = field(default_factory=list)
 
 
-def _config(policy_cfg: AvConfig | None, state) -> AvConfig:
+def _config(policy_cfg: AvConfig | None, state: EnvironmentState) -> AvConfig:
     return policy_cfg or getattr(state, "config", None) or paper()
 
 
@@ -212,7 +215,7 @@ class Heuristic2D:
     def reset(self, seed: int) -> None:
         pass
 
-    def scores(self, state, viewpoint: Viewpoint) -> Trace:
+    def scores(self, state: EnvironmentState, viewpoint: Viewpoint) -> Trace:
         """Scores of the 8 one-step moves from `viewpoint` (choice = first maximum among valid moves)."""
         cfg = _config(self.config, state)
         obj, unexp = _points(state.object_points), _points(state.unexplored_points)
@@ -230,7 +233,7 @@ class Heuristic2D:
         choice = _first_valid_argmax(raw, valid)
         return Trace(cands, valid, raw, raw.copy(), choice)
 
-    def choose(self, state, path: Sequence[Viewpoint]) -> int:
+    def choose(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> int:
         self.last = self.scores(state, _current(path))
         return self.last.choice
 
@@ -246,9 +249,9 @@ class UsefulVisibility:
     unexplored point at least `table_margin` above the table (information gain). Samples = useful[::stride]
     with stride = max(1, round(N_useful / max_samples)), in the order of state.unexplored_points."""
 
-    def __init__(self, state, config: AvConfig, mode: str, max_samples: int, table_margin: float = 0.01,
-                 box_half: tuple[float, float, float] = (0.08, 0.015, 0.015), patch: float = 2.0,
-                 mutual: bool = True, frustum: bool = False, k_normals: int = 10):
+    def __init__(self, state: EnvironmentState, config: AvConfig, mode: str, max_samples: int,
+                 table_margin: float = 0.01, box_half: tuple[float, float, float] = (0.08, 0.015, 0.015),
+                 patch: float = 2.0, mutual: bool = True, frustum: bool = False, k_normals: int = 10):
         self.config, self.frustum = config, frustum
         obj, unexp = _points(state.object_points), _points(state.unexplored_points)
         h = float(state.table_height)
@@ -304,12 +307,12 @@ class Heuristic3D:
     def reset(self, seed: int) -> None:
         pass
 
-    def visibility(self, state) -> UsefulVisibility:
+    def visibility(self, state: EnvironmentState) -> UsefulVisibility:
         """The useful samples and visibility model this policy uses for `state`."""
         return UsefulVisibility(state, _config(self.config, state), "grasp", self.max_samples, self.table_margin,
                                 self.box_half, self.patch, self.mutual, self.frustum)
 
-    def scores(self, state, viewpoint: Viewpoint) -> Trace:
+    def scores(self, state: EnvironmentState, viewpoint: Viewpoint) -> Trace:
         cfg = _config(self.config, state)
         uv = self.visibility(state)
         step = cfg.viewsphere.step_deg
@@ -332,7 +335,7 @@ class Heuristic3D:
         choice = next((d for d in order if valid[d]), order[0])  # = order[0] (see the module docstring)
         return Trace(cands, valid, raw, norm, int(choice), len(uv.useful), uv.stride, ahead, raw_step, order)
 
-    def choose(self, state, path: Sequence[Viewpoint]) -> int:
+    def choose(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> int:
         self.last = self.scores(state, _current(path))
         return self.last.choice
 
@@ -378,11 +381,11 @@ class InfoGain:
     def reset(self, seed: int) -> None:
         pass
 
-    def visibility(self, state) -> UsefulVisibility:
+    def visibility(self, state: EnvironmentState) -> UsefulVisibility:
         return UsefulVisibility(state, _config(self.config, state), "all", self.max_samples, self.table_margin,
                                 patch=self.patch, mutual=self.mutual, frustum=self.frustum)
 
-    def scores(self, state) -> Trace:
+    def scores(self, state: EnvironmentState) -> Trace:
         cfg = _config(self.config, state)
         uv = self.visibility(state)
         raw = uv.counts(self.viewpoints).astype(float)
@@ -390,7 +393,7 @@ class InfoGain:
         choice = int(np.argmax(raw))
         return Trace(list(self.viewpoints), valid, raw, raw.copy(), choice, len(uv.useful), uv.stride)
 
-    def choose(self, state, path: Sequence[Viewpoint]) -> Viewpoint:
+    def choose(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> Viewpoint:
         self.last = self.scores(state)
         return self.viewpoints[self.last.choice]
 

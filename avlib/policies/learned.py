@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
@@ -13,6 +13,9 @@ from avlib.geometry import Viewpoint
 from avlib.policies.base import PolicyError
 from avlib.policies.haf import state_vector
 from avlib.policies.models import SSL_KINDS, load_ssl_model
+
+if TYPE_CHECKING:
+    from avlib.perception.state import EnvironmentState
 
 
 class PCAPolicy:
@@ -31,11 +34,11 @@ class PCAPolicy:
     def reset(self, seed: int) -> None:
         pass
 
-    def vector(self, state, viewpoint: Viewpoint) -> np.ndarray:
+    def vector(self, state: EnvironmentState, viewpoint: Viewpoint) -> np.ndarray:
         """HAF vector of the state (avlib.policies.haf.state_vector)."""
         return state_vector(state, viewpoint)
 
-    def choose(self, state, path: Sequence[Viewpoint]) -> int:
+    def choose(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> int:
         return int(self.predict(self.vector(state, path[-1])[None, :])[0])
 
     def predict(self, X: np.ndarray) -> np.ndarray:

@@ -5,15 +5,17 @@ the object's centre of mass before the object is dropped on the table and settle
 """
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from avlib.paths import assets_dir
+
+if TYPE_CHECKING:
+    import trimesh
 
 YCB_ENV = "AVLIB_YCB_ROOT"
 
@@ -60,38 +62,36 @@ class ObjectSpec:
         return self.poses[index]
 
 
-_P = StablePose
-_D = math.radians
 # 8.2 / 8.3: id -> (poses, mass kg, COM m, description)
-YCB_OBJECTS: dict[str, tuple[tuple[StablePose, ...], float, tuple[float, float, float], str]] = {
-    "003_cracker_box": ((_P(0.106, 0, 0, 0, 359),), 0.411, (-0.0149, -0.0142, 0.1022), "cracker box"),
-    "005_tomato_soup_can": ((_P(0.05, 0, 0, 0, 89),), 0.349, (-0.0093, 0.0842, 0.0500), "tomato soup can"),
-    "006_mustard_bottle": ((_P(0.079, 0, 0, 0, 179),), 0.603, (-0.0151, -0.0231, 0.0750), "mustard bottle"),
-    "008_pudding_box": ((_P(0.06, -1.468, 1.0788, 0, 179),), 0.187, (0.0015, 0.0188, 0.0187), "pudding box"),
-    "010_potted_meat_can": ((_P(0.04, 0, 0, 0, 179),), 0.370, (-0.0328, -0.0264, 0.0378), "potted meat can"),
-    "013_apple": ((_P(0.04, 0, 0, 0, 89),), 0.068, (0.0013, -0.0039, 0.0363), "apple"),
-    "021_bleach_cleanser": ((_P(0.1, 0, 0, 0, 179),), 1.131, (-0.0171, 0.0116, 0.0997), "bleach cleanser"),
-    "024_bowl": ((_P(0.03, 0, 0, 0, 89),), 0.147, (-0.0143, -0.0457, 0.0268), "bowl"),
-    "025_mug": ((_P(0.03, 0, 0, 0, 89),), 0.118, (-0.0189, 0.0166, 0.0269), "mug"),
-    "035_power_drill": ((_P(0.11, 1.596, 0.026, 0, 179),), 0.895, (-0.0307, 0.0244, 0.0236), "power drill"),
-    "055_baseball": ((_P(0.036, 0, 0, 0, 89),), 0.148, (-0.0099, -0.0481, 0.0359), "baseball"),
-    "072-a_toy_airplane": ((_P(0.092, 0, 0, 0, 359),), 1.09, (0.0357, 0.0308, 0.0909), "toy airplane"),
+YCB_OBJECTS: dict[str, tuple[tuple[StablePose, ...], float, tuple[float, float, float] | None, str]] = {
+    "003_cracker_box": ((StablePose(0.106, 0, 0, 0, 359),), 0.411, (-0.0149, -0.0142, 0.1022), "cracker box"),
+    "005_tomato_soup_can": ((StablePose(0.05, 0, 0, 0, 89),), 0.349, (-0.0093, 0.0842, 0.0500), "tomato soup can"),
+    "006_mustard_bottle": ((StablePose(0.079, 0, 0, 0, 179),), 0.603, (-0.0151, -0.0231, 0.0750), "mustard bottle"),
+    "008_pudding_box": ((StablePose(0.06, -1.468, 1.0788, 0, 179),), 0.187, (0.0015, 0.0188, 0.0187), "pudding box"),
+    "010_potted_meat_can": ((StablePose(0.04, 0, 0, 0, 179),), 0.370, (-0.0328, -0.0264, 0.0378), "potted meat can"),
+    "013_apple": ((StablePose(0.04, 0, 0, 0, 89),), 0.068, (0.0013, -0.0039, 0.0363), "apple"),
+    "021_bleach_cleanser": ((StablePose(0.1, 0, 0, 0, 179),), 1.131, (-0.0171, 0.0116, 0.0997), "bleach cleanser"),
+    "024_bowl": ((StablePose(0.03, 0, 0, 0, 89),), 0.147, (-0.0143, -0.0457, 0.0268), "bowl"),
+    "025_mug": ((StablePose(0.03, 0, 0, 0, 89),), 0.118, (-0.0189, 0.0166, 0.0269), "mug"),
+    "035_power_drill": ((StablePose(0.11, 1.596, 0.026, 0, 179),), 0.895, (-0.0307, 0.0244, 0.0236), "power drill"),
+    "055_baseball": ((StablePose(0.036, 0, 0, 0, 89),), 0.148, (-0.0099, -0.0481, 0.0359), "baseball"),
+    "072-a_toy_airplane": ((StablePose(0.092, 0, 0, 0, 359),), 1.09, (0.0357, 0.0308, 0.0909), "toy airplane"),
     # not in the original's objects.yaml; used in the paper's real-robot table (a ball: any yaw)
-    "057_racquetball": ((_P(0.03, 0, 0, 0, 359),), 0.041, None, "racquetball"),
+    "057_racquetball": ((StablePose(0.03, 0, 0, 0, 359),), 0.041, None, "racquetball"),
 }
 PAPER12: tuple[str, ...] = tuple(k for k in YCB_OBJECTS if k != "057_racquetball")
 
 # procedural objects: name -> (poses, role); masses come from avlib.sim.procedural
 PROCEDURAL_POSES: dict[str, tuple[tuple[StablePose, ...], str]] = {
-    "prism_6x6x6": ((_P(0.050, 0, 0, 0, 89),), "train"),
-    "prism_10x8x4": ((_P(0.060, 1.570, 0, 0, 179), _P(0.070, 1.570, 1.570, 0, 179)), "train"),
-    "prism_20x6x5": ((_P(0.040, 0, 0, 0, 179), _P(0.050, 1.570, 0, 0, 179), _P(0.120, 1.570, 1.570, 0, 179)),
-                     "train"),
-    "cinder_block": ((_P(0.015, 0, 0, 0, 89),), "train"),
-    "door_handle": ((_P(0.015, 0, 0, 0, 359),), "train"),
-    "gasket": ((_P(0.015, 0, 0, 0, 179),), "train"),
-    "lego_2x4_stack": ((_P(0.02, 0, 0, 0, 179),), ""),
-    "lego_l_assembly": ((_P(0.02, 0, 0, 0, 359),), ""),
+    "prism_6x6x6": ((StablePose(0.050, 0, 0, 0, 89),), "train"),
+    "prism_10x8x4": ((StablePose(0.060, 1.570, 0, 0, 179), StablePose(0.070, 1.570, 1.570, 0, 179)), "train"),
+    "prism_20x6x5": ((StablePose(0.040, 0, 0, 0, 179), StablePose(0.050, 1.570, 0, 0, 179),
+                      StablePose(0.120, 1.570, 1.570, 0, 179)), "train"),
+    "cinder_block": ((StablePose(0.015, 0, 0, 0, 89),), "train"),
+    "door_handle": ((StablePose(0.015, 0, 0, 0, 359),), "train"),
+    "gasket": ((StablePose(0.015, 0, 0, 0, 179),), "train"),
+    "lego_2x4_stack": ((StablePose(0.02, 0, 0, 0, 179),), ""),
+    "lego_l_assembly": ((StablePose(0.02, 0, 0, 0, 359),), ""),
 }
 TRAIN_OBJECTS: tuple[str, ...] = ("prism_6x6x6", "prism_10x8x4", "prism_20x6x5", "cinder_block", "door_handle",
                                   "gasket")
@@ -159,7 +159,8 @@ def get_object(object_id: str, root: str | Path | None = None) -> ObjectSpec:
             poses, mass, com, desc = YCB_OBJECTS[object_id]
             role = "test" if object_id in PAPER12 else ""
         else:
-            poses, mass, com, desc, role = (_P(0.0, 0, 0, 0, 359),), _DEFAULT_OTHER_YCB_MASS, None, object_id, ""
+            poses, mass, com, desc, role = ((StablePose(0.0, 0, 0, 0, 359),), _DEFAULT_OTHER_YCB_MASS, None, object_id,
+                                            "")
         return ObjectSpec(object_id, "ycb", ycb_mesh_path(r, object_id), poses, mass, com, desc, role)
     available = available_objects(root)
     if r is None and (object_id in YCB_OBJECTS or object_id[:3].isdigit()):
@@ -186,7 +187,7 @@ def resolve_objects(spec: str, root: str | Path | None = None) -> list[str]:
     return out
 
 
-def load_mesh(spec: ObjectSpec):
+def load_mesh(spec: ObjectSpec) -> trimesh.Trimesh:
     """Load and validate the object's mesh (trimesh.Trimesh, mesh frame, m); clear error when corrupt."""
     import trimesh
 
@@ -212,7 +213,7 @@ def load_mesh(spec: ObjectSpec):
     return mesh
 
 
-def centre_of_mass(spec: ObjectSpec, mesh) -> np.ndarray:
+def centre_of_mass(spec: ObjectSpec, mesh: trimesh.Trimesh) -> np.ndarray:
     """COM in the mesh frame (m): the listed one, else the volume centroid if watertight, else the bbox centre."""
     if spec.com is not None:
         return np.asarray(spec.com, float)

@@ -24,11 +24,15 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from avlib.config import TableConfig
 from avlib.sim.client import PybulletOwner
+
+if TYPE_CHECKING:
+    from avlib.sim.trial import GraspPose
 
 ARM_JOINTS = tuple(range(7))
 HAND_LINK = 8  # panda_hand
@@ -211,7 +215,7 @@ class PandaReach(PybulletOwner):
         """True iff both the hand pose and the pre-grasp 10 cm back along the approach have collision-free IK."""
         return self.check_pose(hand_pose, tol_pos, tol_rot_deg)[0]
 
-    def check_grasp(self, grasp, tol_pos: float = 0.01, tol_rot_deg: float = 5.0) -> tuple[bool, str]:
+    def check_grasp(self, grasp: GraspPose, tol_pos: float = 0.01, tol_rot_deg: float = 5.0) -> tuple[bool, str]:
         """(ok, reason) for a grasp object with `hand_pose` (world-from-hand 4x4)."""
         return self.check_pose(grasp.hand_pose, tol_pos, tol_rot_deg)
 

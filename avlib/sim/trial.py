@@ -28,11 +28,15 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from avlib.sim.client import PybulletOwner
 from avlib.sim.hand import LEFT, MAX_OPENING, RIGHT, collision_files, hand_urdf
+
+if TYPE_CHECKING:
+    from avlib.sim.scene import Scene
 
 DT = 1.0 / 240.0
 OPEN_MARGIN = 0.02  # m, opening = width + margin (capped)
@@ -43,6 +47,18 @@ BLOCK_TOL = 0.01  # m, hand lagging behind its scripted approach (blocked)
 HAND_MAX_FORCE = 500.0  # N, the fixed constraint that carries the hand
 MAX_SIM_SECONDS = 60.0  # hard cap on simulated time per trial (the default script uses ~7.5-9 s)
 
+
+
+class GraspPose(Protocol):
+    """What a trial reads of a grasp (an avlib.grasp.Grasp is one): `hand_pose`, the 4x4 world-from-hand matrix
+    (z approach, y closing axis, origin 0.1031 m behind the grasp centre), and `width` (m; missing or not finite:
+    the hand opens fully)."""
+
+    @property
+    def hand_pose(self) -> np.ndarray: ...
+
+    @property
+    def width(self) -> float: ...
 
 
 # ---- result -----------------------------------------------------------------------------------------------------
@@ -106,7 +122,7 @@ def _smooth(u: float) -> float:
     return 0.5 - 0.5 * math.cos(math.pi * u)
 
 
-def _check_grasp(grasp) -> np.ndarray:
+def _check_grasp(grasp: GraspPose) -> np.ndarray:
     T = np.asarray(grasp.hand_pose, float)
     if T.shape != (4, 4) or not np.isfinite(T).all():
         raise ValueError("grasp.hand_pose must be a finite 4x4 world-from-hand matrix")
@@ -119,7 +135,7 @@ def _check_grasp(grasp) -> np.ndarray:
 class _Trial(PybulletOwner):
     """One trial in its own pybullet DIRECT client (PybulletOwner closes it)."""
 
-    def __init__(self, scene, grasp, seed: int, force: float, gui: bool):
+    def __init__(self, scene: Scene, grasp: GraspPose, seed: int, force: float, gui: bool):
         import pybullet as pb
 
         self.pb, self.scene, self.gui = pb, scene, gui
@@ -258,143 +274,23 @@ class _Trial(PybulletOwner):
     # -- stages --
     def run(self, lift: float, rotate_deg: float, shake_hz: float, shake_amp: float, shake_s: float,
             shake_axis: str) -> TrialResult:
-        pb, c = self.pb, self.c
+        """The script of the module docstring, stage by stage; the first failing stage ends it."""
         d: dict = {"friction_scale": self.friction_scale, "opening": 2 * self.q_open}
         passed = {"lift": False, "rotate": False, "shake": False}
         self.obj_start = self.obj_pos()
         displacement = 0.0
         try:
-            # start: the pre-grasp pose must be free
-            pb.performCollisionDetection(physicsClientId=c)
-            hit = self.table_contacts()
-            if hit:
-                part = self._part_name(hit)
-                raise _Abort("start", f"{part} {'intersect' if part == 'fingers' else 'intersects'} the table at "
-                             f"the pre-grasp pose "
-                             f"({PREGRASP_BACKOFF * 100:.0f} cm back along the approach): the approach goes "
-                             "through the table")
-            if pb.getClosestPoints(self.hand, self.obj, 0.0, physicsClientId=c):
-                raise _Abort("start", "hand collides with the object at the pre-grasp pose "
-                             f"({PREGRASP_BACKOFF * 100:.0f} cm back along the approach)")
-            for _ in range(24):  # let the (re-meshed) object settle on the table
-                self.step("settle")
-            self.obj_start = self.obj_pos()
-
-            # approach at 0.1 m/s
-            n = int(round(PREGRASP_BACKOFF / 0.1 / DT))
-            for i in range(1, n + 1):
-                target = self.T_grasp @ _trans([0, 0, -PREGRASP_BACKOFF * (1 - i / n)])
-                self._move(target)
-                self.step("approach")
-                hit = {int(p[3]) for p in pb.getContactPoints(self.hand, self.table, physicsClientId=c)}
-                if hit:
-                    raise _Abort("approach", f"{self._part_name(hit)} collided with the table on approach "
-                                 f"({(1 - i / n) * PREGRASP_BACKOFF * 100:.1f} cm before the grasp pose)")
-                moved = float(np.linalg.norm(self.obj_pos() - self.obj_start))
-                if moved > PUSH_TOL:
-                    raise _Abort("approach", f"{self._obj_part()} pushed the object on approach "
-                                 f"(moved {moved * 100:.1f} cm)")
-                lag = float(np.linalg.norm(self.hand_T()[:3, 3] - target[:3, 3]))
-                if lag > BLOCK_TOL:
-                    raise _Abort("approach", f"{self._obj_part()} collided with the object on approach (blocked "
-                                 f"{(1 - i / n) * PREGRASP_BACKOFF * 100 + lag * 100:.1f} cm before the grasp pose)")
-            for _ in range(12):
-                self.step("approach")
-            err = float(np.linalg.norm(self.hand_T()[:3, 3] - self.T_grasp[:3, 3]))
-            d["approach_error"] = err
-            if err > BLOCK_TOL:
-                raise _Abort("approach", f"{self._obj_part()} collided with the object on approach (blocked "
-                             f"{err * 100:.1f} cm short of the grasp pose)")
-
-            # close with force
-            self._fingers_squeeze()
-            still = 0
-            for i in range(int(1.5 / DT)):
-                self.step("close")
-                v = [abs(pb.getJointState(self.hand, j, physicsClientId=c)[1]) for j in (LEFT, RIGHT)]
-                still = still + 1 if max(v) < 2e-3 else 0
-                if i > 24 and still >= 12:
-                    break
-            for _ in range(int(0.25 / DT)):
-                self.step("close")
-            q = self.finger_q()
-            d["closed_width"] = q[0] + q[1]
-            displacement = float(np.linalg.norm(self.obj_pos() - self.obj_start))
-            left, right = self.touching(LEFT), self.touching(RIGHT)
-            if not (left or right):
-                raise _Abort("close", "fingers closed on nothing (no contact with the object)")
-            if not (left and right):
-                raise _Abort("close", f"only the {'left' if left else 'right'} finger touches the object after "
-                             "closing (no contact on the other finger)")
-            hit = self.table_contacts()
-            if hit & {LEFT, RIGHT}:
-                d["fingers_on_table_at_close"] = True
-
-            # lift
-            T0 = self.hand_T()
-            T0[:3, :3] = self.T_grasp[:3, :3]
-            z_obj0, z_hand0 = self.obj_pos()[2], T0[2, 3]
-            n = int(round(max(lift, 0.0) / 0.1 / DT)) or 1
-            for i in range(1, n + 1):
-                self._move(_trans([0, 0, lift * _smooth(i / n)]) @ T0)
-                self.step("lift")
-            for _ in range(int(0.5 / DT)):
-                self.step("lift")
-            rise_hand = self.hand_T()[2, 3] - z_hand0
-            rise_obj = self.obj_pos()[2] - z_obj0
-            drop = float(rise_hand - rise_obj)
-            d["lift_drop"] = drop
-            if drop > SLIP_TOL:
-                raise _Abort("lift", f"object slipped during lift (dropped {drop * 100:.1f} cm)")
-            if not self.both_touch():
-                raise _Abort("lift", "object lost contact with the fingers during lift")
+            self._check_start()
+            self._settle()
+            self._approach(d)
+            displacement = self._close(d)
+            self._check_closed(d)
+            T0 = self._lift(lift, d)
             passed["lift"] = True
-
-            # rotate about the approach axis and back
             T1 = _trans([0, 0, lift]) @ T0
-            p0 = self.obj_in_hand()
-            n = max(int(round(1.0 / DT)), 1)
-            th = math.radians(rotate_deg)
-            for k in range(2 * n):
-                u = (k + 1) / n
-                ang = th * (_smooth(u) if k < n else 1 - _smooth(u - 1))
-                self._move(T1 @ _rot_z(ang))
-                self.step("rotate")
-            for _ in range(int(0.25 / DT)):
-                self.step("rotate")
-            slip = float(np.linalg.norm(self.obj_in_hand() - p0))
-            d["rotate_slip"] = slip
-            if not self.both_touch():
-                raise _Abort("rotate", "object fell out of the hand during rotation")
-            if slip > SLIP_TOL:
-                raise _Abort("rotate", f"object slipped in the hand during rotation (moved {slip * 100:.1f} cm)")
+            self._rotate(T1, rotate_deg, d)
             passed["rotate"] = True
-
-            # shake
-            if shake_axis == "approach":
-                axis = T1[:3, 2]
-            elif shake_axis == "horizontal":
-                axis = np.cross(T1[:3, 1], [0.0, 0.0, 1.0])
-                axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 1e-6 else np.array([1.0, 0.0, 0.0])
-            else:
-                raise ValueError(f"shake_axis must be 'approach' or 'horizontal', got {shake_axis!r}")
-            p0 = self.obj_in_hand()
-            n = int(round(shake_s / DT))
-            ramp = min(0.25, shake_s / 4) if shake_s > 0 else 1.0
-            for k in range(1, n + 1):
-                t = k * DT
-                env = min(1.0, t / ramp, max(shake_s - t, 0.0) / ramp)
-                self._move(_trans(axis * shake_amp * env * math.sin(2 * math.pi * shake_hz * t)) @ T1)
-                self.step("shake")
-            self._move(T1)
-            for _ in range(int(0.25 / DT)):
-                self.step("shake")
-            slip = float(np.linalg.norm(self.obj_in_hand() - p0))
-            d["shake_slip"] = slip
-            if not self.both_touch():
-                raise _Abort("shake", "object fell out of the hand during shaking")
-            if slip > SLIP_TOL:
-                raise _Abort("shake", f"object slipped in the hand during shaking (moved {slip * 100:.1f} cm)")
+            self._shake(T1, shake_axis, shake_hz, shake_amp, shake_s, d)
             passed["shake"] = True
             reason, stage = "ok", None
         except _Abort as a:
@@ -408,10 +304,165 @@ class _Trial(PybulletOwner):
         return TrialResult(passed["lift"], passed["rotate"], passed["shake"], reason, stage,
                            round(displacement, 6), round(self.steps * DT, 6), d)
 
+    def _check_start(self) -> None:
+        """Start: the hand at the pre-grasp pose must touch neither the table nor the object (no stepping)."""
+        pb, c = self.pb, self.c
+        pb.performCollisionDetection(physicsClientId=c)
+        hit = self.table_contacts()
+        if hit:
+            part = self._part_name(hit)
+            raise _Abort("start", f"{part} {'intersect' if part == 'fingers' else 'intersects'} the table at "
+                         f"the pre-grasp pose "
+                         f"({PREGRASP_BACKOFF * 100:.0f} cm back along the approach): the approach goes "
+                         "through the table")
+        if pb.getClosestPoints(self.hand, self.obj, 0.0, physicsClientId=c):
+            raise _Abort("start", "hand collides with the object at the pre-grasp pose "
+                         f"({PREGRASP_BACKOFF * 100:.0f} cm back along the approach)")
 
-def try_grasp(scene, grasp, seed: int = 0, *, lift: float = 0.10, rotate_deg: float = 90, shake_hz: float = 2,
-              shake_amp: float = 0.05, shake_s: float = 2.0, gui: bool = False, force: float = 40.0,
-              shake_axis: str = "approach") -> TrialResult:
+    def _settle(self) -> None:
+        """24 steps (0.1 s) for the (re-meshed) object to settle on the table; its position then is obj_start."""
+        for _ in range(24):  # let the (re-meshed) object settle on the table
+            self.step("settle")
+        self.obj_start = self.obj_pos()
+
+    def _approach(self, d: dict) -> None:
+        """Approach: the hand moves from the pre-grasp pose to the grasp pose at 0.1 m/s along its z axis, then
+        12 steps to arrive. Aborts on a table contact, the object pushed more than PUSH_TOL (m), or the hand
+        lagging more than BLOCK_TOL (m) behind its target (world frame). Records approach_error (m)."""
+        pb, c = self.pb, self.c
+        n = int(round(PREGRASP_BACKOFF / 0.1 / DT))
+        for i in range(1, n + 1):
+            target = self.T_grasp @ _trans([0, 0, -PREGRASP_BACKOFF * (1 - i / n)])
+            self._move(target)
+            self.step("approach")
+            hit = {int(p[3]) for p in pb.getContactPoints(self.hand, self.table, physicsClientId=c)}
+            if hit:
+                raise _Abort("approach", f"{self._part_name(hit)} collided with the table on approach "
+                             f"({(1 - i / n) * PREGRASP_BACKOFF * 100:.1f} cm before the grasp pose)")
+            moved = float(np.linalg.norm(self.obj_pos() - self.obj_start))
+            if moved > PUSH_TOL:
+                raise _Abort("approach", f"{self._obj_part()} pushed the object on approach "
+                             f"(moved {moved * 100:.1f} cm)")
+            lag = float(np.linalg.norm(self.hand_T()[:3, 3] - target[:3, 3]))
+            if lag > BLOCK_TOL:
+                raise _Abort("approach", f"{self._obj_part()} collided with the object on approach (blocked "
+                             f"{(1 - i / n) * PREGRASP_BACKOFF * 100 + lag * 100:.1f} cm before the grasp pose)")
+        for _ in range(12):
+            self.step("approach")
+        err = float(np.linalg.norm(self.hand_T()[:3, 3] - self.T_grasp[:3, 3]))
+        d["approach_error"] = err
+        if err > BLOCK_TOL:
+            raise _Abort("approach", f"{self._obj_part()} collided with the object on approach (blocked "
+                         f"{err * 100:.1f} cm short of the grasp pose)")
+
+    def _close(self, d: dict) -> float:
+        """Close: squeeze both fingers (velocity control, self.force N) until they are still (at most 1.5 s), then
+        0.25 s more. Records closed_width (m); returns how far (m, world) the object moved since obj_start."""
+        pb, c = self.pb, self.c
+        self._fingers_squeeze()
+        still = 0
+        for i in range(int(1.5 / DT)):
+            self.step("close")
+            v = [abs(pb.getJointState(self.hand, j, physicsClientId=c)[1]) for j in (LEFT, RIGHT)]
+            still = still + 1 if max(v) < 2e-3 else 0
+            if i > 24 and still >= 12:
+                break
+        for _ in range(int(0.25 / DT)):
+            self.step("close")
+        q = self.finger_q()
+        d["closed_width"] = q[0] + q[1]
+        return float(np.linalg.norm(self.obj_pos() - self.obj_start))
+
+    def _check_closed(self, d: dict) -> None:
+        """After closing both fingers must touch the object; notes fingers_on_table_at_close."""
+        left, right = self.touching(LEFT), self.touching(RIGHT)
+        if not (left or right):
+            raise _Abort("close", "fingers closed on nothing (no contact with the object)")
+        if not (left and right):
+            raise _Abort("close", f"only the {'left' if left else 'right'} finger touches the object after "
+                         "closing (no contact on the other finger)")
+        hit = self.table_contacts()
+        if hit & {LEFT, RIGHT}:
+            d["fingers_on_table_at_close"] = True
+
+    def _lift(self, lift: float, d: dict) -> np.ndarray:
+        """Lift: raise the hand `lift` m (world z) in lift / 0.1 m/s (smooth), hold 0.5 s. Passes iff the object
+        rose within SLIP_TOL (m) of the hand (records lift_drop, m) and both fingers still touch it. Returns the
+        world-from-hand pose T0 the lift started from (the grasp's orientation)."""
+        T0 = self.hand_T()
+        T0[:3, :3] = self.T_grasp[:3, :3]
+        z_obj0, z_hand0 = self.obj_pos()[2], T0[2, 3]
+        n = int(round(max(lift, 0.0) / 0.1 / DT)) or 1
+        for i in range(1, n + 1):
+            self._move(_trans([0, 0, lift * _smooth(i / n)]) @ T0)
+            self.step("lift")
+        for _ in range(int(0.5 / DT)):
+            self.step("lift")
+        rise_hand = self.hand_T()[2, 3] - z_hand0
+        rise_obj = self.obj_pos()[2] - z_obj0
+        drop = float(rise_hand - rise_obj)
+        d["lift_drop"] = drop
+        if drop > SLIP_TOL:
+            raise _Abort("lift", f"object slipped during lift (dropped {drop * 100:.1f} cm)")
+        if not self.both_touch():
+            raise _Abort("lift", "object lost contact with the fingers during lift")
+        return T0
+
+    def _rotate(self, T1: np.ndarray, rotate_deg: float, d: dict) -> None:
+        """Rotate: turn the hand (at the lifted pose T1, world-from-hand) `rotate_deg` about its approach axis and
+        back (1 s each way), hold 0.25 s. Passes iff both fingers touch the object and it moved less than
+        SLIP_TOL (m) in the hand frame (records rotate_slip, m)."""
+        p0 = self.obj_in_hand()
+        n = max(int(round(1.0 / DT)), 1)
+        th = math.radians(rotate_deg)
+        for k in range(2 * n):
+            u = (k + 1) / n
+            ang = th * (_smooth(u) if k < n else 1 - _smooth(u - 1))
+            self._move(T1 @ _rot_z(ang))
+            self.step("rotate")
+        for _ in range(int(0.25 / DT)):
+            self.step("rotate")
+        slip = float(np.linalg.norm(self.obj_in_hand() - p0))
+        d["rotate_slip"] = slip
+        if not self.both_touch():
+            raise _Abort("rotate", "object fell out of the hand during rotation")
+        if slip > SLIP_TOL:
+            raise _Abort("rotate", f"object slipped in the hand during rotation (moved {slip * 100:.1f} cm)")
+
+    def _shake(self, T1: np.ndarray, shake_axis: str, shake_hz: float, shake_amp: float, shake_s: float,
+               d: dict) -> None:
+        """Shake: oscillate the hand about T1 (world-from-hand) by shake_amp m at shake_hz Hz for shake_s s along
+        the approach axis or a horizontal axis (world), with a smooth envelope, then hold 0.25 s. Passes iff both
+        fingers touch the object and it moved less than SLIP_TOL (m) in the hand frame (records shake_slip, m)."""
+        if shake_axis == "approach":
+            axis = T1[:3, 2]
+        elif shake_axis == "horizontal":
+            axis = np.cross(T1[:3, 1], [0.0, 0.0, 1.0])
+            axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 1e-6 else np.array([1.0, 0.0, 0.0])
+        else:
+            raise ValueError(f"shake_axis must be 'approach' or 'horizontal', got {shake_axis!r}")
+        p0 = self.obj_in_hand()
+        n = int(round(shake_s / DT))
+        ramp = min(0.25, shake_s / 4) if shake_s > 0 else 1.0
+        for k in range(1, n + 1):
+            t = k * DT
+            env = min(1.0, t / ramp, max(shake_s - t, 0.0) / ramp)
+            self._move(_trans(axis * shake_amp * env * math.sin(2 * math.pi * shake_hz * t)) @ T1)
+            self.step("shake")
+        self._move(T1)
+        for _ in range(int(0.25 / DT)):
+            self.step("shake")
+        slip = float(np.linalg.norm(self.obj_in_hand() - p0))
+        d["shake_slip"] = slip
+        if not self.both_touch():
+            raise _Abort("shake", "object fell out of the hand during shaking")
+        if slip > SLIP_TOL:
+            raise _Abort("shake", f"object slipped in the hand during shaking (moved {slip * 100:.1f} cm)")
+
+
+def try_grasp(scene: Scene, grasp: GraspPose, seed: int = 0, *, lift: float = 0.10, rotate_deg: float = 90,
+              shake_hz: float = 2, shake_amp: float = 0.05, shake_s: float = 2.0, gui: bool = False,
+              force: float = 40.0, shake_axis: str = "approach") -> TrialResult:
     """Physics trial of one grasp on the scene's object (see the module docstring for the script).
 
     grasp: any object with `hand_pose` (4x4 world-from-hand: z approach, y closing axis, origin 0.1031 m behind

@@ -2,7 +2,10 @@
 and workers of each stage at smoke size (minutes, what `make test` runs) and at full size (the paper's).
 
 `smoke_requested()` reads AVLIB_SMOKE=1 (the notebooks' switch); `notebook_dirs()` gives the notebooks' output
-folders (under $AVLIB_NB_OUT when set, else the repository).
+folders (under $AVLIB_NB_OUT when set, else the repository); `benchmark_dir`, `ssl_dir` and `table2_dir` say where
+each stage keeps its results (a notebook folder at smoke size, the repository's results/ at full size), so a
+notebook that needs a stage's output re-runs that stage resumably into the same folder instead of assuming that
+another notebook ran first. `capture_demo` and `episode_demo` are the single scenes of notebooks 01 and 07.
 """
 from __future__ import annotations
 
@@ -10,9 +13,10 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from avlib.paths import REPO_ROOT, RESULTS_DIR
+from avlib.config import MAX_MOVES
+from avlib.paths import REPO_ROOT, RESULTS_DIR, models_dir
 from avlib.policies import POLICY_NAMES
-from avlib.sim.objects import PAPER12, ycb_ids
+from avlib.sim.objects import PAPER12, TRAIN_OBJECTS, available_objects, ycb_ids
 
 SMOKE_ENV = "AVLIB_SMOKE"
 NB_OUT_ENV = "AVLIB_NB_OUT"
@@ -20,6 +24,7 @@ TRAIN_PRISMS: tuple[str, ...] = ("prism_10x8x4", "prism_20x6x5")  # the paper's 
 ALL_POLICIES: tuple[str, ...] = tuple(POLICY_NAMES)  # bfs, random, brick, 2D/3D heuristics, infogain, PCA, DQN
 DEMO_YCB: tuple[str, ...] = ("003_cracker_box", "025_mug", "035_power_drill")  # one per difficulty class
 DEMO_PROCEDURAL: tuple[str, ...] = ("prism_6x6x6", "prism_20x6x5", "lego_l_assembly")  # without a YCB root
+SMOKE_OBJECT = "lego_2x4_stack"  # procedural: the smoke studies and the stand-in when a YCB object is missing
 
 
 @dataclass(frozen=True)
@@ -39,12 +44,26 @@ class Study:
 
 @dataclass(frozen=True)
 class Training:
-    """Self-supervised data generation (poses per object) and DQN training (episodes)."""
+    """Self-supervised data generation (`poses` per object of `objects`) and DQN training (`dqn_episodes`
+    episodes on `dqn_objects`, at most `dqn_max_moves` moves each)."""
 
     objects: tuple[str, ...]
     poses: int
     dqn_episodes: int
     workers: int = 2
+    dqn_objects: tuple[str, ...] = TRAIN_OBJECTS  # the six training objects of the paper's Figure 6
+    dqn_max_moves: int = MAX_MOVES
+
+
+@dataclass(frozen=True)
+class SceneDemo:
+    """One scene of a notebook: `object` at `yaw_deg` in its first stable pose, the viewpoints (azimuth, polar in
+    degrees) that notebook 01 captures, and the policy whose episode notebook 07 records."""
+
+    object: str
+    yaw_deg: float
+    views: tuple[tuple[float, float], ...] = ()
+    policy: str = "heuristic3d"
 
 
 @dataclass(frozen=True)
@@ -64,21 +83,23 @@ def smoke_requested() -> bool:
 def benchmark(smoke: bool) -> Study:
     """The paper's benchmark: 12 YCB objects x 100 poses x the nine policies (smoke: 1 object x 2 poses)."""
     if smoke:
-        return Study(("lego_2x4_stack",), 2, ("bfs", "random", "heuristic3d", "infogain"), workers=1)
+        return Study((SMOKE_OBJECT,), 2, ("bfs", "random", "heuristic3d", "infogain"), workers=1)
     return Study(tuple(PAPER12), 100, ALL_POLICIES, workers=2)
 
 
 def training(smoke: bool) -> Training:
-    """Training data for the learned policies: 1000 poses per training prism and 1300 DQN episodes (paper)."""
+    """Training data for the learned policies: 1000 poses of each of the paper's two training prisms and 1300 DQN
+    episodes on the six training objects (paper §4.3). Smoke: one pose of the 6 cm cube (the fastest training
+    object: about 5 s, against 20 s for a pose of a paper prism) and 3 DQN episodes of at most 2 moves."""
     if smoke:
-        return Training(("prism_10x8x4",), 1, 3, workers=1)
+        return Training(("prism_6x6x6",), 1, 3, workers=1, dqn_objects=("prism_6x6x6",), dqn_max_moves=2)
     return Training(TRAIN_PRISMS, 1000, 1300, workers=2)
 
 
 def table2(smoke: bool) -> Table2:
     """Table 2 in simulation: 3 seeded trials per object pose for the 3D heuristic and the DQN."""
     if smoke:
-        return Table2(("lego_2x4_stack",), ("heuristic3d",), 1)
+        return Table2((SMOKE_OBJECT,), ("heuristic3d",), 1)
     return Table2(None, ("heuristic3d", "dqn"), 3)
 
 
@@ -88,6 +109,27 @@ def demo(poses: int = 5, workers: int = 2) -> Study:
     ycb = set(ycb_ids())
     objects = DEMO_YCB if set(DEMO_YCB) <= ycb else DEMO_PROCEDURAL
     return Study(objects, poses, ALL_POLICIES, workers=workers)
+
+
+def _available(object_id: str) -> str:
+    """`object_id` if it can be loaded (a YCB object needs a YCB root), else SMOKE_OBJECT."""
+    return object_id if object_id in available_objects() else SMOKE_OBJECT
+
+
+def capture_demo(smoke: bool) -> SceneDemo:
+    """Notebook 01's capture: the mustard bottle (006, a hard object in the paper) at yaw 30 from the start view
+    and three more viewpoints (smoke: the procedural Lego stack from two viewpoints). Without a YCB root the
+    procedural object stands in."""
+    if smoke:
+        return SceneDemo(SMOKE_OBJECT, 30.0, ((180.0, 25.7), (225.0, 25.7)))
+    return SceneDemo(_available("006_mustard_bottle"), 30.0,
+                     ((180.0, 25.7), (225.0, 25.7), (135.0, 51.4), (90.0, 51.4)))
+
+
+def episode_demo(smoke: bool) -> SceneDemo:
+    """Notebook 07's recorded episode: the 3D heuristic on the mug (025, an easy object in the paper) at yaw 45
+    (smoke: the procedural Lego stack). Without a YCB root the procedural object stands in."""
+    return SceneDemo(SMOKE_OBJECT if smoke else _available("025_mug"), 45.0, policy="heuristic3d")
 
 
 def notebook_dirs() -> tuple[Path, Path]:
@@ -100,3 +142,22 @@ def notebook_dirs() -> tuple[Path, Path]:
 def committed(name: str) -> Path:
     """A committed full-size result folder: results/<name> (paper12, table2, models/ssl, ...)."""
     return RESULTS_DIR / name
+
+
+def benchmark_dir(smoke: bool) -> Path:
+    """The result store of `benchmark(smoke)`: <notebook results>/bench_smoke at smoke size, results/paper12 at
+    full size. Notebooks 04, 05 and 06 all run the benchmark into it (resumable: a finished one returns at once)."""
+    return notebook_dirs()[0] / "bench_smoke" if smoke else committed("paper12")
+
+
+def ssl_dir(smoke: bool) -> Path:
+    """The self-supervised data and models of `training(smoke)`: <notebook results>/ssl at smoke size, the
+    models folder (results/models/ssl, or $AVLIB_MODELS/ssl) at full size, where the pca_lda/pca_lr policies
+    read them."""
+    return notebook_dirs()[0] / "ssl" if smoke else models_dir("ssl")
+
+
+def table2_dir(smoke: bool) -> Path:
+    """The trial table of `table2(smoke)`: <notebook results>/table2_smoke at smoke size, results/table2 at full
+    size."""
+    return notebook_dirs()[0] / "table2_smoke" if smoke else committed("table2")

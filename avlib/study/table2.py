@@ -22,12 +22,17 @@ import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import TYPE_CHECKING, Iterable, Sequence
 
 import numpy as np
 
 from avlib.files import atomic_write
 from avlib.sim.objects import ObjectError, ObjectSpec, StablePose, get_object
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from avlib.config import AvConfig
 
 TRIALS_FILE = "trials.parquet"
 TRIAL_ROWS = ("object", "pose_label", "policy", "seed", "yaw_deg", "success", "steps", "grasp_quality", "lift",
@@ -104,7 +109,7 @@ def _noisy_config(cfg, noise: Sequence[str] | None, seed: int):
     return cfg.with_(noise=dataclasses.replace(cfg.noise, models=tuple(noise), seed=seed))
 
 
-def run_trial(spec: ObjectSpec, pose_index: int, label: str, policy: str, seed: int, config=None,
+def run_trial(spec: ObjectSpec, pose_index: int, label: str, policy: str, seed: int, config: AvConfig | None = None,
               noise: Sequence[str] | None = ("grazing",)) -> dict:
     """One search + physics trial -> one row (never raises: an error is a failed row with the reason)."""
     from avlib.config import FAILED_STEPS, paper
@@ -139,7 +144,7 @@ def run_trial(spec: ObjectSpec, pose_index: int, label: str, policy: str, seed: 
 
 def run_table2(objects: Iterable | None = None, policies: Sequence[str] = ("heuristic3d", "dqn"), trials: int = 3,
                seed: int = 0, noise: Sequence[str] | None = ("grazing",), out: str | Path | None = None,
-               progress: bool = True, config=None):
+               progress: bool = True, config: AvConfig | None = None) -> pd.DataFrame:
     """Run `trials` search + physics trials per (Table 2 object, policy). Returns one row per trial
     (`TRIAL_ROWS`, plus `traceback` for trials that raised). Objects that cannot be loaded (e.g. YCB objects
     without a YCB root) are skipped with a printed note. With `out`: written atomically to out/trials.parquet."""
