@@ -1,4 +1,4 @@
-"""Viewsphere coordinates, camera poses and the compass moves (docs/method.md M1.1-M1.5)."""
+"""Viewsphere coordinates, camera poses and the compass moves (docs/method.md M1.1-M1.4)."""
 import math
 
 import numpy as np
