@@ -139,7 +139,6 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     if args.poses <= 0:
         return 0
     # the main job at a small size: a study across all policies, then the report
-    from avlib.metrics.report import ReportError, write_report
     from avlib.study import presets
     from avlib.study.runner import progress_summary, run_benchmark
     from avlib.study.tasks import make_tasks
@@ -152,23 +151,23 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     tasks = make_tasks(study.objects, study.poses, study.policies, seed=study.seed)
     df = run_benchmark(tasks, study_dir, executor=study.executor, workers=study.workers)
     print(progress_summary(df, tasks).to_string())
-    try:
-        write_report(study_dir, fig_dir)
-    except ReportError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    rc = _report(study_dir, fig_dir)
+    if rc:
+        return rc
     print(f"figures: {fig_dir}/fig10.png (success vs step per object), {fig_dir}/fig11.png (policy/BFS by class); "
           f"tables: {study_dir}/*.csv")
     return 0
 
 
-def _cmd_report(args: argparse.Namespace) -> int:
+def _report(results_dir: str | Path, figures_dir: str | Path | None, classes: str = "computed",
+            time: str = "policy") -> int:
+    """Write the report; any error is one `error:` line and exit code 2 (AVLIB_DEBUG=1 re-raises)."""
     import os
 
     from avlib.metrics.report import ReportError, write_report
 
     try:
-        write_report(args.dir, args.figures, classes=args.classes, time=args.time)
+        write_report(results_dir, figures_dir, classes=classes, time=time)
     except ReportError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -178,6 +177,10 @@ def _cmd_report(args: argparse.Namespace) -> int:
         print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    return _report(args.dir, args.figures, classes=args.classes, time=args.time)
 
 
 def _cmd_train_ssl(args: argparse.Namespace) -> int:

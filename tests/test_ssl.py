@@ -257,3 +257,17 @@ def test_cli_train_only(tmp_path, capsys):
     assert (tmp_path / "pca_lda.joblib").is_file() and (tmp_path / "pca_lr.joblib").is_file()
     assert main(["train", "ssl", "--out", str(tmp_path / "empty"), "--train-only"]) == 1
     assert "train ssl" in capsys.readouterr().err
+
+
+def test_the_older_ssl_dir_variable_still_selects_the_model_folder(tmp_path, monkeypatch):
+    """AVLIB_SSL_DIR (avlib 0.1.0) wins over AVLIB_MODELS for the ssl folder; unset, AVLIB_MODELS/ssl is used."""
+    from avlib.paths import models_dir
+
+    monkeypatch.setenv("AVLIB_MODELS", str(tmp_path / "models"))
+    monkeypatch.delenv("AVLIB_SSL_DIR", raising=False)
+    assert models_dir("ssl") == tmp_path / "models" / "ssl" and models_dir("dqn") == tmp_path / "models" / "dqn"
+    monkeypatch.setenv("AVLIB_SSL_DIR", str(tmp_path / "old_ssl"))
+    assert models_dir("ssl") == tmp_path / "old_ssl" and models_dir("dqn") == tmp_path / "models" / "dqn"
+    with pytest.raises(PolicyError, match="AVLIB_SSL_DIR") as e:
+        make_policy("pca_lda")
+    assert str(tmp_path / "old_ssl") in str(e.value)
