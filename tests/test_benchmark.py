@@ -401,3 +401,28 @@ def test_a_result_folder_of_the_unlayered_version_is_still_accepted(tmp_path, yc
     after = run_benchmark(tasks, dst, progress=False)
     assert len(after) == len(before) == len(tasks)
     assert store.read_manifest(dst)["runs"][-1]["new_rows"] == 0
+
+
+def test_compare_results_finds_exactly_the_changed_cells(tmp_path):
+    """Two runs of the same grid agree cell for cell (timings aside); a changed value and a missing row show up,
+    and nothing else does."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tasks = _tasks(2)
+    a, b = tmp_path / "a", tmp_path / "b"
+    run_benchmark(tasks, a, episode_fn=fe.fake_episode, progress=False)
+    run_benchmark(tasks, b, episode_fn=fe.fake_episode, progress=False)
+    assert store.compare_results(a, b).empty
+    (part,) = b.glob("part-*.parquet")  # a complete run is compacted into one part
+    raw = pq.read_table(part)
+    df = raw.to_pandas()
+    changed_key, dropped_key = df["key"].iloc[0], df["key"].iloc[1]
+    df.loc[df["key"] == changed_key, "steps"] = 99
+    df = df[df["key"] != dropped_key]
+    part.unlink()
+    pq.write_table(pa.Table.from_pandas(df, schema=raw.schema, preserve_index=False), b / "part-edited.parquet")
+    diff = store.compare_results(a, b)
+    assert sorted(map(tuple, diff[["key", "column"]].to_numpy().tolist())) == sorted(
+        [(changed_key, "steps"), (dropped_key, "<row>")])
+    assert diff.loc[diff["column"] == "steps", "b"].tolist() == [99]

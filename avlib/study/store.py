@@ -189,6 +189,28 @@ def load_results(out_dir: str | Path, *, decode: bool = True, strict: bool = Tru
     return df.sort_values(["object", "pose_number", "policy"], kind="stable").reset_index(drop=True)
 
 
+TIMING_COLUMNS = ("render_s", "perception_s", "grasp_s", "policy_s", "traceback")
+
+
+def compare_results(a: str | Path, b: str | Path, ignore: Sequence[str] = TIMING_COLUMNS) -> "pd.DataFrame":
+    """Every difference between the rows of two result folders, one row per (key, column): columns key, column,
+    a, b. Timings (and any column ending in "_s") are ignored; a key stored in only one folder is reported with
+    column "<row>". Empty when the folders hold the same episodes with the same results, e.g. before and after a
+    refactoring (`python -m avlib bench` with the same arguments into two folders)."""
+    import pandas as pd
+    da, db = load_results(a).set_index("key"), load_results(b).set_index("key")
+    skip = set(ignore)
+    cols = sorted(c for c in set(da.columns) | set(db.columns) if c not in skip and not c.endswith("_s"))
+    out = [(k, "<row>", k in da.index, k in db.index) for k in sorted(set(da.index) ^ set(db.index))]
+    for k in sorted(set(da.index) & set(db.index)):
+        for c in cols:
+            x, y = (d.at[k, c] if c in d.columns else None for d in (da, db))
+            x, y = (None if isinstance(v, float) and math.isnan(v) else v for v in (x, y))
+            if json.dumps(x, sort_keys=True, default=_plain) != json.dumps(y, sort_keys=True, default=_plain):
+                out.append((k, c, x, y))
+    return pd.DataFrame(out, columns=["key", "column", "a", "b"])
+
+
 def compact(out_dir: str | Path) -> Path | None:
     """Merge all chunks into one; kill-safe (the merged file lists the chunks it replaces). Hold the lock."""
     import pyarrow.parquet as pq
