@@ -224,3 +224,29 @@ def test_bfs_needs_no_more_steps_than_any_policy_real_grasps(obj, yaw):
             assert bfs.steps <= rec.steps, (name, rec.steps, bfs.steps)
             compared.append(name)
         assert compared == list(COMPASS_POLICIES)
+
+
+def test_a_view_cache_without_depth_images_builds_the_same_states():
+    """keep_depth=False drops each depth image once its mask exists; states, also after changing the start view
+    (which needs the masks again, so the depth is rendered again), equal those of a cache that keeps them."""
+    from avlib.episode.engine import save_episode_rrd
+
+    start = Viewpoint(180.0, 180.0 / 7.0)
+    other = move(start, "N")
+    with Scene("prism_10x8x4", yaw_deg=30.0) as scene:
+        keep, drop = ViewCache(scene), ViewCache(scene, keep_depth=False)
+        for s0 in (start, other, start):
+            states = []
+            for cache in (keep, drop):
+                st = cache.start_state(s0)
+                for d in ("E", "NE", "S"):
+                    st = cache.add(st, move(s0, d))
+                states.append(st)
+            a, b = states
+            assert np.array_equal(a.unexplored_points, b.unexplored_points)
+            assert np.array_equal(a.object_points, b.object_points) and len(b.unexplored_points) > 0
+        assert all(v.depth is not None for v in keep.views.values())
+        assert all(v.depth is None for v in drop.views.values()) and len(drop.views) == len(keep.views)
+        rec = run_episode(scene, make_policy("brick"), cache=ViewCache(scene, keep_depth=False))
+        with pytest.raises(ValueError, match="keep_depth=True"):
+            save_episode_rrd(rec, "/nonexistent/never_written.rrd")

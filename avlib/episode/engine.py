@@ -6,6 +6,7 @@ A failed episode is a record too (success False); metrics count failures as 6 st
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -29,10 +30,15 @@ class ViewCache:
 
     The lattice comes from the first view requested through `start_state` (the episode's start view), and
     each later view's keep mask over it is computed once, so any set of views composes into a state cheaply.
+    `keep_depth=False` drops each view's depth image (640 x 480 float) once its keep mask exists, which is all
+    the depth is needed for: BFS on a hard pose renders thousands of views. A mask needed again (another start
+    view) re-renders the depth, which is deterministic; recordings need the depth, so they need keep_depth=True.
     """
 
-    def __init__(self, scene: Scene, config: AvConfig | None = None, renderer: str | None = None):
+    def __init__(self, scene: Scene, config: AvConfig | None = None, renderer: str | None = None, *,
+                 keep_depth: bool = True):
         self.scene = scene
+        self.keep_depth = keep_depth
         self.config = config or scene.config
         self.renderer = renderer
         self.views: dict[tuple[float, float], View] = {}
@@ -51,11 +57,23 @@ class ViewCache:
             self.views[k] = observe(depth, T, vp, self.config, table_hint=hint)
         return self.views[k]
 
+    def _with_depth(self, v: View) -> View:
+        """`v` with its depth image (rendered again when it was dropped; the render is deterministic)."""
+        if v.depth is not None:
+            return v
+        depth, _ = self.scene.render(v.viewpoint, self.renderer)
+        return dataclasses.replace(v, depth=depth)
+
+    def _drop_depth(self, k: tuple[float, float]) -> None:
+        if not self.keep_depth and self.views[k].depth is not None:
+            self.views[k] = dataclasses.replace(self.views[k], depth=None)
+
     def start_state(self, start: Viewpoint) -> EnvironmentState:
         """The state after the start view alone (defines the lattice)."""
         if self.base is None or self.base.lattice.reference.key() != start.key():
-            self.base = EnvironmentState.start(self.view(start), self.config)
+            self.base = EnvironmentState.start(self._with_depth(self.view(start)), self.config)
             self.masks = {start.key(): self.base.masks[0]}
+            self._drop_depth(start.key())
         return self.base
 
     def add(self, state: EnvironmentState, vp: Viewpoint) -> EnvironmentState:
@@ -63,7 +81,9 @@ class ViewCache:
         v = self.view(vp)
         k = vp.key()
         if k not in self.masks:
-            self.masks[k] = state.view_mask(v)
+            self.masks[k] = state.view_mask(self._with_depth(v))
+            self._drop_depth(k)
+            v = self.views[k]
         return state.add(v, self.masks[k])
 
 
@@ -176,6 +196,9 @@ def save_episode_rrd(rec: EpisodeRecord, path: str) -> str:
     from avlib.viz import RrdBox, RrdView, write_views_rrd
 
     cam = rec.states[0].config.camera
+    if any(v.depth is None for v in rec.views):
+        raise ValueError("this episode's views hold no depth images (run with a ViewCache(keep_depth=True), the "
+                         "default, to record it)")
     views = [RrdView(label=f"step {k} {v.viewpoint}", camera_pose=v.camera_pose, K=cam.K, width=cam.width,
                      height=cam.height, depth=v.depth, object_points=s.object_points,
                      unexplored_points=s.unexplored_points)

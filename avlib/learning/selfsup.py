@@ -320,7 +320,7 @@ def generate_task(task: Task, config: AvConfig | None = None, params: GenParams 
     cfg = config or paper()
     t0 = time.perf_counter()
     with Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index, config=cfg) as scene:
-        out = generate_pose(ViewCache(scene, cfg), task.seed, params)
+        out = generate_pose(ViewCache(scene, cfg, keep_depth=False), task.seed, params)
     return {"success": True, "n_rows": len(out["rows"]), **out,
             "time_s": time.perf_counter() - t0}
 

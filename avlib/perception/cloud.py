@@ -264,7 +264,7 @@ class View:
 
     viewpoint: Viewpoint
     camera_pose: np.ndarray  # (4,4) world-from-camera
-    depth: np.ndarray  # (H,W) z-depth, m, NaN = no return
+    depth: np.ndarray | None  # (H,W) z-depth, m, NaN = no return; None once dropped (ViewCache(keep_depth=False))
     plane: TablePlane
     object_voxels: VoxelSums
     n_object_points: int

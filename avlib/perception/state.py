@@ -83,6 +83,9 @@ def keep_mask(points: np.ndarray, view: View, table_z: float, cam: CameraConfig,
     elif keep_outside:
         keep |= ~inside
     idx = np.nonzero(inside & ~keep)[0]
+    if view.depth is None:
+        raise ValueError(f"the view at {view.viewpoint} holds no depth image (dropped by ViewCache(keep_depth=False)): "
+                         "render it again to compute its keep mask")
     d = view.depth[v[idx].astype(np.int64), u[idx].astype(np.int64)]
     occluded = (d > cam.near) & (d <= occlusion_factor * Z[idx])  # NaN compares False -> deleted
     keep[idx[occluded]] = True

@@ -46,6 +46,6 @@ def run_task(task: Task, config: AvConfig | None = None) -> dict:
             old.close()
         wc["scene_key"] = None
         wc["scene"] = Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index, config=cfg)
-        wc["view_cache"] = ViewCache(wc["scene"], cfg)
+        wc["view_cache"] = ViewCache(wc["scene"], cfg, keep_depth=False)  # rows need no depth images
         wc["scene_key"] = key
     return record_to_row(run_named_episode(wc["scene"], task.policy, task.seed, cfg, wc["view_cache"]))
