@@ -370,11 +370,34 @@ def test_ray_executor_control_flow_with_a_fake_ray(tmp_path, monkeypatch):
 
 
 def test_ray_executor_matches_serial(tmp_path):
-    pytest.importorskip("ray")
+    """A real local Ray instance runs an episode function defined in the tests folder (its import path and
+    AVLIB_* variables reach the workers) and gives the serial executor's rows."""
+    ray = pytest.importorskip("ray")
     tasks = _tasks(2)
     a = run_benchmark(tasks, tmp_path / "s", episode_fn=fe.fake_episode, progress=False)
-    b = run_benchmark(tasks, tmp_path / "r", episode_fn=fe.fake_episode, executor="ray", workers=2, progress=False)
+    try:
+        b = run_benchmark(tasks, tmp_path / "r", episode_fn=fe.fake_episode, executor="ray", workers=2,
+                          progress=False)
+    finally:
+        ray.shutdown()
     pd.testing.assert_frame_equal(a, b)
+
+
+@pytest.mark.slow
+def test_a_real_local_ray_gives_the_rows_of_the_process_executor(tmp_path):
+    """A small real study (simulator, perception, grasp synthesis, two policies) on a real local Ray instance
+    (2 CPUs, 127.0.0.1): the same rows as the process executor, timings aside."""
+    ray = pytest.importorskip("ray")
+    tasks = make_tasks("prism_10x8x4", 2, "random,heuristic3d", seed=0)
+    proc = tmp_path / "process"
+    run_benchmark(tasks, proc, executor="process", workers=2, progress=False)
+    try:
+        run_benchmark(tasks, tmp_path / "ray", executor="ray", workers=2, progress=False)
+    finally:
+        ray.shutdown()
+    rows = load_results(tmp_path / "ray")
+    assert len(rows) == len(tasks) and (rows["error"] == "").all()
+    assert store.compare_results(proc, tmp_path / "ray").empty
 
 
 def test_task_is_hashable_and_keyed():

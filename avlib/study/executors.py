@@ -168,13 +168,24 @@ def _run_process(todo: list[Task], fn_bytes: bytes, cfg_bytes: bytes, workers: i
             os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
 
 
+def ray_runtime_env() -> dict:
+    """What ray workers need to run avlib tasks as this process would: one BLAS thread, this process's AVLIB_*
+    variables (YCB root, model folders, policy modules) and its import path (so that an episode function defined
+    next to the caller's script or test imports in the workers, as with the process executor)."""
+    env = dict(THREAD_ENV)
+    env.update({k: v for k, v in os.environ.items() if k.startswith("AVLIB_")})
+    env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p and os.path.isdir(p))
+    return {"env_vars": env}
+
+
 def _run_ray(todo: list[Task], fn_bytes: bytes, cfg_bytes: bytes, workers: int, sink: _Sink) -> None:
     try:
         import ray
     except ImportError:
         raise BenchmarkError("executor 'ray' needs ray: pip install 'avlib[ray]' (or use executor 'process')") from None
-    if not ray.is_initialized():  # call ray.init(address=...) first to use a cluster
-        ray.init(num_cpus=workers, include_dashboard=False, runtime_env={"env_vars": dict(THREAD_ENV)})
+    if not ray.is_initialized():  # call ray.init(address=..., runtime_env=ray_runtime_env()) first for a cluster
+        ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False,
+                 runtime_env=ray_runtime_env())
     remote = ray.remote(num_cpus=1)(_worker_run)
     queue, inflight = deque(todo), {}
     while queue or inflight:
