@@ -88,3 +88,29 @@ def test_docstring_references_point_into_the_repository():
             refs.update((str(p.name), m) for m in re.findall(r"M\d+(?:\.\d+)*", tail))
     missing = sorted((f, m) for f, m in refs if m not in sections)
     assert missing == [] and len(refs) > 20
+
+
+def test_every_lazy_public_name_resolves_to_its_submodule():
+    """Each subpackage's public names (avlib.exports) are the objects its submodules define, and dir() lists them."""
+    import importlib
+
+    for pkg in ("sim", "perception", "grasp", "episode", "study", "learning", "metrics"):
+        package = importlib.import_module(f"avlib.{pkg}")
+        assert sorted(package.__all__) == sorted(package._EXPORTS) and set(package.__all__) <= set(dir(package))
+        for name, module in package._EXPORTS.items():
+            assert getattr(package, name) is getattr(importlib.import_module(f"avlib.{pkg}.{module}"), name)
+        with pytest.raises(AttributeError):
+            package.no_such_name  # noqa: B018 - the access is the test
+
+
+def test_light_modules_do_not_import_the_simulator():
+    """Looking up object ids and presets (what the command line needs to start) imports neither pybullet nor
+    open3d nor the study runner: the subpackages' names are imported on first use."""
+    import subprocess
+    import sys
+
+    code = ("import sys, avlib.cli, avlib.sim.objects, avlib.study.presets, avlib.perception.cloud; "
+            "avlib.cli.build_parser(); print(sorted(m for m in ('pybullet', 'open3d', 'avlib.sim.scene', "
+            "'avlib.study.runner', 'avlib.perception.capture') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.strip() == "[]"

@@ -5,15 +5,14 @@ avlib.grasp, avlib.perception, avlib.sim and the base modules.
 """
 from __future__ import annotations
 
-from avlib.episode.bfs import BfsResult, bfs_search, run_bfs_episode
-from avlib.episode.engine import (
-    EpisodeRecord,
-    ViewCache,
-    default_synthesizer,
-    record_to_row,
-    run_episode,
-    save_episode_rrd,
-)
-from avlib.episode.memo import GraspMemo
+from avlib.exports import lazy_exports
 
-__all__ = ["EpisodeRecord", "ViewCache", "run_episode", "record_to_row", "save_episode_rrd", "default_synthesizer", "GraspMemo", "BfsResult", "bfs_search", "run_bfs_episode"]
+# public name -> the submodule that defines it (imported on first use: avlib/exports.py)
+_EXPORTS = {
+    "EpisodeRecord": "engine", "ViewCache": "engine", "run_episode": "engine", "record_to_row": "engine",
+    "save_episode_rrd": "engine", "default_synthesizer": "engine",
+    "GraspMemo": "memo",
+    "BfsResult": "bfs", "bfs_search": "bfs", "run_bfs_episode": "bfs",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

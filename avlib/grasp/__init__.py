@@ -5,16 +5,14 @@ avlib.perception, avlib.sim and the base modules.
 """
 from __future__ import annotations
 
-from avlib.grasp.collision import Box, GripperChecker
-from avlib.grasp.patch import PatchParams, patch_ok
-from avlib.grasp.synthesis import (
-    ORIGINAL_PITCHES_DEG,
-    Grasp,
-    GraspConfig,
-    contact_normals,
-    gripper_boxes,
-    points_in_gripper,
-    synthesize,
-)
+from avlib.exports import lazy_exports
 
-__all__ = ["Grasp", "GraspConfig", "ORIGINAL_PITCHES_DEG", "synthesize", "gripper_boxes", "points_in_gripper", "contact_normals", "PatchParams", "patch_ok", "Box", "GripperChecker"]
+# public name -> the submodule that defines it (imported on first use: avlib/exports.py)
+_EXPORTS = {
+    "Grasp": "synthesis", "GraspConfig": "synthesis", "ORIGINAL_PITCHES_DEG": "synthesis", "synthesize": "synthesis",
+    "gripper_boxes": "synthesis", "points_in_gripper": "synthesis", "contact_normals": "synthesis",
+    "PatchParams": "patch", "patch_ok": "patch",
+    "Box": "collision", "GripperChecker": "collision",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

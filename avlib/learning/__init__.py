@@ -5,8 +5,14 @@ below it. (avlib.learning.dqn needs torch and is not imported here.)
 """
 from __future__ import annotations
 
-from avlib.learning.fitting import fit, make_pipeline, train, train_all
-from avlib.learning.gym_env import ActiveVisionEnv
-from avlib.learning.selfsup import GenParams, SSLError, generate, generate_pose, load_data
+from avlib.exports import lazy_exports
 
-__all__ = ["ActiveVisionEnv", "GenParams", "SSLError", "generate", "generate_pose", "load_data", "fit", "make_pipeline", "train", "train_all"]
+# public name -> the submodule that defines it (imported on first use: avlib/exports.py)
+_EXPORTS = {
+    "ActiveVisionEnv": "gym_env",
+    "GenParams": "selfsup", "SSLError": "selfsup", "generate": "selfsup", "generate_pose": "selfsup",
+    "load_data": "selfsup",
+    "fit": "fitting", "make_pipeline": "fitting", "train": "fitting", "train_all": "fitting",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -4,16 +4,14 @@ report that writes them all. May import avlib.study (to read result folders), av
 """
 from __future__ import annotations
 
-from avlib.metrics.figures import figure10, figure11, table_figure
-from avlib.metrics.report import ReportError, write_report
-from avlib.metrics.tables import (
-    FAILED_STEPS,
-    average_steps,
-    difficulty_classes,
-    policy_bfs_ratios,
-    success_curves,
-    table1,
-    table2_sim,
-)
+from avlib.exports import lazy_exports
 
-__all__ = ["FAILED_STEPS", "average_steps", "difficulty_classes", "policy_bfs_ratios", "success_curves", "table1", "table2_sim", "figure10", "figure11", "table_figure", "ReportError", "write_report"]
+# public name -> the submodule that defines it (imported on first use: avlib/exports.py)
+_EXPORTS = {
+    "FAILED_STEPS": "tables", "average_steps": "tables", "difficulty_classes": "tables",
+    "policy_bfs_ratios": "tables", "success_curves": "tables", "table1": "tables", "table2_sim": "tables",
+    "figure10": "figures", "figure11": "figures", "table_figure": "figures",
+    "ReportError": "report", "write_report": "report",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -6,23 +6,19 @@ perception, grasps or policies.
 """
 from __future__ import annotations
 
-from avlib.sim.client import PybulletOwner
-from avlib.sim.noise import apply_noise
-from avlib.sim.objects import (
-    PAPER12,
-    TRAIN_OBJECTS,
-    ObjectError,
-    ObjectSpec,
-    StablePose,
-    available_objects,
-    get_object,
-    resolve_objects,
-    ycb_ids,
-    ycb_root,
-)
-from avlib.sim.reach import PandaReach
-from avlib.sim.scene import Open3DRenderer, PybulletRenderer, Scene, SettleError
-from avlib.sim.trial import TrialResult, try_grasp
-from avlib.sim.ycb_fetch import fetch_ycb
+from avlib.exports import lazy_exports
 
-__all__ = ["PybulletOwner", "ObjectError", "ObjectSpec", "StablePose", "PAPER12", "TRAIN_OBJECTS", "available_objects", "get_object", "resolve_objects", "ycb_ids", "ycb_root", "Scene", "SettleError", "Open3DRenderer", "PybulletRenderer", "apply_noise", "TrialResult", "try_grasp", "PandaReach", "fetch_ycb"]
+# public name -> the submodule that defines it (imported on first use: avlib/exports.py)
+_EXPORTS = {
+    "PybulletOwner": "client",
+    "ObjectError": "objects", "ObjectSpec": "objects", "StablePose": "objects", "PAPER12": "objects",
+    "TRAIN_OBJECTS": "objects", "available_objects": "objects", "get_object": "objects", "resolve_objects": "objects",
+    "ycb_ids": "objects", "ycb_root": "objects",
+    "Scene": "scene", "SettleError": "scene", "Open3DRenderer": "scene", "PybulletRenderer": "scene",
+    "apply_noise": "noise",
+    "TrialResult": "trial", "try_grasp": "trial",
+    "PandaReach": "reach",
+    "fetch_ycb": "ycb_fetch",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

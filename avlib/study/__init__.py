@@ -5,19 +5,18 @@ README share. May import avlib.episode and every layer below it.
 """
 from __future__ import annotations
 
-from avlib.study.dispatch import run_named_episode, run_task
-from avlib.study.executors import worker_cache
-from avlib.study.runner import progress_summary, run_benchmark
-from avlib.study.store import (
-    BenchmarkError,
-    DuplicateResultsError,
-    IncompatibleResultsError,
-    ResultsLockedError,
-    load_results,
-    pending_tasks,
-    read_manifest,
-)
-from avlib.study.table2 import run_table2, run_trial
-from avlib.study.tasks import PoseSpec, Task, derive_seed, episode_seed, make_tasks, pose_set
+from avlib.exports import lazy_exports
 
-__all__ = ["PoseSpec", "Task", "make_tasks", "pose_set", "episode_seed", "derive_seed", "BenchmarkError", "IncompatibleResultsError", "DuplicateResultsError", "ResultsLockedError", "load_results", "pending_tasks", "read_manifest", "worker_cache", "run_named_episode", "run_task", "run_benchmark", "progress_summary", "run_table2", "run_trial"]
+# public name -> the submodule that defines it (imported on first use: avlib/exports.py)
+_EXPORTS = {
+    "PoseSpec": "tasks", "Task": "tasks", "make_tasks": "tasks", "pose_set": "tasks", "episode_seed": "tasks",
+    "derive_seed": "tasks",
+    "BenchmarkError": "store", "IncompatibleResultsError": "store", "DuplicateResultsError": "store",
+    "ResultsLockedError": "store", "load_results": "store", "pending_tasks": "store", "read_manifest": "store",
+    "worker_cache": "executors",
+    "run_named_episode": "dispatch", "run_task": "dispatch",
+    "run_benchmark": "runner", "progress_summary": "runner",
+    "run_table2": "table2", "run_trial": "table2",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
