@@ -200,11 +200,7 @@ def _cmd_train_ssl(args: argparse.Namespace) -> int:
     )
     from avlib.policies.models import ssl_model_dir
 
-    try:
-        nc = parse_components(args.components)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    nc = parse_components(args.components)  # a ValueError is main's `error:` line, exit 2
     out = ssl_model_dir(args.out)
     t0 = time.perf_counter()
     try:
@@ -238,11 +234,7 @@ def _cmd_train_dqn(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         args.parser.error("--episodes must be >= 1")
     torch.set_num_threads(max(1, args.threads))
-    try:
-        objects = resolve_objects(args.objects)
-    except ObjectError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    objects = resolve_objects(args.objects)  # an ObjectError is main's `error:` line, exit 2
     start = None
     if args.start:
         try:

@@ -449,3 +449,21 @@ def test_compare_results_finds_exactly_the_changed_cells(tmp_path):
     assert sorted(map(tuple, diff[["key", "column"]].to_numpy().tolist())) == sorted(
         [(changed_key, "steps"), (dropped_key, "<row>")])
     assert diff.loc[diff["column"] == "steps", "b"].tolist() == [99]
+
+
+def test_derive_seed_is_seedsequence_over_crc32_of_names():
+    """Names enter as their CRC-32 (so the value is the same on every machine and Python); 63 bits fit in int64,
+    32 bits are the SeedSequence's first uint32 word (the DQN's per-episode reset seed of avlib 0.1.0)."""
+    import zlib
+
+    import numpy as np
+
+    from avlib.study.tasks import derive_seed
+
+    ss = np.random.SeedSequence([3, zlib.crc32(b"prism_6x6x6"), 7, zlib.crc32(b"random")])
+    assert derive_seed(3, "prism_6x6x6", 7, "random") == int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
+    assert derive_seed(3, "prism_6x6x6", 7, "random") == episode_seed(3, "prism_6x6x6", 7, "random")
+    assert derive_seed(5, 11, bits=32) == int(np.random.SeedSequence([5, 11]).generate_state(1)[0])
+    assert derive_seed(3, "a") != derive_seed(3, "b") and 0 <= derive_seed(1, 2) < 2 ** 63
+    with pytest.raises(ValueError, match="bits"):
+        derive_seed(1, bits=16)

@@ -250,3 +250,20 @@ def test_a_view_cache_without_depth_images_builds_the_same_states():
         rec = run_episode(scene, make_policy("brick"), cache=ViewCache(scene, keep_depth=False))
         with pytest.raises(ValueError, match="keep_depth=True"):
             save_episode_rrd(rec, "/nonexistent/never_written.rrd")
+
+
+def test_grasp_memo_runs_the_synthesizer_once_per_view_set():
+    """The memo's answer for a view set is the synthesizer's; a known set neither builds its state nor
+    synthesises again."""
+    from avlib.episode.memo import GraspMemo
+
+    calls, builds = [], []
+    memo = GraspMemo(lambda state: calls.append(state) or (None if state == "empty" else f"grasp on {state}"))
+
+    def build(name):
+        return lambda: builds.append(name) or name
+
+    a, b = frozenset({(180.0, 25.0)}), frozenset({(180.0, 25.0), (200.0, 30.0)})
+    assert memo.grasp(a, build("empty")) is None and memo.grasp(b, "full") == "grasp on full"
+    assert memo.grasp(a, build("other")) is None and memo.grasp(b, build("other")) == "grasp on full"
+    assert calls == ["empty", "full"] and builds == ["empty"] and len(memo) == 2 and a in memo

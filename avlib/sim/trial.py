@@ -420,14 +420,7 @@ class _Trial(PybulletOwner):
             ang = th * (_smooth(u) if k < n else 1 - _smooth(u - 1))
             self._move(T1 @ _rot_z(ang))
             self.step("rotate")
-        for _ in range(int(0.25 / DT)):
-            self.step("rotate")
-        slip = float(np.linalg.norm(self.obj_in_hand() - p0))
-        d["rotate_slip"] = slip
-        if not self.both_touch():
-            raise _Abort("rotate", "object fell out of the hand during rotation")
-        if slip > SLIP_TOL:
-            raise _Abort("rotate", f"object slipped in the hand during rotation (moved {slip * 100:.1f} cm)")
+        self._hold_and_check_slip("rotate", "rotation", p0, d)
 
     def _shake(self, T1: np.ndarray, shake_axis: str, shake_hz: float, shake_amp: float, shake_s: float,
                d: dict) -> None:
@@ -450,14 +443,19 @@ class _Trial(PybulletOwner):
             self._move(_trans(axis * shake_amp * env * math.sin(2 * math.pi * shake_hz * t)) @ T1)
             self.step("shake")
         self._move(T1)
+        self._hold_and_check_slip("shake", "shaking", p0, d)
+
+    def _hold_and_check_slip(self, stage: str, during: str, p0: np.ndarray, d: dict) -> None:
+        """Hold 0.25 s, record `<stage>_slip` (m: how far the object moved in the hand frame since p0) and pass
+        iff both fingers still touch the object and the slip is below SLIP_TOL."""
         for _ in range(int(0.25 / DT)):
-            self.step("shake")
+            self.step(stage)
         slip = float(np.linalg.norm(self.obj_in_hand() - p0))
-        d["shake_slip"] = slip
+        d[f"{stage}_slip"] = slip
         if not self.both_touch():
-            raise _Abort("shake", "object fell out of the hand during shaking")
+            raise _Abort(stage, f"object fell out of the hand during {during}")
         if slip > SLIP_TOL:
-            raise _Abort("shake", f"object slipped in the hand during shaking (moved {slip * 100:.1f} cm)")
+            raise _Abort(stage, f"object slipped in the hand during {during} (moved {slip * 100:.1f} cm)")
 
 
 def try_grasp(scene: Scene, grasp: GraspPose, seed: int = 0, *, lift: float = 0.10, rotate_deg: float = 90,
