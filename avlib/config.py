@@ -84,6 +84,13 @@ class PerceptionConfig:
     unexplored_min_margin_xy: float = 0.30  # m
     unexplored_min_margin_z: float = 0.25  # m
     unexplored_below_table: float = 0.01  # lattice starts this far below the table-top centre, m
+    # the lattice spans the first view's object bbox grown by this (m) in x, y and up, never more than the
+    # original's extent above; None = the original's extent (scale, min margins). 0.20 = the gripper's reach
+    # from a grasp centre (0.169 m, farthest hand-box corner) + 3 cm for object parts the first view misses:
+    # farther points cannot enter any collision box (docs/method.md M2.6)
+    lattice_margin: float | None = 0.20
+    # drop lattice points that no camera on the viewsphere (polar <= max) can ever have inside its image
+    drop_unseeable: bool = False  # at paper defaults the first view already leaves none (tested)
     occlusion_factor: float = 0.99  # a point is occluded iff measured depth <= factor * its depth
     # the original also deletes the points that project outside LATER views' images (they were never seen);
     # we keep them (False); True reproduces the original. The first view always bounds the region.

@@ -405,22 +405,18 @@ def test_task_is_hashable_and_keyed():
     assert t.key == "prism_6x6x6|3|random" and {t: 1}[t] == 1 and t.fields()["seed"] == 7
 
 
-def test_a_result_folder_of_the_unlayered_version_is_still_accepted(tmp_path, ycb_root, monkeypatch):
-    """results/study_small was written when the episode function was avlib.episode:run_task; the same grid run
-    again into a copy of it finds every row stored (nothing re-run, nothing refused)."""
-    import shutil
+def test_a_result_folder_of_the_unlayered_version_is_still_accepted(tmp_path):
+    """Folders written before the layering name the episode function avlib.episode:run_task; the same grid run
+    again into such a folder finds every row stored (nothing re-run, nothing refused)."""
+    import json
 
-    from avlib.paths import RESULTS_DIR
-
-    monkeypatch.setenv("AVLIB_YCB_ROOT", str(ycb_root))
-    src = RESULTS_DIR / "study_small"
-    man = store.read_manifest(src)
-    assert man["episode_fn"] == "avlib.episode:run_task"
-    dst = tmp_path / "study_small"
-    shutil.copytree(src, dst)
-    g = man["grid"]
-    tasks = make_tasks(g["objects"], g["n_poses"], g["policies"], seed=g["seed"])
-    before = load_results(dst)
+    tasks = make_tasks(["prism_10x8x4"], 1, ["random"], seed=0)
+    dst = tmp_path / "old"
+    before = run_benchmark(tasks, dst, progress=False)
+    man = store.read_manifest(dst)
+    assert store.LEGACY_EPISODE_FNS["avlib.episode:run_task"] == man["episode_fn"]
+    man["episode_fn"] = "avlib.episode:run_task"
+    (dst / "manifest.json").write_text(json.dumps(man))
     after = run_benchmark(tasks, dst, progress=False)
     assert len(after) == len(before) == len(tasks)
     assert store.read_manifest(dst)["runs"][-1]["new_rows"] == 0

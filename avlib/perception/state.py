@@ -13,8 +13,8 @@ from functools import cached_property
 
 import numpy as np
 
-from avlib.config import AvConfig, CameraConfig, PerceptionConfig, paper
-from avlib.geometry import Viewpoint, invert
+from avlib.config import AvConfig, CameraConfig, PerceptionConfig, ViewsphereConfig, paper
+from avlib.geometry import Viewpoint, camera_pose, invert
 from avlib.perception.cloud import (
     NoObjectError,
     View,
@@ -51,7 +51,8 @@ class Lattice:
 
 def lattice_extent(obj_min: np.ndarray, obj_max: np.ndarray, table_centre: np.ndarray,
                    cfg: PerceptionConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Min and max corners of the unexplored lattice from an object bbox (2.6)."""
+    """Min and max corners (m) of the original's unexplored lattice from the first view's object bbox (2.6):
+    margin max((scale - 1) size / 2, min margin) per axis, from just below the table top."""
     size = obj_max - obj_min
     m = np.maximum((cfg.unexplored_scale - 1) * size / 2,
                    [cfg.unexplored_min_margin_xy, cfg.unexplored_min_margin_xy, cfg.unexplored_min_margin_z])
@@ -60,24 +61,77 @@ def lattice_extent(obj_min: np.ndarray, obj_max: np.ndarray, table_centre: np.nd
     return lo, hi
 
 
+def lattice_grid(obj_min: np.ndarray, obj_max: np.ndarray, table_centre: np.ndarray,
+                 cfg: PerceptionConfig) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """Origin (m) and shape of the lattice: the original's grid (`lattice_extent`, spacing from its min corner),
+    cut to the nodes within `cfg.lattice_margin` of the object bbox in x, y and up when that is set. The cut
+    keeps the original's node positions, so the bounded lattice is a subset of the original one."""
+    lo, hi = lattice_extent(obj_min, obj_max, table_centre, cfg)
+    sp = cfg.unexplored_spacing
+    shape = np.array([int(max(1, math.ceil((hi[k] - lo[k]) / sp - 1e-9))) for k in range(3)])
+    first = np.zeros(3, int)
+    if cfg.lattice_margin is not None:
+        bmin, bmax = np.asarray(obj_min, float) - cfg.lattice_margin, np.asarray(obj_max, float) + cfg.lattice_margin
+        first[:2] = np.clip(np.ceil((bmin[:2] - lo[:2]) / sp - 1e-9), 0, shape[:2] - 1).astype(int)
+        last = np.clip(np.floor((bmax - lo) / sp + 1e-9), 0, shape - 1).astype(int)
+        shape = np.maximum(last - first + 1, 1)
+    return lo + sp * first, (int(shape[0]), int(shape[1]), int(shape[2]))
+
+
+def seeable_mask(points: np.ndarray, viewsphere: ViewsphereConfig, cam: CameraConfig) -> np.ndarray:
+    """True for world points (N,3) that some viewsphere camera (polar <= max_polar_deg, any azimuth) has inside
+    its image (`image_pixels`), ignoring occlusion.
+
+    A point at a polar angle <= max from the viewsphere centre and inside the sphere lies on the optical axis
+    of the camera in its direction. Any other point (low near the table, or outside the sphere) is tested
+    against a grid of cameras: azimuth every 5 deg, polar angle every 2.5 deg from the limit up, stopping as
+    soon as every point is seen.
+    """
+    P = np.asarray(points, float).reshape(-1, 3)
+    q = P - np.asarray(viewsphere.centre, float)
+    r = np.linalg.norm(q, axis=1)
+    polar = np.degrees(np.arccos(np.clip(q[:, 2] / np.maximum(r, 1e-12), -1.0, 1.0)))
+    ok = (polar <= viewsphere.max_polar_deg) & (r < viewsphere.radius)
+    rest = np.flatnonzero(~ok)
+    for p in np.arange(viewsphere.max_polar_deg, -1e-9, -2.5):
+        for a in range(0, 360, 5):
+            if len(rest) == 0:
+                return ok
+            seen = image_pixels(P[rest], camera_pose(Viewpoint(float(a), float(p)), viewsphere), cam)[3]
+            ok[rest[seen]] = True
+            rest = rest[~seen]
+    return ok
+
+
+def image_pixels(points: np.ndarray, T_wc: np.ndarray, cam: CameraConfig
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where world points (N,3) fall in the image of a camera at world-from-camera pose T_wc.
+
+    Returns pixel columns u and rows v (float; pixel centres at integers, u = round(fx X / Z + cx), halves to
+    even), the camera-frame depth Z (m) and `inside`: Z > 0 and (u, v) a pixel of the image. This is the one
+    definition of "inside the image" of the occlusion update and of every visibility prediction.
+    """
+    pc = apply_transform(invert(T_wc), np.asarray(points, float).reshape(-1, 3))
+    Z = pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.rint(cam.fx * pc[:, 0] / Z + cam.cx)
+        v = np.rint(cam.fy * pc[:, 1] / Z + cam.cy)
+    inside = (Z > 1e-9) & (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)
+    return u, v, Z, inside
+
+
 def keep_mask(points: np.ndarray, view: View, table_z: float, cam: CameraConfig,
               occlusion_factor: float = 0.99, keep_outside: bool | np.ndarray = False) -> np.ndarray:
     """Occlusion update of one view (2.7): True for points the view cannot show to be free.
 
     Kept: points below table_z, and points whose pixel holds a valid depth d with near < d <= factor * Z.
     Deleted: points in front of the measured surface or on a pixel without return (NaN). Points outside the
-    image (or behind the camera) are deleted when keep_outside is False (the original's rule, which we apply
-    to the first view: it bounds the region of interest) and kept otherwise (later views did not see them);
-    a boolean mask keeps exactly the outside points where it is True.
+    image (`image_pixels`; or behind the camera) are deleted when keep_outside is False (the original's rule,
+    which we apply to the first view: it bounds the region of interest) and kept otherwise (later views did not
+    see them); a boolean mask keeps exactly the outside points where it is True.
     """
-    pc = apply_transform(invert(view.camera_pose), points)
-    Z = pc[:, 2]
-    keep = points[:, 2] < table_z
-    front = Z > 1e-9
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.rint(cam.fx * pc[:, 0] / Z + cam.cx)
-        v = np.rint(cam.fy * pc[:, 1] / Z + cam.cy)
-    inside = front & (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)
+    u, v, Z, inside = image_pixels(points, view.camera_pose, cam)
+    keep = np.asarray(points)[:, 2] < table_z
     if isinstance(keep_outside, np.ndarray):
         keep |= keep_outside & ~inside
     elif keep_outside:
@@ -101,9 +155,8 @@ def make_lattice(reference: View, config: AvConfig | None = None) -> Lattice:
         raise NoObjectError(f"the view at {reference.viewpoint} sees no object points above the table: "
                             "is the object on the table and inside the camera's field of view?")
     tc = np.asarray(cfg.table.centre, float)
-    lo, hi = lattice_extent(obj.min(0), obj.max(0), tc, pc)
+    lo, shape = lattice_grid(obj.min(0), obj.max(0), tc, pc)
     sp = pc.unexplored_spacing
-    shape = tuple(int(max(1, math.ceil((hi[k] - lo[k]) / sp - 1e-9))) for k in range(3))
     lat = Lattice(lo, shape, sp, reference.plane.z0, np.zeros((0, 3)), reference.viewpoint)
     pts = lat.all_points()
     keep_outside: bool | np.ndarray = not pc.first_view_bounds
@@ -117,6 +170,9 @@ def make_lattice(reference: View, config: AvConfig | None = None) -> Lattice:
                         & (pts[:, 1] >= omin[1] - m) & (pts[:, 1] <= omax[1] + m)
                         & (pts[:, 2] <= omax[2] + pc.first_view_column_height))
     keep = keep_mask(pts, reference, lat.table_z, cfg.camera, pc.occlusion_factor, keep_outside=keep_outside)
+    if pc.drop_unseeable:
+        above = np.flatnonzero(keep & (pts[:, 2] >= lat.table_z))
+        keep[above] = seeable_mask(pts[above], cfg.viewsphere, cfg.camera)
     return Lattice(lo, shape, sp, reference.plane.z0, pts[keep], reference.viewpoint)
 
 

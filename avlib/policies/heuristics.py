@@ -251,8 +251,9 @@ class UsefulVisibility:
 
     def __init__(self, state: EnvironmentState, config: AvConfig, mode: str, max_samples: int,
                  table_margin: float = 0.01, box_half: tuple[float, float, float] = (0.08, 0.015, 0.015),
-                 patch: float = 2.0, mutual: bool = True, frustum: bool = False, k_normals: int = 10):
-        self.config, self.frustum = config, frustum
+                 patch: float = 2.0, mutual: bool = True, credit_outside_image: bool = False,
+                 k_normals: int = 10):
+        self.config, self.credit_outside_image = config, credit_outside_image
         obj, unexp = _points(state.object_points), _points(state.unexplored_points)
         h = float(state.table_height)
         self.n_object = len(obj)
@@ -269,9 +270,10 @@ class UsefulVisibility:
         self.model = VisibilityModel(obj, normals, unexp, config.perception.voxel, patch, mutual)
 
     def visible(self, vp: Viewpoint) -> np.ndarray:
-        """Boolean mask over the samples: visible from a camera at `vp`."""
+        """Boolean mask over the samples: the points a view at `vp` is predicted to free (inside its image, by
+        the occlusion update's own test, and not hidden; with credit_outside_image also those outside it)."""
         cam = viewpoint_position(vp, self.config.viewsphere)
-        fr = (camera_pose(vp, self.config.viewsphere), self.config.camera) if self.frustum else None
+        fr = None if self.credit_outside_image else (camera_pose(vp, self.config.viewsphere), self.config.camera)
         return self.model.visible(self.samples, cam, fr)
 
     def counts(self, viewpoints: Sequence[Viewpoint]) -> np.ndarray:
@@ -289,19 +291,21 @@ class Heuristic3D:
     Options: max_samples (1000), threshold (0.15: look-ahead iff max visible * stride < int(threshold *
     object points)), lookahead (True), diagonal_pref (True), margin (20), box_half ((0.08, 0.015, 0.015) m),
     table_margin (0.01 m), patch (2 voxels: object patch side), mutual (True: stage-2 mutual occlusion),
-    frustum (False: count points outside the candidate image too, as the original)."""
+    credit_outside_image (False: only points inside the candidate's image count, as the occlusion update frees
+    no other; True: the original's rule, which also counts points outside it)."""
 
     name = "heuristic3d"
 
     def __init__(self, config: AvConfig | None = None, *, max_samples: int = 1000, threshold: float = 0.15,
                  lookahead: bool = True, diagonal_pref: bool = True, margin: float = 20.0,
                  box_half: tuple[float, float, float] = (0.08, 0.015, 0.015), table_margin: float = 0.01,
-                 patch: float = 2.0, mutual: bool = True, frustum: bool = False):
+                 patch: float = 2.0, mutual: bool = True, credit_outside_image: bool = False):
         self.config = config
         self.max_samples, self.threshold, self.lookahead = int(max_samples), float(threshold), bool(lookahead)
         self.diagonal_pref, self.margin = bool(diagonal_pref), float(margin)
         self.box_half, self.table_margin = tuple(float(b) for b in box_half), float(table_margin)
-        self.patch, self.mutual, self.frustum = float(patch), bool(mutual), bool(frustum)
+        self.patch, self.mutual = float(patch), bool(mutual)
+        self.credit_outside_image = bool(credit_outside_image)
         self.last: Trace | None = None
 
     def reset(self, seed: int) -> None:
@@ -310,7 +314,7 @@ class Heuristic3D:
     def visibility(self, state: EnvironmentState) -> UsefulVisibility:
         """The useful samples and visibility model this policy uses for `state`."""
         return UsefulVisibility(state, _config(self.config, state), "grasp", self.max_samples, self.table_margin,
-                                self.box_half, self.patch, self.mutual, self.frustum)
+                                self.box_half, self.patch, self.mutual, self.credit_outside_image)
 
     def scores(self, state: EnvironmentState, viewpoint: Viewpoint) -> Trace:
         cfg = _config(self.config, state)
@@ -362,17 +366,19 @@ class InfoGain:
     sampled unexplored points (every unexplored point >= table + 1 cm, stride max(1, round(N/2000)));
     jump to the first maximum (no distance cost; the current view is scored too).
 
-    Options: max_samples (2000), table_margin (0.01 m), patch (2 voxels), mutual (True), frustum (False),
+    Options: max_samples (2000), table_margin (0.01 m), patch (2 voxels), mutual (True), credit_outside_image
+    (False, see Heuristic3D),
     viewpoints (INFOGAIN_VIEWPOINTS)."""
 
     name = "infogain"
 
     def __init__(self, config: AvConfig | None = None, *, max_samples: int = 2000, table_margin: float = 0.01,
-                 patch: float = 2.0, mutual: bool = True, frustum: bool = False,
+                 patch: float = 2.0, mutual: bool = True, credit_outside_image: bool = False,
                  viewpoints: Sequence[Viewpoint] = INFOGAIN_VIEWPOINTS):
         self.config = config
         self.max_samples, self.table_margin = int(max_samples), float(table_margin)
-        self.patch, self.mutual, self.frustum = float(patch), bool(mutual), bool(frustum)
+        self.patch, self.mutual = float(patch), bool(mutual)
+        self.credit_outside_image = bool(credit_outside_image)
         self.viewpoints = tuple(viewpoints)
         if not self.viewpoints:
             raise PolicyError("infogain needs at least one candidate viewpoint")
@@ -383,7 +389,8 @@ class InfoGain:
 
     def visibility(self, state: EnvironmentState) -> UsefulVisibility:
         return UsefulVisibility(state, _config(self.config, state), "all", self.max_samples, self.table_margin,
-                                patch=self.patch, mutual=self.mutual, frustum=self.frustum)
+                                patch=self.patch, mutual=self.mutual,
+                                credit_outside_image=self.credit_outside_image)
 
     def scores(self, state: EnvironmentState) -> Trace:
         cfg = _config(self.config, state)

@@ -20,7 +20,9 @@ World frame, metres. A `VisibilityModel` is built once per decision from the fus
   the same slab through whole voxels would hide every boundary face seen more than 45 deg off its normal,
   3-70 times fewer points than the original counts; that is why stage 2 is not a ray cast.)
 
-No frustum test by default (the original counts points outside the candidate image too, 9.15).
+A point counts only if it projects inside the candidate's image (`in_image`, the occlusion update's own test):
+the update keeps points outside a view's image, so crediting them (the original's rule, which deleted such
+points; `credit_outside_image=True` in the policies) makes the heuristics chase points no move can free.
 `zbuffer_visible` is a plain image-based reference for stage 1 (z-buffer of splatted object points) and
 `image_patch_visible` restates the original's two image tests; both are slow and exist for validation.
 """
@@ -36,6 +38,7 @@ from avlib.geometry import invert
 
 # shared with grasp synthesis: k-NN covariance normals (3.1) and calcTfFromNormal frames
 from avlib.perception.normals import kdtree, normals_and_curvature, tangent_frames
+from avlib.perception.state import image_pixels
 
 
 def estimate_normals(points: np.ndarray, k: int = 10) -> np.ndarray:
@@ -319,14 +322,9 @@ class VisibilityModel:
 
 
 def in_image(points: np.ndarray, T_wc: np.ndarray, cam: CameraConfig) -> np.ndarray:
-    """True where the point projects inside the image (pixel centres at integers, u = fx X / Z + cx)."""
-    Tcw = invert(T_wc)
-    pc = np.asarray(points, float).reshape(-1, 3) @ Tcw[:3, :3].T + Tcw[:3, 3]
-    Z = pc[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = round_half_up(cam.fx * pc[:, 0] / Z + cam.cx)
-        v = round_half_up(cam.fy * pc[:, 1] / Z + cam.cy)
-    return (Z > 1e-9) & (u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1)
+    """True where the point projects inside the image: the occlusion update's own test
+    (`avlib.perception.state.image_pixels`), so a prediction never credits a point the update cannot free."""
+    return image_pixels(points, T_wc, cam)[3]
 
 
 def zbuffer_visible(points: np.ndarray, object_points: np.ndarray, T_wc: np.ndarray, cam: CameraConfig,
