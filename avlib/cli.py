@@ -160,14 +160,15 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _report(results_dir: str | Path, figures_dir: str | Path | None, classes: str = "computed",
-            time: str = "policy") -> int:
-    """Write the report; any error is one `error:` line and exit code 2 (AVLIB_DEBUG=1 re-raises)."""
+            time: str = "policy", readme: str | Path | None = None) -> int:
+    """Write the report (and the README's comparison tables); any error is one `error:` line and exit code 2
+    (AVLIB_DEBUG=1 re-raises)."""
     import os
 
     from avlib.metrics.report import ReportError, write_report
 
     try:
-        write_report(results_dir, figures_dir, classes=classes, time=time)
+        write_report(results_dir, figures_dir, classes=classes, time=time, readme=readme)
     except ReportError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -180,7 +181,7 @@ def _report(results_dir: str | Path, figures_dir: str | Path | None, classes: st
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    return _report(args.dir, args.figures, classes=args.classes, time=args.time)
+    return _report(args.dir, args.figures, classes=args.classes, time=args.time, readme=args.readme)
 
 
 def _cmd_train_ssl(args: argparse.Namespace) -> int:
@@ -258,7 +259,8 @@ def _cmd_train_dqn(args: argparse.Namespace) -> int:
 
 def _add_report_parser(sub) -> None:
     s = sub.add_parser("report", help="figures and tables from a results folder: report DIR --figures DIR",
-                       description="Figure 10/11, difficulty classes and Tables 1/2 from a result folder")
+                       description="Figure 10/11, difficulty classes, Tables 1/2 and the comparison with the "
+                                   "paper (comparison.md) from a result folder")
     s.add_argument("dir", help="result folder written by `python -m avlib bench` (parquet chunks)")
     s.add_argument("--figures", default=None, help="folder for the PNG figures (default: DIR/figures)")
     s.add_argument("--classes", choices=("computed", "paper"), default="computed",
@@ -266,6 +268,9 @@ def _add_report_parser(sub) -> None:
                         "paper's list")
     s.add_argument("--time", choices=("policy", "total"), default="policy",
                    help="Table 1 time per search: summed policy_s (default) or all timers")
+    s.add_argument("--readme", default=None, metavar="README.md",
+                   help="also write the comparison with the paper (DIR/comparison.md) into this file, replacing "
+                        "only what is between <!-- comparison:begin --> and <!-- comparison:end -->")
     s.set_defaults(func=_cmd_report)
 
 

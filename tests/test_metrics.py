@@ -74,7 +74,8 @@ def test_difficulty_classes_boundary_objects():
                episodes("c", "bfs", 100, [2] * 100), episodes("c", "random", 100, [0] * 81),     # 0.81 -> easy
                episodes("d", "bfs", 10, [2] * 7), episodes("d", "random", 25, [1] * 7))          # 0.28/0.7 -> hard
     c = difficulty_classes(df).set_index("object")
-    assert list(c.columns) == ["random_step2", "bfs_step2", "ratio", "class", "paper_class"]
+    assert list(c.columns) == ["random_step2", "bfs_step2", "ratio", "class", "paper_class", "agrees"]
+    assert c["agrees"].isna().all()  # none of a-d is a paper object
     assert c.loc["a", "ratio"] == pytest.approx(0.40) and c.loc["a", "class"] == "hard"
     assert c.loc["b", "ratio"] == pytest.approx(0.80) and c.loc["b", "class"] == "medium"
     assert c.loc["c", "ratio"] == pytest.approx(0.81) and c.loc["c", "class"] == "easy"

@@ -61,7 +61,9 @@ def test_figure10_panels_and_legend(tmp_path):
     assert len(fig.axes) == 3
     assert is_png(tmp_path / "f10.png")
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
-    assert labels == ["bfs (1.8)", "random (4.5)", "heuristic3d (3.2)", "infogain (1.5)"]  # 003, failures = 6
+    # 003, failures = 6; information gain over effective steps (0.99 per jump here: (2 x 0.99 + 2 x 1.98) / 4)
+    assert labels == ["bfs (1.8)", "random (4.5)", "heuristic3d (3.2)", "infogain (effective steps) (1.5)"]
+    assert [ln.get_linestyle() for ln in fig.axes[0].get_lines()] == ["-", "-", "-", "--"]
     colours = {ax.get_lines()[1].get_color() for ax in fig.axes}  # random is the same colour in every panel
     assert len(colours) == 1
     lines = fig.axes[1].get_lines()
@@ -73,8 +75,10 @@ def test_figure11_two_step_panels(tmp_path):
     fig = figure11(r, tmp_path / "f11.png")
     assert len(fig.axes) == 2
     assert [ax.get_title() for ax in fig.axes] == ["Step 1", "Step 3"]
-    # 3 classes x 3 non-BFS policies per panel
-    assert all(len(ax.patches) == 9 for ax in fig.axes)
+    # 3 classes x 2 step-wise non-BFS policies (random, heuristic3d) per panel: information gain has no bars
+    assert all(len(ax.patches) == 6 for ax in fig.axes)
+    assert "infogain" not in set(r["policy"])
+    assert [t.get_text() for t in fig.axes[-1].get_legend().get_texts()] == ["random", "heuristic3d"]
     assert is_png(tmp_path / "f11.png")
     with pytest.raises(ValueError, match="missing column"):
         figure11(pd.DataFrame({"class": ["hard"]}))
@@ -100,11 +104,16 @@ def test_report_writes_everything(tmp_path, capsys):
         assert (d / f"{name}.csv").stat().st_size > 0 and (d / f"{name}.md").read_text().count("|") > 4, name
     for name in ("fig10", "fig11", "classes", "table1", "table2"):
         assert is_png(figs / f"{name}.png"), name
+    assert "infogain" not in set(pd.read_csv(d / "fig11_ratios.csv")["policy"])
+    assert (d / "comparison.md").read_text().startswith("# Results vs the paper")
     assert str(figs) in out and str(d) in out
     c = pd.read_csv(d / "success_curves.csv")
-    assert list(c.columns) == ["object", "policy", "step", "fraction"] and len(c) == 3 * 4 * 6
+    assert list(c.columns) == ["object", "policy", "step", "fraction", "unit"] and len(c) == 3 * 4 * 6
+    assert set(c.loc[c["policy"] == "infogain", "unit"]) == {"effective steps"}
+    assert set(c.loc[c["policy"] != "infogain", "unit"]) == {"moves"}
     k = pd.read_csv(d / "classes.csv").set_index("object")
-    assert list(k.columns) == ["random_step2", "bfs_step2", "ratio", "class", "paper_class"]
+    assert list(k.columns) == ["random_step2", "bfs_step2", "ratio", "class", "paper_class", "agrees"]
+    assert list(k["agrees"]) == [True, True, True]  # 003 hard, 025 easy, 035 medium: as in the paper
     assert k.loc["003_cracker_box", "ratio"] == pytest.approx(0.25 / 1.0)
     assert k.loc["003_cracker_box", "class"] == "hard" and k.loc["025_mug", "class"] == "easy"
     assert k.loc["035_power_drill", "class"] == "medium"  # 0.5 / 1.0

@@ -18,6 +18,8 @@ from avlib.config import MAX_MOVES
 from avlib.metrics.tables import (
     CLASS_ORDER,
     average_steps,
+    is_stepwise,
+    lane_label,
     ordered_policies,
     success_curves,
 )
@@ -55,13 +57,16 @@ def _save(fig: Figure, path: str | Path | None) -> Figure:
 def figure10(df: pd.DataFrame, path: str | Path | None = None, ncols: int = 4,
              objects: list[str] | None = None) -> Figure:
     """Figure 10: one panel per object, cumulative fraction of poses with a grasp after 0..5 moves, one line per
-    policy present, legend "policy (average steps)" with failures counted as 6 steps."""
+    policy present, legend "policy (average steps)" with failures counted as 6 steps. BFS is the thick black line;
+    information gain (`JUMP_POLICIES`) is a separate dashed curve over effective steps, legend
+    "infogain (effective steps) (average)" (docs/method.md M7.1)."""
     curves = success_curves(df)
     avg = average_steps(df).set_index(["object", "policy"])
     objects = list(objects) if objects is not None else sorted(curves["object"].unique())
     if not objects:
         raise ValueError("Figure 10 needs at least one object")
     policies = ordered_policies(curves["policy"])
+    jumps = [p for p in policies if not is_stepwise(p)]
     ncols = max(1, min(ncols, len(objects)))
     nrows = math.ceil(len(objects) / ncols)
     fig = _new_figure(3.6 * ncols, 3.0 * nrows + 0.6)
@@ -80,8 +85,8 @@ def figure10(df: pd.DataFrame, path: str | Path | None = None, ncols: int = 4,
                 continue
             a = avg.loc[(obj, pol), "average_steps"]
             ax.plot(cp["step"] + dodge[pol], cp["fraction"], color=policy_colour(pol), marker=POLICY_MARKERS.get(pol, "."),
-                    ms=4, lw=2.2 if pol == "bfs" else 1.4, ls="--" if pol == "bfs" else "-",
-                    label=f"{pol} ({a:.1f})")
+                    ms=4, lw=2.4 if pol == "bfs" else 1.4, ls="-" if is_stepwise(pol) else "--",
+                    label=f"{lane_label(pol)} ({a:.1f})")
         ax.set_title(f"{obj}  (n={n})", fontsize=9)
         ax.set_xticks(steps)
         ax.set_ylim(-0.03, 1.05)
@@ -95,16 +100,19 @@ def figure10(df: pd.DataFrame, path: str | Path | None = None, ncols: int = 4,
         if i % ncols == 0:
             ax.set_ylabel("fraction of poses with a grasp")
         if i + ncols >= len(objects):
-            ax.set_xlabel("step (moves)")
+            ax.set_xlabel("step (moves)" if not jumps else "step (moves; dashed: effective steps)")
             ax.tick_params(labelbottom=True)
     fig.suptitle("Figure 10: fraction of poses with a grasp after each step (legend: average steps, failures = 6;"
-                 " curves offset slightly in x)", fontsize=10)
+                 " curves offset slightly in x)" + (f"\n{', '.join(jumps)} (dashed) jumps between fixed views: "
+                 "x = effective steps (distance / one 20-degree step), not bounded by BFS" if jumps else ""),
+                 fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
 
 
 def figure11(ratios: pd.DataFrame, path: str | Path | None = None, value: str = "ratio") -> Figure:
-    """Figure 11: grouped bars of the policy/BFS ratio per difficulty class, one panel per step.
+    """Figure 11: grouped bars of the policy/BFS ratio per difficulty class, one panel per step (step-wise
+    policies only: rows of `JUMP_POLICIES` are not drawn).
 
     ratios: the output of `avlib.metrics.policy_bfs_ratios` (class, policy, step, ratio, n_objects, ...);
     value: the column to plot ("ratio" = mean of per-object ratios, or "ratio_of_means")."""
@@ -112,7 +120,7 @@ def figure11(ratios: pd.DataFrame, path: str | Path | None = None, value: str = 
     missing = [c for c in need if c not in ratios.columns]
     if missing:
         raise ValueError(f"Figure 11 needs a policy_bfs_ratios table; missing column(s) {missing}")
-    r = ratios[ratios["policy"] != "bfs"]
+    r = ratios[(ratios["policy"] != "bfs") & ratios["policy"].map(is_stepwise).astype(bool)]
     if r.empty:
         raise ValueError("Figure 11: no policy/BFS ratios to plot (no classified object with BFS successes)")
     steps = sorted(r["step"].unique())
@@ -149,7 +157,7 @@ def figure11(ratios: pd.DataFrame, path: str | Path | None = None, value: str = 
     if (r[value] > 1 + 1e-9).any():
         above = ", ".join(ordered_policies(r.loc[r[value] > 1 + 1e-9, "policy"]))
         fig.text(0.01, 0.005, f"ratio > 1 ({above}): more poses solved than BFS's compass-move optimum "
-                 "(information gain jumps between fixed views; BFS bounds only 20-degree-move policies)",
+                 "(BFS bounds only 20-degree-move policies; see bfs_budget_exhausted)",
                  fontsize=7, ha="left", va="bottom")
     axes[0].set_ylabel("policy / BFS success fraction" + (" (pooled)" if value == "ratio_of_means" else ""))
     axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))

@@ -1,16 +1,20 @@
 """The paper's tables and figures from a result folder (`python -m avlib report DIR --figures FIGDIR`).
 
 Writes into DIR (CSV for machines, markdown for people):
-  success_curves.csv   object, policy, step, fraction   (Figure 10's data; .md: one row per object/policy with
-                       the average steps and the fractions at steps 0..5)
-  average_steps.csv    object, policy, average_steps (failures = 6), success_rate, n
-  classes.csv          object, random_step2, bfs_step2, ratio, class, paper_class   (needs random and bfs)
-  fig11_ratios.csv     class, policy, step, ratio, ratio_of_means, n_objects, n_undefined, objects   (needs bfs)
+  success_curves.csv   object, policy, step, fraction, unit   (Figure 10's data; unit "effective steps" for
+                       information gain, "moves" otherwise; .md: one row per object/policy with the average steps
+                       and the fractions at steps 0..5)
+  average_steps.csv    object, policy, average_steps (failures = 6), success_rate, n, unit
+  classes.csv          object, random_step2, bfs_step2, ratio, class, paper_class, agrees   (needs random and bfs)
+  fig11_ratios.csv     class, policy, step, ratio, ratio_of_means, n_objects, n_undefined, objects   (needs bfs;
+                       step-wise policies only)
   table1.csv           Table 1 (needs infogain and heuristic3d episodes)
   table2.csv           Table 2 in simulation (needs DIR/trials.parquet)
+  comparison.md        ours vs the paper (avlib.metrics.comparison), also written into a README between the
+                       markers `<!-- comparison:begin -->` and `<!-- comparison:end -->` with --readme
 and into FIGDIR: fig10.png, fig11.png, and classes/table1/table2 as table images.
-Errors (missing folder, no episodes, bad tables) print one line and return 2; no traceback (AVLIB_DEBUG=1
-re-raises).
+Errors (missing folder, no episodes, bad tables, README without markers) print one line and return 2; no
+traceback (AVLIB_DEBUG=1 re-raises).
 """
 from __future__ import annotations
 
@@ -19,40 +23,26 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from avlib.metrics import figures, tables
+from avlib.files import atomic_write
+from avlib.metrics import comparison, figures, tables
+from avlib.metrics.markdown import to_markdown
 
 TRIALS_FILE = "trials.parquet"
+COMPARISON_FILE = "comparison.md"
+BEGIN, END = "<!-- comparison:begin -->", "<!-- comparison:end -->"
 
 
 class ReportError(Exception):
     """A user-facing error: printed as one line, exit code 2."""
 
 
-def _cell(v, digits: int) -> str:
-    if v is None or v is pd.NA or v is pd.NaT or (isinstance(v, (float, np.floating)) and np.isnan(v)):
-        return "–"
-    if isinstance(v, (bool, np.bool_)):
-        return "yes" if v else "no"
-    if isinstance(v, (float, np.floating)):
-        return f"{v:.{digits}f}"
-    return str(v).replace("|", "\\|")
-
-
-def to_markdown(df: pd.DataFrame, digits: int = 2) -> str:
-    """A GitHub markdown table (no tabulate dependency); NaN/None as "–"."""
-    cols = [str(c) for c in df.columns]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for row in df.itertuples(index=False):
-        lines.append("| " + " | ".join(_cell(v, digits) for v in row) + " |")
-    return "\n".join(lines) + "\n"
-
-
 def curves_wide(df: pd.DataFrame) -> pd.DataFrame:
-    """object, policy, average_steps, n, step0..step5 (the markdown form of the success curves)."""
+    """object, policy, unit, average_steps, n, step0..step5 (the markdown form of the success curves; unit
+    "effective steps" for information gain, "moves" otherwise)."""
     c = tables.success_curves(df)
     w = c.pivot_table(index=["object", "policy"], columns="step", values="fraction").reset_index()
     w.columns = [f"step{k}" if isinstance(k, (int, np.integer)) else k for k in w.columns]
-    a = tables.average_steps(df)[["object", "policy", "average_steps", "n"]]
+    a = tables.average_steps(df)[["object", "policy", "unit", "average_steps", "n"]]
     w = a.merge(w, on=["object", "policy"])
     order = sorted(range(len(w)), key=lambda i: (w["object"].iat[i], tables.policy_sort_key(w["policy"].iat[i])))
     return w.iloc[order].reset_index(drop=True)
@@ -109,11 +99,76 @@ def _notes(df: pd.DataFrame) -> None:
             print(f"note: {int(ex.sum())} BFS episode(s) exhausted the search budget (not a proven optimum)")
 
 
+def _marked(text: str, where: str) -> tuple[int, int]:
+    """(end of the begin marker, start of the end marker) in `text`; ReportError unless each occurs once, in order."""
+    nb, ne = text.count(BEGIN), text.count(END)
+    if nb != 1 or ne != 1 or text.index(BEGIN) > text.index(END):
+        found = "are missing" if nb == ne == 0 else f"occur {nb} and {ne} times" if (nb, ne) != (1, 1) else "are reversed"
+        raise ReportError(f"{where}: the markers {BEGIN} and {END} {found}; put each once on its own line around "
+                          "the place for the comparison tables, then re-run")
+    return text.index(BEGIN) + len(BEGIN), text.index(END)
+
+
+def replace_marked(text: str, block: str, where: str = "README") -> str:
+    """`text` with everything between the comparison markers replaced by `block` (markers kept, one blank line
+    either side); the rest is unchanged byte for byte. ReportError when the markers are missing."""
+    a, b = _marked(text, where)
+    return text[:a] + "\n" + block.strip("\n") + "\n" + text[b:]
+
+
+def check_readme(readme: str | Path) -> Path:
+    """The README path if it exists and holds the comparison markers once each; else ReportError."""
+    readme = Path(readme)
+    if not readme.is_file():
+        raise ReportError(f"README {readme} does not exist; pass the file that holds the {BEGIN} markers")
+    _marked(readme.read_text(encoding="utf-8"), str(readme))
+    return readme
+
+
+def update_readme(readme: str | Path, block: str) -> bool:
+    """Replace the marked region of `readme` by `block` (atomic write, only when it changes); True if changed."""
+    readme = check_readme(readme)
+    old = readme.read_text(encoding="utf-8")
+    new = replace_marked(old, block, str(readme))
+    if new != old:
+        atomic_write(readme, lambda fh: fh.write(new.encode("utf-8")))
+    return new != old
+
+
+def _shown_path(path: Path, base: Path) -> str:
+    """`path` relative to `base` when inside it (how a README names a results folder), else as given."""
+    try:
+        return path.resolve().relative_to(base.resolve()).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def write_comparison(df: pd.DataFrame, out_dir: Path, time: str = "policy", readme: Path | None = None) -> Path:
+    """Write DIR/comparison.md and, with `readme`, the same tables into the README's marked region."""
+    from avlib.study.store import read_manifest
+
+    man = read_manifest(out_dir)
+    commits = comparison.manifest_commits(man)
+    if len(commits) > 1:
+        print(f"warning: the rows of {out_dir} come from {len(commits)} commits ({', '.join(commits)})")
+    body = comparison.comparison_markdown(df, time=time)
+    path = out_dir / COMPARISON_FILE
+    path.write_text("# Results vs the paper\n\n" + comparison.provenance(df, out_dir, man) + "\n\n" + body)
+    if readme is not None:
+        shown = _shown_path(out_dir, readme.parent)
+        cmd = f"python -m avlib report {shown} --readme {_shown_path(readme, readme.parent)}"
+        changed = update_readme(readme, comparison.provenance(df, shown, man, cmd) + "\n\n" + body)
+        print(f"{readme}: comparison tables {'updated' if changed else 'unchanged'} (from {shown})")
+    return path
+
+
 def write_report(results_dir: str | Path, figures_dir: str | Path | None = None, classes: str = "computed",
-                 time: str = "policy") -> list[Path]:
+                 time: str = "policy", readme: str | Path | None = None) -> list[Path]:
     """Write the tables into `results_dir` and the figures into `figures_dir` (default: results_dir/figures); print
-    one line per table and note what was skipped and why. Returns the files written; raises ReportError."""
+    one line per table and note what was skipped and why. `readme`: also write the comparison tables between its
+    markers (checked first). Returns the files written; raises ReportError."""
     out_dir = Path(results_dir)
+    readme = check_readme(readme) if readme is not None else None
     df = _load(out_dir)
     fig_dir = Path(figures_dir) if figures_dir else out_dir / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -121,11 +176,16 @@ def write_report(results_dir: str | Path, figures_dir: str | Path | None = None,
     pols = set(df["policy"])
     print(f"{len(df)} episodes: {df['object'].nunique()} object(s) x policies {tables.ordered_policies(pols)}")
     _notes(df)
+    jumps = tables.ordered_policies(p for p in pols if not tables.is_stepwise(p))
+    if jumps:
+        print(f"note: {', '.join(jumps)} jumps between fixed viewpoints: Figure 10 and the average steps measure it "
+              "in effective steps (distance / one 20-degree step); Figure 11 and the ranking leave it out")
 
-    curves = tables.success_curves(df)[["object", "policy", "step", "fraction"]]
+    curves = tables.success_curves(df)[["object", "policy", "step", "fraction", "unit"]]
     out.table("success_curves", curves, md=curves_wide(df),
               title="Success fraction after each step (cumulative), average steps with failures = 6")
-    out.table("average_steps", tables.average_steps(df), title="Average steps (failures = 6)")
+    out.table("average_steps", tables.average_steps(df),
+              title="Average steps (failures = 6; unit: moves, or effective steps for information gain)")
     out.figure("fig10", lambda p: figures.figure10(df, p))
 
     if {"random", "bfs"} <= pols:
@@ -175,6 +235,7 @@ def write_report(results_dir: str | Path, figures_dir: str | Path | None = None,
     else:
         print(f"note: table2 skipped: no {TRIALS_FILE} in {out_dir}")
 
+    out.written.append(write_comparison(df, out_dir, time, readme))
     print(f"tables -> {out_dir}: " + ", ".join(p.name for p in out.written if p.parent == out_dir))
     print(f"figures -> {fig_dir}: " + ", ".join(p.name for p in out.written if p.parent == fig_dir))
     return out.written

@@ -7,6 +7,11 @@ Definitions (paper = Natarajan, Brown & Calli 2021, section 5):
 
 * success fraction at step k (Figure 10): fraction of an (object, policy)'s episodes that found a grasp after
   at most k moves (cumulative), k = 0..5. A failure never counts, whatever its `steps`.
+* information gain's lane: it jumps between 34 fixed viewpoints instead of taking 20-degree compass moves
+  (`JUMP_POLICIES`), so its moves are not steps and BFS does not bound it. Figure 10 and the average steps
+  measure it in effective steps (travelled distance / one step's arc, the `effective_steps` column, Table 1's
+  nEffSteps), with unit "effective steps" and the label "infogain (effective steps)"; Figure 11's ratios and
+  the step-wise ranking leave it out (docs/method.md M7.1-M7.2).
 * difficulty classes (section 5.1): ratio = Random fraction at step 2 / BFS fraction at step 2 of the same
   object; "ratio at Step 2 <= 0.40 are considered hard, objects between 0.41 and 0.80 as medium, and objects
   with a ratio > 0.80 as easy". We read the gap 0.40-0.41 as belonging to medium: hard iff ratio <= 0.40,
@@ -41,6 +46,10 @@ _TOL = 1e-9
 PAPER_CLASSES = {"005": "easy", "024": "easy", "025": "easy",
                  "013": "medium", "021": "medium", "035": "medium", "055": "medium",
                  "003": "hard", "006": "hard", "008": "hard", "010": "hard", "072-a": "hard"}
+#: policies that jump between fixed viewpoints rather than take 20-degree compass moves (information gain's 34
+#: views, docs/method.md M4.6): measured in effective steps, never ranked with or divided by the step-wise ones
+JUMP_POLICIES = ("infogain",)
+UNIT_MOVES, UNIT_EFFECTIVE = "moves", "effective steps"
 #: trial stages in script order (avlib.sim.trial.TrialResult.failed_stage)
 TRIAL_STAGES = ("start", "approach", "close", "lift", "rotate", "shake", "sim")
 
@@ -62,39 +71,78 @@ def ordered_policies(names) -> list[str]:
     return sorted(set(names), key=policy_sort_key)
 
 
+def is_stepwise(policy: str) -> bool:
+    """True for compass-move policies (BFS bounds them); False for `JUMP_POLICIES` (information gain)."""
+    return policy not in JUMP_POLICIES
+
+
+def lane_label(policy: str) -> str:
+    """The name shown in figures and tables: "infogain (effective steps)" for jump policies, else the name."""
+    return policy if is_stepwise(policy) else f"{policy} ({UNIT_EFFECTIVE})"
+
+
 def effective_step_count(df: pd.DataFrame) -> pd.Series:
-    """Steps with failures counted as 6."""
+    """Moves per episode with failures counted as 6 (whatever the policy; for Table 1's distance-based
+    effective steps see `lane_steps`)."""
     check_episode_table(df)
     return pd.Series(np.where(df["success"].astype(bool), df["steps"].astype(int), FAILED_STEPS), index=df.index)
 
 
-def success_curves(df: pd.DataFrame, by=("object", "policy")) -> pd.DataFrame:
-    """Fraction of episodes with a grasp after at most k moves, k = 0..5, per group.
-
-    Returns columns [*by, step, fraction, n]."""
+def lane_steps(df: pd.DataFrame, measure: str = "lane") -> pd.Series:
+    """Steps per episode with failures counted as 6, in each policy's own unit: moves for the step-wise policies,
+    `effective_steps` (20-degree steps of travelled distance) for `JUMP_POLICIES`. measure="moves" counts moves
+    for every policy (the behaviour before issue 10)."""
     check_episode_table(df)
-    s = effective_step_count(df)
+    if measure not in ("lane", "moves"):
+        raise ValueError(f"measure must be 'lane' or 'moves', not {measure!r}")
+    s = effective_step_count(df).astype(float)
+    jump = ~df["policy"].map(is_stepwise).astype(bool)
+    if measure == "lane" and jump.any():
+        if "effective_steps" not in df.columns:
+            raise ValueError(f"{sorted(set(df.loc[jump, 'policy']))} rows need an effective_steps column (written "
+                             "by `python -m avlib bench`) to be measured in effective steps; or pass measure='moves'")
+        ok = df["success"].astype(bool)
+        s[jump & ok] = df.loc[jump & ok, "effective_steps"].astype(float)
+    return s
+
+
+def lane_unit(df: pd.DataFrame, measure: str = "lane") -> pd.Series:
+    """Per episode the unit of `lane_steps`: "moves" or "effective steps"."""
+    unit = [UNIT_MOVES if measure == "moves" or is_stepwise(p) else UNIT_EFFECTIVE for p in df["policy"]]
+    return pd.Series(unit, index=df.index, dtype=object)
+
+
+def _group_unit(units: pd.Series) -> str:
+    return ", ".join(sorted(set(units)))
+
+
+def success_curves(df: pd.DataFrame, by=("object", "policy"), measure: str = "lane") -> pd.DataFrame:
+    """Fraction of episodes with a grasp after at most k steps, k = 0..5, per group: moves for the step-wise
+    policies, effective steps for `JUMP_POLICIES` (`lane_steps`; measure="moves": moves for all).
+
+    Returns columns [*by, step, fraction, n, unit]."""
+    s, u = lane_steps(df, measure), lane_unit(df, measure)
     rows = []
     for key, idx in df.groupby(list(by)).groups.items():
         key = key if isinstance(key, tuple) else (key,)
-        steps = s.loc[idx].to_numpy()
+        steps, unit = s.loc[idx].to_numpy(), _group_unit(u.loc[idx])
         for k in range(MAX_MOVES + 1):
-            rows.append((*key, k, float(np.mean(steps <= k)), len(steps)))
-    return pd.DataFrame(rows, columns=[*by, "step", "fraction", "n"])
+            rows.append((*key, k, float(np.mean(steps <= k + _TOL)), len(steps), unit))
+    return pd.DataFrame(rows, columns=[*by, "step", "fraction", "n", "unit"])
 
 
-def average_steps(df: pd.DataFrame, by=("object", "policy")) -> pd.DataFrame:
-    """Mean steps per group with failures counted as 6; columns [*by, average_steps, success_rate, n]."""
-    check_episode_table(df)
-    d = df.assign(_s=effective_step_count(df), _ok=df["success"].astype(bool))
+def average_steps(df: pd.DataFrame, by=("object", "policy"), measure: str = "lane") -> pd.DataFrame:
+    """Mean steps per group with failures counted as 6, in effective steps for `JUMP_POLICIES` (`lane_steps`);
+    columns [*by, average_steps, success_rate, n, unit]."""
+    d = df.assign(_s=lane_steps(df, measure), _ok=df["success"].astype(bool), _u=lane_unit(df, measure))
     g = d.groupby(list(by))
     return pd.DataFrame({"average_steps": g["_s"].mean(), "success_rate": g["_ok"].mean(),
-                         "n": g["_s"].size()}).reset_index()
+                         "n": g["_s"].size(), "unit": g["_u"].agg(_group_unit)}).reset_index()
 
 
-def fraction_at(df: pd.DataFrame, step: int) -> pd.Series:
-    """Success fraction by `step` moves per (object, policy): a Series with a 2-level index."""
-    c = success_curves(df)
+def fraction_at(df: pd.DataFrame, step: int, measure: str = "lane") -> pd.Series:
+    """Success fraction by `step` steps per (object, policy) (`success_curves`): a Series with a 2-level index."""
+    c = success_curves(df, measure=measure)
     return c[c["step"] == step].set_index(["object", "policy"])["fraction"]
 
 
@@ -115,7 +163,8 @@ def classify_ratio(ratio: float, step: int = CLASS_STEP) -> str:
 
 
 def difficulty_classes(df: pd.DataFrame, step: int = CLASS_STEP) -> pd.DataFrame:
-    """Per object: random_step2, bfs_step2, ratio = random/bfs, class (see module doc), paper_class.
+    """Per object: random_step2, bfs_step2, ratio = random/bfs, class (see module doc), paper_class, agrees
+    (class == paper_class; None for objects the paper did not test).
 
     Needs random and bfs episodes (ValueError naming the missing policy otherwise). An object lacking one of
     them gets NaN fractions and class "undefined (no <policy> episodes)". Column names keep the "_step2" suffix
@@ -124,7 +173,7 @@ def difficulty_classes(df: pd.DataFrame, step: int = CLASS_STEP) -> pd.DataFrame
     missing = [p for p in ("random", "bfs") if not (df["policy"] == p).any()]
     if missing:
         raise ValueError(f"difficulty classes need random and bfs episodes; the table has no {missing} rows")
-    f = fraction_at(df, step)
+    f = fraction_at(df[df["policy"].isin(["random", "bfs"])], step)
     rows = []
     for obj in sorted(df["object"].unique()):
         r, b = f.get((obj, "random"), np.nan), f.get((obj, "bfs"), np.nan)
@@ -136,8 +185,10 @@ def difficulty_classes(df: pd.DataFrame, step: int = CLASS_STEP) -> pd.DataFrame
         else:
             ratio = r / b
             cls = classify_ratio(ratio, step)
-        rows.append((obj, r, b, ratio, cls, paper_class(obj)))
-    return pd.DataFrame(rows, columns=["object", "random_step2", "bfs_step2", "ratio", "class", "paper_class"])
+        pc = paper_class(obj)
+        rows.append((obj, r, b, ratio, cls, pc, None if pc is None else cls == pc))
+    return pd.DataFrame(rows, columns=["object", "random_step2", "bfs_step2", "ratio", "class", "paper_class",
+                                       "agrees"])
 
 
 def object_classes(df: pd.DataFrame, source: str = "computed") -> dict[str, str]:
@@ -153,11 +204,12 @@ def object_classes(df: pd.DataFrame, source: str = "computed") -> dict[str, str]
 
 
 def per_object_bfs_ratios(df: pd.DataFrame, steps: Sequence[int] = (1, 3)) -> pd.DataFrame:
-    """object, policy, step, fraction, bfs_fraction, ratio (NaN when BFS solved none by that step)."""
+    """object, policy, step, fraction, bfs_fraction, ratio (NaN when BFS solved none by that step), for the
+    step-wise policies only: BFS bounds compass moves, not `JUMP_POLICIES` (left out)."""
     check_episode_table(df)
     if not (df["policy"] == "bfs").any():
         raise ValueError("policy/BFS ratios need bfs episodes; the table has none")
-    c = success_curves(df)
+    c = success_curves(df[df["policy"].map(is_stepwise).astype(bool)])
     rows = []
     for k in steps:
         ck = c[c["step"] == k]
@@ -172,8 +224,8 @@ def per_object_bfs_ratios(df: pd.DataFrame, steps: Sequence[int] = (1, 3)) -> pd
 
 def policy_bfs_ratios(df: pd.DataFrame, steps: Sequence[int] = (1, 3),
                       classes: Mapping[str, str] | str | None = None) -> pd.DataFrame:
-    """Figure 11: per class, policy and step, the mean over the class's objects of the per-object ratio
-    policy fraction / BFS fraction at that step.
+    """Figure 11: per class, step-wise policy and step, the mean over the class's objects of the per-object
+    ratio policy fraction / BFS fraction at that step (information gain is left out: BFS does not bound it).
 
     classes: object -> class mapping, or "computed" (default: `difficulty_classes` of df) or "paper". Objects
     without an easy/medium/hard class are left out. Columns: class, policy, step, ratio (mean of per-object
