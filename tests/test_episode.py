@@ -267,3 +267,36 @@ def test_grasp_memo_runs_the_synthesizer_once_per_view_set():
     assert memo.grasp(a, build("empty")) is None and memo.grasp(b, "full") == "grasp on full"
     assert memo.grasp(a, build("other")) is None and memo.grasp(b, build("other")) == "grasp on full"
     assert calls == ["empty", "full"] and builds == ["empty"] and len(memo) == 2 and a in memo
+
+
+def _row(rec):
+    from avlib.episode.engine import record_to_row
+
+    return {k: None if isinstance(v, float) and np.isnan(v) else v for k, v in record_to_row(rec).items()
+            if not k.endswith("_s")}
+
+
+@pytest.mark.slow
+def test_shared_grasps_give_the_same_records_and_bfs_counts():
+    """ViewCache(share_grasps=True): episodes on one pose share their syntheses (a random episode's view sets are
+    not synthesised again by the BFS after it), and every record equals the one on a fresh cache of its own,
+    BFS's bfs_views / bfs_evaluations included (they count the view sets the search needed)."""
+    from avlib.grasp.synthesis import synthesize
+
+    calls = []
+
+    def counting(state):
+        calls.append(frozenset(v.key for v in state.views))
+        return synthesize(state)
+
+    with Scene("prism_10x8x4", yaw_deg=40.0) as scene:
+        fresh = [run_episode(scene, RandomPolicy(), seed=5, cache=ViewCache(scene), synthesizer=counting),
+                 run_bfs_episode(scene, cache=ViewCache(scene), synthesizer=counting)]
+        n_fresh = len(calls)
+        calls.clear()
+        shared = ViewCache(scene, keep_depth=False, share_grasps=True)
+        again = [run_episode(scene, RandomPolicy(), seed=5, cache=shared, synthesizer=counting),
+                 run_bfs_episode(scene, cache=shared, synthesizer=counting)]
+    assert [_row(r) for r in again] == [_row(r) for r in fresh]
+    assert fresh[1].extra["bfs_views"] >= 1 and fresh[1].extra["bfs_evaluations"] >= 1
+    assert len(calls) == len(set(calls)) < n_fresh  # each view set synthesised once, the random episode's shared

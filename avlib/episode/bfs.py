@@ -37,8 +37,8 @@ class BfsResult:
     steps: int | None
     path: list[Viewpoint]
     grasp: Grasp | None
-    evaluations: int  # grasp syntheses run (distinct view sets)
-    views: int  # distinct viewpoints rendered
+    evaluations: int  # distinct view sets the search evaluated (synthesised, or found in a shared memo)
+    views: int  # distinct viewpoints in those view sets (rendered, or found in the view cache)
     nodes_per_level: list[int] = field(default_factory=list)
     budget_exhausted: bool = False
     time_s: float = 0.0
@@ -47,14 +47,19 @@ class BfsResult:
 def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES,
                grasp_config: GraspConfig | None = None, max_evaluations: int | None = 20000,
                synthesizer: Synthesizer | None = None) -> BfsResult:
-    """Exact BFS (see module doc). `max_evaluations` caps the grasp syntheses; when it is hit the search
-    stops and reports a failure with budget_exhausted=True (not a proven optimum)."""
+    """Exact BFS (see module doc). `max_evaluations` caps the view sets evaluated; when it is hit the search
+    stops and reports a failure with budget_exhausted=True (not a proven optimum).
+
+    `evaluations` and `views` count what the search itself needed, so they do not depend on what the cache
+    held before (another episode of the same pose may have rendered views or, with
+    ViewCache(share_grasps=True), synthesised view sets already)."""
     t0 = time.perf_counter()
     synth = synthesizer or default_synthesizer(grasp_config)
     cfg = cache.config.viewsphere
     base = cache.start_state(start)
-    memo = GraspMemo(synth)
+    memo = getattr(cache, "grasp_memo", GraspMemo)(synth)  # a stand-in cache (tests) may have no memo
     vps: dict[tuple[float, float], Viewpoint] = {start.key(): start}
+    evaluated: set[frozenset] = set()
 
     def state_of(keys: frozenset) -> EnvironmentState:
         st = base
@@ -63,12 +68,19 @@ def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES,
         return st
 
     def grasp_for(keys: frozenset) -> Grasp | None:
+        evaluated.add(keys)
         return memo.grasp(keys, lambda: state_of(keys))
+
+    def result(success: bool, steps: int | None, path: list[Viewpoint], grasp: Grasp | None, levels: list[int],
+               exhausted: bool = False) -> BfsResult:
+        views = len(frozenset().union(*evaluated))
+        return BfsResult(success, steps, path, grasp, len(evaluated), views, levels, exhausted,
+                         time.perf_counter() - t0)
 
     root = frozenset({start.key()})
     g = grasp_for(root)
     if g is not None:
-        return BfsResult(True, 0, [start], g, len(memo), len(cache.views), [1], False, time.perf_counter() - t0)
+        return result(True, 0, [start], g, [1])
     frontier: list[tuple[list[Viewpoint], frozenset]] = [([start], root)]
     seen = {(start.key(), root)}
     levels = [1]
@@ -88,20 +100,15 @@ def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES,
                     continue
                 seen.add(node)
                 npath = path + [nv]
-                if nkeys not in memo and max_evaluations is not None and len(memo) >= max_evaluations:
-                    levels.append(len(nxt_frontier))
-                    return BfsResult(False, None, [start], None, len(memo), len(cache.views), levels, True,
-                                     time.perf_counter() - t0)
+                if nkeys not in evaluated and max_evaluations is not None and len(evaluated) >= max_evaluations:
+                    return result(False, None, [start], None, levels + [len(nxt_frontier)], True)
                 g = grasp_for(nkeys)
                 if g is not None:
-                    levels.append(len(nxt_frontier) + 1)
-                    return BfsResult(True, level, npath, g, len(memo), len(cache.views), levels, False,
-                                     time.perf_counter() - t0)
+                    return result(True, level, npath, g, levels + [len(nxt_frontier) + 1])
                 nxt_frontier.append((npath, nkeys))
         levels.append(len(nxt_frontier))
         frontier = nxt_frontier
-    return BfsResult(False, None, [start], None, len(memo), len(cache.views), levels, False,
-                     time.perf_counter() - t0)
+    return result(False, None, [start], None, levels)
 
 
 def run_bfs_episode(scene: Scene, seed: int = 0, config: AvConfig | None = None, *, start: Viewpoint | None = None,
@@ -113,7 +120,6 @@ def run_bfs_episode(scene: Scene, seed: int = 0, config: AvConfig | None = None,
     cfg = config or scene.config
     start = start or Viewpoint(*cfg.viewsphere.start)
     cache = cache or ViewCache(scene, cfg, renderer)
-    n_views0 = len(cache.views)
     res = bfs_search(cache, start, max_moves, grasp_config, max_evaluations, synthesizer)
     rec = EpisodeRecord(scene.spec.id, scene.yaw_deg, scene.pose_index, "bfs", seed, res.success,
                         res.steps if res.success else max_moves, res.path, res.grasp,
@@ -121,6 +127,5 @@ def run_bfs_episode(scene: Scene, seed: int = 0, config: AvConfig | None = None,
     rec.timings = {"render_s": [], "perception_s": [], "grasp_s": [], "policy_s": [res.time_s]}
     rec.effective_steps = effective_steps(rec.path, cfg)
     rec.extra = {"bfs_evaluations": res.evaluations, "bfs_views": res.views,
-                 "bfs_new_views": res.views - n_views0,
                  "bfs_budget_exhausted": res.budget_exhausted}
     return rec

@@ -19,7 +19,7 @@ from avlib.perception.cloud import View, observe
 from avlib.perception.state import EnvironmentState
 
 if TYPE_CHECKING:
-    from avlib.episode.memo import Synthesizer
+    from avlib.episode.memo import GraspMemo, Synthesizer
     from avlib.grasp.synthesis import Grasp, GraspConfig
     from avlib.policies.base import Policy
     from avlib.sim.scene import Scene
@@ -33,12 +33,20 @@ class ViewCache:
     `keep_depth=False` drops each view's depth image (640 x 480 float) once its keep mask exists, which is all
     the depth is needed for: BFS on a hard pose renders thousands of views. A mask needed again (another start
     view) re-renders the depth, which is deterministic; recordings need the depth, so they need keep_depth=True.
+
+    `share_grasps=True` also shares grasp synthesis between the episodes that use the cache: `grasp_memo(synth)`
+    gives every caller with the same synthesiser object one GraspMemo (the result of each view set, computed
+    once), so a policy episode reuses what BFS synthesised on the same view sets (the fused state, hence the
+    grasp, depends only on the view set and the lattice). Off by default: a synthesiser that is not a pure
+    function of the state (a test oracle that counts calls) would see fewer calls.
     """
 
     def __init__(self, scene: Scene, config: AvConfig | None = None, renderer: str | None = None, *,
-                 keep_depth: bool = True):
+                 keep_depth: bool = True, share_grasps: bool = False):
         self.scene = scene
         self.keep_depth = keep_depth
+        self.share_grasps = share_grasps
+        self._memos: dict[int, GraspMemo] = {}
         self.config = config or scene.config
         self.renderer = renderer
         self.views: dict[tuple[float, float], View] = {}
@@ -73,6 +81,7 @@ class ViewCache:
         if self.base is None or self.base.lattice.reference.key() != start.key():
             self.base = EnvironmentState.start(self._with_depth(self.view(start)), self.config)
             self.masks = {start.key(): self.base.masks[0]}
+            self._memos = {}  # view sets of another lattice
             self._drop_depth(start.key())
         return self.base
 
@@ -85,6 +94,18 @@ class ViewCache:
             self._drop_depth(k)
             v = self.views[k]
         return state.add(v, self.masks[k])
+
+    def grasp_memo(self, synthesizer: Synthesizer) -> GraspMemo:
+        """The GraspMemo of `synthesizer` over the current start state's lattice: shared by every caller passing
+        the same synthesiser object when share_grasps is on (reset when the start view changes), else a new one."""
+        from avlib.episode.memo import GraspMemo
+
+        if not self.share_grasps:
+            return GraspMemo(synthesizer)
+        memo = self._memos.get(id(synthesizer))
+        if memo is None or memo.synthesizer is not synthesizer:
+            memo = self._memos[id(synthesizer)] = GraspMemo(synthesizer)
+        return memo
 
 
 @dataclass
@@ -165,11 +186,12 @@ def run_episode(scene: Scene, policy: Policy, seed: int = 0, config: AvConfig | 
 
     def grasp_of(st: EnvironmentState) -> Grasp | None:
         t0 = time.perf_counter()
-        g = synth(st)
+        g = synth(st) if memo is None else memo.grasp(frozenset(v.key for v in st.views), st)
         tm["grasp_s"].append(time.perf_counter() - t0)
         return g
 
     state = capture(None, start)
+    memo = cache.grasp_memo(synth) if cache.share_grasps else None  # after start_state: the memo of its lattice
     grasp = grasp_of(state)
     while grasp is None and rec.steps < max_moves:
         t0 = time.perf_counter()

@@ -2,7 +2,10 @@
 
 `run_task` is the benchmark's default episode function (avlib.study.runner.run_benchmark): one task -> one flat
 row. The scene and its view cache stay in the worker's cache while consecutive tasks share (object, stable pose,
-yaw), so every policy run on a pose reuses the same rendered views.
+yaw), and the runner hands a worker every task of a pose in a row (avlib.study.schedule), so every episode on a
+pose reuses the views rendered and the view sets synthesised by the ones before it (ViewCache(share_grasps=True)).
+Rows do not depend on that sharing (states and grasps depend only on the view set); the timing columns do: a
+view found in the cache has render_s 0, a view set synthesised before has grasp_s ~0.
 """
 from __future__ import annotations
 
@@ -46,6 +49,7 @@ def run_task(task: Task, config: AvConfig | None = None) -> dict:
             old.close()
         wc["scene_key"] = None
         wc["scene"] = Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index, config=cfg)
-        wc["view_cache"] = ViewCache(wc["scene"], cfg, keep_depth=False)  # rows need no depth images
+        # rows need no depth images; grasps are shared between the episodes of the pose
+        wc["view_cache"] = ViewCache(wc["scene"], cfg, keep_depth=False, share_grasps=True)
         wc["scene_key"] = key
     return record_to_row(run_named_episode(wc["scene"], task.policy, task.seed, cfg, wc["view_cache"]))

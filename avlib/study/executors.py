@@ -1,6 +1,9 @@
 """Executors of the benchmark: run one task into a normalised row (errors become failure rows), and the
-serial / spawned-process / ray ways of running many. Workers use one BLAS/OpenMP thread each; a worker process
-that dies is retried alone once, then recorded as error "WorkerCrash: ...".
+serial / spawned-process / ray ways of running many. They take the tasks in units (lists of tasks; the runner's
+pose groups, avlib.study.schedule), hand each unit to one worker, which runs its tasks in order, and start the
+units in the order given. Workers use one BLAS/OpenMP thread each; when a worker process dies, the tasks of the
+units it took down are retried alone, one at a time, and a task that kills a worker alone is recorded as error
+"WorkerCrash: ...".
 """
 from __future__ import annotations
 
@@ -79,11 +82,12 @@ def _worker_init(fn_bytes: bytes, config_bytes: bytes) -> None:
     _WORKER.update(fn=pickle.loads(fn_bytes), config=pickle.loads(config_bytes), key=(fn_bytes, config_bytes))
 
 
-def _worker_run(task: Task, fn_bytes: bytes | None = None, config_bytes: bytes = b"") -> dict:
-    """Run a task in a worker; ray passes (function, config) with every task and the worker loads them once."""
+def _worker_run(unit: list[Task], fn_bytes: bytes | None = None, config_bytes: bytes = b"") -> list[dict]:
+    """Run a unit of tasks in a worker, in order; ray passes (function, config) with every unit and the worker
+    loads them once."""
     if fn_bytes is not None and _WORKER.get("key") != (fn_bytes, config_bytes):
         _worker_init(fn_bytes, config_bytes)
-    return run_one(_WORKER["fn"], _WORKER["config"], task)
+    return [run_one(_WORKER["fn"], _WORKER["config"], t) for t in unit]
 
 
 class _Sink:
@@ -115,9 +119,10 @@ class _Sink:
 
 
 
-def _run_process(todo: list[Task], fn_bytes: bytes, cfg_bytes: bytes, workers: int, sink: _Sink) -> None:
-    """Spawned process pool, bounded in-flight window. A dead worker (segfault, OOM kill) breaks the pool: the tasks
-    in flight are retried one at a time in a fresh pool; a task that kills a worker alone is a failure row."""
+def _run_process(units: list[list[Task]], fn_bytes: bytes, cfg_bytes: bytes, workers: int, sink: _Sink) -> None:
+    """Spawned process pool, bounded in-flight window of units, started in the order given (a free worker takes
+    the next one). A dead worker (segfault, OOM kill) breaks the pool: the tasks of the units in flight are
+    retried one at a time in a fresh pool; a task that kills a worker alone is a failure row."""
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -126,32 +131,34 @@ def _run_process(todo: list[Task], fn_bytes: bytes, cfg_bytes: bytes, workers: i
         return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_worker_init, initargs=(fn_bytes, cfg_bytes))
 
-    order = {t.key: i for i, t in enumerate(todo)}
-    queue, suspects, inflight = deque(todo), set(), {}
+    order = {t.key: i for i, t in enumerate(t for u in units for t in u)}
+    queue, suspects, inflight = deque(units), set(), {}
     saved = {k: os.environ.get(k) for k in THREAD_ENV}
     os.environ.update(THREAD_ENV)  # spawned workers inherit it before they import numpy; restored below
     pool = new_pool()
     try:
         while queue or inflight:
-            while queue and len(inflight) < 2 * workers and not (queue[0].key in suspects and inflight):
-                t = queue.popleft()
-                inflight[pool.submit(_worker_run, t)] = t
-                if t.key in suspects:
+            while queue and len(inflight) < 2 * workers and not (queue[0][0].key in suspects and inflight):
+                u = queue.popleft()
+                inflight[pool.submit(_worker_run, u)] = u
+                if u[0].key in suspects:
                     break  # suspects run alone
             done, _ = wait(list(inflight), timeout=sink.flush_s, return_when=FIRST_COMPLETED)
             if any(isinstance(f.exception(), BrokenProcessPool) for f in done):
                 wait(list(inflight))  # a broken pool fails every pending future
                 done = set(inflight)
             crashed = []
-            for f in sorted(done, key=lambda f: order[inflight[f].key]):
-                t, exc = inflight.pop(f), f.exception()
+            for f in sorted(done, key=lambda f: order[inflight[f][0].key]):
+                u, exc = inflight.pop(f), f.exception()
                 if exc is None:
-                    sink.add(f.result())
+                    for row in f.result():
+                        sink.add(row)
                 elif isinstance(exc, BrokenProcessPool):
-                    crashed.append(t)
+                    crashed += u
                 elif isinstance(exc, Exception):  # e.g. a result that cannot be pickled
-                    sink.add({**t.fields(), **failure_fields(exc)})
-                # KeyboardInterrupt/SystemExit inside a worker: not recorded, the task stays pending
+                    for t in u:
+                        sink.add({**t.fields(), **failure_fields(exc)})
+                # KeyboardInterrupt/SystemExit inside a worker: not recorded, the tasks stay pending
             sink.tick()
             if crashed:
                 pool.shutdown(wait=True, cancel_futures=True)
@@ -160,7 +167,7 @@ def _run_process(todo: list[Task], fn_bytes: bytes, cfg_bytes: bytes, workers: i
                               "error": "WorkerCrash: the worker process died while running this task alone"})
                 else:
                     suspects.update(t.key for t in crashed)
-                    queue.extendleft(reversed(crashed))
+                    queue.extendleft([t] for t in reversed(crashed))
                 pool = new_pool()
     finally:
         pool.shutdown(wait=not inflight, cancel_futures=True)
@@ -178,7 +185,9 @@ def ray_runtime_env() -> dict:
     return {"env_vars": env}
 
 
-def _run_ray(todo: list[Task], fn_bytes: bytes, cfg_bytes: bytes, workers: int, sink: _Sink) -> None:
+def _run_ray(units: list[list[Task]], fn_bytes: bytes, cfg_bytes: bytes, workers: int, sink: _Sink) -> None:
+    """Ray tasks, one per unit, bounded in-flight window, submitted in the order given. A unit whose ray task
+    fails (its worker died) is retried task by task; a single task that fails so is a failure row."""
     try:
         import ray
     except ImportError:
@@ -187,18 +196,21 @@ def _run_ray(todo: list[Task], fn_bytes: bytes, cfg_bytes: bytes, workers: int, 
         ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False,
                  runtime_env=ray_runtime_env())
     remote = ray.remote(num_cpus=1)(_worker_run)
-    queue, inflight = deque(todo), {}
+    queue, inflight = deque(units), {}
     while queue or inflight:
         while queue and len(inflight) < 2 * workers:
-            t = queue.popleft()
-            inflight[remote.remote(t, fn_bytes, cfg_bytes)] = t
+            u = queue.popleft()
+            inflight[remote.remote(u, fn_bytes, cfg_bytes)] = u
         done, _ = ray.wait(list(inflight), num_returns=1, timeout=sink.flush_s)
         for obj in done:
-            t = inflight.pop(obj)
+            u = inflight.pop(obj)
             try:
-                sink.add(ray.get(obj))
-            except Exception as exc:  # noqa: BLE001 - e.g. the worker died: record it and carry on
-                sink.add({**t.fields(), **failure_fields(exc)})
+                rows = ray.get(obj)
+            except Exception as exc:  # noqa: BLE001 - e.g. the worker died: retry alone, then record it
+                if len(u) > 1:
+                    queue.extendleft([t] for t in reversed(u))
+                    continue
+                rows = [{**u[0].fields(), **failure_fields(exc)}]
+            for row in rows:
+                sink.add(row)
         sink.tick()
-
-

@@ -2,7 +2,9 @@
 
 ``run_benchmark(tasks, out_dir, episode_fn=...)``: the episode function maps (task, config) to a flat row dict
 (avlib.study.dispatch.run_task runs BFS or a policy). Rows are buffered in the parent and flushed as atomic
-parquet chunks; a run killed at any moment resumes without losing or doubling rows (avlib.study.store).
+parquet chunks; a run killed at any moment resumes without losing or doubling rows (avlib.study.store). The
+pending tasks go to the executors in pose groups, costliest first (avlib.study.schedule); rows do not depend
+on that order.
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 
 from avlib.study.dispatch import run_task
 from avlib.study.executors import _run_process, _run_ray, _Sink, fn_ref, run_one
+from avlib.study.schedule import given_order, pose_groups
 from avlib.study.store import (
     _cleanup,
     _locked,
@@ -23,6 +26,7 @@ from avlib.study.store import (
     _write_manifest,
     compact,
     load_results,
+    stored_costs,
 )
 from avlib.study.tasks import Task
 
@@ -37,16 +41,20 @@ if TYPE_CHECKING:  # pandas/pyarrow are imported lazily: worker processes never 
 def run_benchmark(tasks: Sequence[Task], out_dir: str | Path, config: "AvConfig | None" = None,
                   executor: str = "serial", workers: int = 1, episode_fn: Callable | None = None,
                   chunk_size: int = 8, progress: bool = True, *, force: bool = False, flush_s: float = 5.0,
-                  compact_at_end: bool = True) -> "pd.DataFrame":
+                  compact_at_end: bool = True, schedule: str = "cost") -> "pd.DataFrame":
     """Run every task not yet stored in out_dir; return all its rows (load_results).
 
     executor: "serial" (this process), "process" (`workers` spawned processes that keep their state across tasks)
     or "ray". episode_fn(task, config) -> flat dict, default avlib.study.dispatch.run_task; it must be
-    module-level for "process"/"ray". Rows do not depend on the executor or the worker count.
+    module-level for "process"/"ray". Rows do not depend on the executor, the worker count or the schedule.
+    schedule: "cost" (pose groups, costliest first: avlib.study.schedule.pose_groups, timed by the rows already
+    stored when there are enough) or "given" (the tasks in the given order, one at a time: no grouping).
     """
     from avlib.config import paper
     if executor not in ("serial", "process", "ray"):
         raise ValueError(f"unknown executor {executor!r}: serial, process or ray")
+    if schedule not in ("cost", "given"):
+        raise ValueError(f"unknown schedule {schedule!r}: cost or given")
     if workers < 1:
         raise ValueError(f"workers must be >= 1 (got {workers})")
     if episode_fn is None:
@@ -75,6 +83,7 @@ def run_benchmark(tasks: Sequence[Task], out_dir: str | Path, config: "AvConfig 
         cfg = json.loads(json.dumps(dataclasses.asdict(config), default=_plain))
         man, done = _open_manifest(out_dir, tasks, cfg, ref, force, run)
         todo = [t for t in tasks if t.key not in done]
+        units = pose_groups(todo, stored_costs(out_dir) if done else None) if schedule == "cost" else given_order(todo)
 
         from tqdm.auto import tqdm
         bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc=f"bench {executor}x{workers}", unit="ep",
@@ -82,10 +91,11 @@ def run_benchmark(tasks: Sequence[Task], out_dir: str | Path, config: "AvConfig 
         sink = _Sink(out_dir, chunk_size, flush_s, bar)
         try:
             if executor == "serial":
-                for t in todo:
+                for t in (t for u in units for t in u):
                     sink.add(run_one(episode_fn, config, t))
-            elif todo:
-                (_run_process if executor == "process" else _run_ray)(todo, fn_bytes, pickle.dumps(config), workers, sink)
+            elif units:
+                (_run_process if executor == "process" else _run_ray)(units, fn_bytes, pickle.dumps(config), workers,
+                                                                      sink)
             run["status"] = "complete"
         finally:
             sink.flush()

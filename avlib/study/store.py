@@ -261,6 +261,29 @@ def _stored_tasks(out_dir: Path) -> dict[str, tuple]:
     return out
 
 
+def stored_costs(out_dir: str | Path) -> dict[tuple[str, str], tuple[float, int]]:
+    """(object, policy) -> (mean seconds per episode, rows) of the stored rows without an error: the sum of their
+    render_s, perception_s, grasp_s and policy_s (what avlib.study.schedule orders a resumed run by)."""
+    import pyarrow.parquet as pq
+    timers = ("render_s", "perception_s", "grasp_s", "policy_s")
+    tot: dict[tuple[str, str], list[float]] = {}
+    for p in _live_parts(Path(out_dir))[0]:
+        names = set(pq.read_schema(p).names)
+        cols = [c for c in ("object", "policy", "error", *timers) if c in names]
+        if not {"object", "policy"} <= set(cols):
+            continue
+        d = pq.read_table(p, columns=cols).to_pydict()
+        for i, key in enumerate(zip(d["object"], d["policy"])):
+            if "error" in d and d["error"][i]:
+                continue
+            secs = 0.0
+            for c in timers:
+                v = _decode(d[c][i]) if c in d else None
+                secs += float(np.sum(v)) if isinstance(v, list) else float(v or 0.0)
+            tot.setdefault(key, []).append(secs)
+    return {k: (float(np.mean(v)), len(v)) for k, v in tot.items()}
+
+
 def pending_tasks(tasks: Sequence[Task], out_dir: str | Path) -> list[Task]:
     """The tasks whose rows are not stored in out_dir yet."""
     done = _stored_tasks(Path(out_dir))
