@@ -300,3 +300,63 @@ def test_shared_grasps_give_the_same_records_and_bfs_counts():
     assert [_row(r) for r in again] == [_row(r) for r in fresh]
     assert fresh[1].extra["bfs_views"] >= 1 and fresh[1].extra["bfs_evaluations"] >= 1
     assert len(calls) == len(set(calls)) < n_fresh  # each view set synthesised once, the random episode's shared
+
+
+def reference_bfs(cache, start, synth, max_moves=MAX_MOVES):
+    """The plain search of avlib 0.1.0 (a fresh memo per search, states rebuilt from the start state, views
+    counted as the cache's size): (steps, path keys, syntheses, views)."""
+    base, memo, vps = cache.start_state(start), {}, {start.key(): start}
+
+    def grasp(keys):
+        if keys not in memo:
+            st = base
+            for k in sorted(keys - {start.key()}):
+                st = cache.add(st, vps[k])
+            memo[keys] = synth(st)
+        return memo[keys]
+
+    root = frozenset({start.key()})
+    if grasp(root) is not None:
+        return 0, [start.key()], len(memo), len(cache.views)
+    frontier, seen = [([start], root)], {(start.key(), root)}
+    for level in range(1, max_moves + 1):
+        nxt = []
+        for path, keys in frontier:
+            for d in range(8):
+                nv = move(path[-1], d)
+                if not is_valid(nv):
+                    continue
+                vps.setdefault(nv.key(), nv)
+                nkeys = keys | {nv.key()}
+                if (nv.key(), nkeys) in seen:
+                    continue
+                seen.add((nv.key(), nkeys))
+                if grasp(nkeys) is not None:
+                    return level, [v.key() for v in path + [nv]], len(memo), len(cache.views)
+                nxt.append((path + [nv], nkeys))
+        frontier = nxt
+    return None, [start.key()], len(memo), len(cache.views)
+
+
+@pytest.mark.parametrize("orc", [oracle, seen_from_three_sides, FarViewOracle(START, 50.0)],
+                         ids=["oracle", "three_sides", "far50"])
+def test_bfs_equals_the_plain_reference_search(orc):
+    """bfs_search (counting what it needed, its memo from the cache when the cache has one) gives the reference
+    search's steps, path, syntheses and views on view-set oracles."""
+    ref = reference_bfs(ViewSetCache(), START, orc)
+    res = bfs_search(ViewSetCache(), START, synthesizer=orc)
+    assert (res.steps, [v.key() for v in res.path], res.evaluations, res.views) == ref
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("obj,yaw", [("prism_10x8x4", 40.0), ("lego_2x4_stack", 45.0), ("prism_20x6x5", 100.0)])
+def test_bfs_equals_the_plain_reference_search_real_grasps(obj, yaw):
+    """The same with the real synthesiser on seeded poses, BFS run after a random episode on a shared cache."""
+    from avlib.grasp.synthesis import synthesize
+
+    with Scene(obj, yaw_deg=yaw) as scene:
+        ref = reference_bfs(ViewCache(scene, keep_depth=False), START, synthesize)
+        shared = ViewCache(scene, keep_depth=False, share_grasps=True)
+        run_episode(scene, RandomPolicy(), seed=11, cache=shared)
+        res = bfs_search(shared, START, synthesizer=synthesize)
+    assert (res.steps, [v.key() for v in res.path], res.evaluations, res.views) == ref
