@@ -219,6 +219,26 @@ class Placement:
 
 
 
+_MESH_LISTS: dict[bytes, tuple[list, list]] = {}
+_MESH_LISTS_MAX = 32
+
+
+def mesh_lists(mesh) -> tuple[list, list]:
+    """The mesh's vertices and flat face indices as the Python lists pybullet's shape calls take, made once per
+    distinct mesh (content hash). pybullet keeps a reference to every element of the lists it is given, so
+    fresh lists per scene grew a worker by ~8 MB per scene (025_mug); the same lists again cost nothing new."""
+    import hashlib
+
+    V = np.ascontiguousarray(mesh.vertices, float)
+    F = np.ascontiguousarray(mesh.faces).reshape(-1).astype(np.int64)
+    key = hashlib.blake2b(V.tobytes() + F.tobytes(), digest_size=16).digest()
+    if key not in _MESH_LISTS:
+        if len(_MESH_LISTS) >= _MESH_LISTS_MAX:
+            _MESH_LISTS.pop(next(iter(_MESH_LISTS)))
+        _MESH_LISTS[key] = (V.tolist(), F.tolist())
+    return _MESH_LISTS[key]
+
+
 class Scene(PybulletOwner):
     """One pybullet client (DIRECT) with the table and one object placed, settled and frozen.
 
@@ -264,16 +284,16 @@ class Scene(PybulletOwner):
         pb.changeDynamics(self.table_id, -1, lateralFriction=cfg.sim.friction, physicsClientId=c)
 
         spec, com = self.spec, self.com
+        verts, indices = mesh_lists(self.mesh)
         if spec.part_paths:
             n = len(spec.part_paths)  # convex parts: pybullet uses each OBJ's convex hull, exact here
             col = pb.createCollisionShapeArray(
                 [pb.GEOM_MESH] * n, fileNames=[str(p) for p in spec.part_paths], meshScales=[[1, 1, 1]] * n,
                 collisionFramePositions=[(-com).tolist()] * n, physicsClientId=c)
         else:  # dynamic mesh bodies collide with the convex hull of the vertices
-            col = pb.createCollisionShape(pb.GEOM_MESH, vertices=np.asarray(self.mesh.vertices).tolist(),
+            col = pb.createCollisionShape(pb.GEOM_MESH, vertices=verts,
                                           collisionFramePosition=(-com).tolist(), physicsClientId=c)
-        vis = pb.createVisualShape(pb.GEOM_MESH, vertices=np.asarray(self.mesh.vertices).tolist(),
-                                   indices=np.asarray(self.mesh.faces).reshape(-1).astype(int).tolist(),
+        vis = pb.createVisualShape(pb.GEOM_MESH, vertices=verts, indices=indices,
                                    visualFramePosition=(-com).tolist(), rgbaColor=[1, 0, 0, 1], physicsClientId=c)
         if col < 0 or vis < 0:
             raise ObjectError(f"pybullet could not build a shape from {spec.mesh_path}; the mesh may be corrupt")
