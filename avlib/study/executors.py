@@ -82,12 +82,29 @@ def _worker_init(fn_bytes: bytes, config_bytes: bytes) -> None:
     _WORKER.update(fn=pickle.loads(fn_bytes), config=pickle.loads(config_bytes), key=(fn_bytes, config_bytes))
 
 
+def release_memory() -> None:
+    """Hand freed heap memory back to the system (glibc's malloc_trim; a no-op elsewhere). Episodes free large
+    temporaries that glibc otherwise keeps mapped: a worker's RSS grew to 4.5 GB over the full study."""
+    import gc
+
+    gc.collect()
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            import ctypes
+
+            ctypes.CDLL("libc.so.6").malloc_trim(0)
+
+
 def _worker_run(unit: list[Task], fn_bytes: bytes | None = None, config_bytes: bytes = b"") -> list[dict]:
-    """Run a unit of tasks in a worker, in order; ray passes (function, config) with every unit and the worker
-    loads them once."""
+    """Run a unit of tasks in a worker, in order, releasing freed memory after each; ray passes (function,
+    config) with every unit and the worker loads them once."""
     if fn_bytes is not None and _WORKER.get("key") != (fn_bytes, config_bytes):
         _worker_init(fn_bytes, config_bytes)
-    return [run_one(_WORKER["fn"], _WORKER["config"], t) for t in unit]
+    rows = []
+    for t in unit:
+        rows.append(run_one(_WORKER["fn"], _WORKER["config"], t))
+        release_memory()
+    return rows
 
 
 class _Sink:
