@@ -2,7 +2,8 @@
 
 024_bowl at --yaw: the brick episode's path, then BFS's grasp tested in brick's final state: how many unexplored
 (above the table) and object points fall inside each collision box of that grasp, and whether brick's state has
-a grasp once the unexplored points above the table are ignored.
+a grasp once the unexplored points above the table are ignored. Then, from results/paper12 if present, random's
+bowl episodes split by whether their first two moves went lower than the start, with the share solved by step 2.
 
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/bowl.py [--yaw 0]
 """
@@ -55,5 +56,27 @@ def main() -> None:
           f"{max(v.polar for v in recs['brick'].path):.1f} deg")
 
 
+def random_on_the_bowl(results: str = "results/paper12") -> None:
+    """From a results folder: random's bowl episodes by whether their first two moves ever went lower (larger
+    polar angle) than the start, and the share solved by step 2 in each group."""
+    from pathlib import Path
+
+    from avlib.study.store import load_results
+
+    if not Path(results).is_dir():
+        print(f"({results} not found: skipping the random-policy breakdown)")
+        return
+    df = load_results(results)
+    d = df[(df["object"] == "024_bowl") & (df["policy"] == "random")]
+    start = paper().viewsphere.start[1]
+    lower = d["path"].map(lambda p: any(float(v[1]) > start + 1e-6 for v in list(p)[1:3]))
+    solved = d["success"].astype(bool) & (d["steps"] <= 2)
+    for flag, name in ((True, "went lower than the start"), (False, "stayed at or above the start")):
+        sel = lower == flag
+        print(f"random on 024_bowl, first two moves {name}: {int(sel.sum())} episodes, solved by step 2: "
+              f"{solved[sel].mean() * 100 if sel.any() else float('nan'):.0f} %")
+
+
 if __name__ == "__main__":
     main()
+    random_on_the_bowl()

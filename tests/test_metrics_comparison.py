@@ -212,3 +212,22 @@ def test_docs_list_the_encoded_table1():
     for pre, vals in P.PAPER_TABLE1.items():
         row = f"| {pre} | " + " | ".join(f"{v:g}" for v in vals) + " |"
         assert row in m75, row
+
+
+def test_class_ratio_interval_is_the_sampling_noise_of_the_poses():
+    """BFS solves all 100 poses by step 2; random solves exactly the even poses: ratio 0.5, and a 95 % bootstrap
+    over poses spans about +-2 binomial standard errors (0.05), so it crosses the 0.40 boundary: hard/medium."""
+    from avlib.metrics.tables import class_ratio_interval
+
+    rows = []
+    for k in range(100):
+        rows.append({**ep("a", "bfs", True, 1), "pose_number": k})
+        rows.append({**ep("a", "random", k % 2 == 0, 2 if k % 2 == 0 else 5), "pose_number": k})
+    df = frame(rows)
+    lo, hi = class_ratio_interval(df, "a")
+    assert 0.38 <= lo <= 0.42 and 0.58 <= hi <= 0.62
+    ivs, spans = C.class_intervals(df, C.class_comparison(df))
+    assert spans == ["hard/medium"]
+    same = frame([{**ep("b", p, True, 1), "pose_number": k} for k in range(20) for p in ("bfs", "random")])
+    assert class_ratio_interval(same, "b") == (1.0, 1.0)
+    assert math.isnan(class_ratio_interval(same, "nope")[0])

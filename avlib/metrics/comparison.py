@@ -281,12 +281,33 @@ def _checks_md(c: pd.DataFrame) -> str:
     return to_markdown(c.rename(columns={"claim": "the paper says", "ours": "we measure", "holds": "holds"}))
 
 
+def class_intervals(df: pd.DataFrame, classes: pd.DataFrame) -> tuple[list[str], list[str]]:
+    """Per row of `classes`: the 95 % bootstrap interval of the ratio over poses ("lo-hi") and the classes that
+    interval spans ("medium/easy": a class boundary lies within the sampling noise)."""
+    ivs, spans = [], []
+    for obj in classes["object"]:
+        lo, hi = T.class_ratio_interval(df, obj)
+        if np.isnan(lo):
+            ivs.append("–")
+            spans.append("–")
+            continue
+        ivs.append(f"{lo:.2f}-{hi:.2f}")
+        cls = list(dict.fromkeys(T.classify_ratio(v) for v in (lo, 0.40, 0.80, hi) if lo <= v <= hi))
+        spans.append("/".join(cls))
+    return ivs, spans
+
+
 def _classes_md(df: pd.DataFrame) -> str:
     c = class_comparison(df)
+    ivs, spans = class_intervals(df, c)
     md = pd.DataFrame({"object": c["object"], "Random/BFS at step 2": [_num(v) for v in c["ratio"]],
-                       "class (ours)": c["class"], "class (paper)": c["paper_class"], "agrees": c["agrees"]})
-    return (f"Random/BFS success fraction at step 2 (<= 0.40 hard, <= 0.80 medium, > 0.80 easy). "
-            f"**{agreement_line(c)}** with the paper's class.\n\n" + to_markdown(md))
+                       "95 % interval": ivs, "class (ours)": c["class"], "classes in the interval": spans,
+                       "class (paper)": c["paper_class"], "agrees": c["agrees"]})
+    within = sum(1 for a, s_, pc in zip(c["agrees"], spans, c["paper_class"])
+                 if a is False and pc is not None and pc in s_.split("/"))
+    return (f"Random/BFS success fraction at step 2 (<= 0.40 hard, <= 0.80 medium, > 0.80 easy); the interval "
+            f"is a 95 % bootstrap over poses (2000 resamples). **{agreement_line(c)}** with the paper's class; "
+            f"of the others, {within} have the paper's class inside their interval.\n\n" + to_markdown(md))
 
 
 def _steps_md(df: pd.DataFrame, paper: dict | None) -> str:

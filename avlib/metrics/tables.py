@@ -162,6 +162,27 @@ def classify_ratio(ratio: float, step: int = CLASS_STEP) -> str:
     return "easy"
 
 
+def class_ratio_interval(df: pd.DataFrame, object_id: str, step: int = CLASS_STEP, n_boot: int = 2000,
+                         level: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """Bootstrap interval (percentile, `level`) of an object's Random/BFS success fraction at `step`: poses
+    (pose_number) resampled with replacement, each keeping its random and its BFS episode; (NaN, NaN) without
+    both or without a pose_number column. Says whether a class boundary (0.40, 0.80) lies within the sampling noise of 100 poses."""
+    if "pose_number" not in df.columns:
+        return (float("nan"), float("nan"))
+    d = df[(df["object"] == object_id) & df["policy"].isin(["random", "bfs"])]
+    ok = (effective_step_count(d) <= step + _TOL).astype(float)
+    w = d.assign(_ok=ok.to_numpy()).pivot_table(index="pose_number", columns="policy", values="_ok", aggfunc="mean")
+    if not {"random", "bfs"} <= set(w.columns):
+        return (float("nan"), float("nan"))
+    w = w.dropna()
+    r, b = w["random"].to_numpy(), w["bfs"].to_numpy()
+    idx = np.random.default_rng(seed).integers(0, len(w), size=(n_boot, len(w)))
+    rb, bb = r[idx].mean(1), b[idx].mean(1)
+    ratios = np.where(bb > 0, rb / np.where(bb > 0, bb, 1.0), np.nan)
+    lo, hi = np.nanpercentile(ratios, [50 * (1 - level), 50 * (1 + level)])
+    return (float(lo), float(hi))
+
+
 def difficulty_classes(df: pd.DataFrame, step: int = CLASS_STEP) -> pd.DataFrame:
     """Per object: random_step2, bfs_step2, ratio = random/bfs, class (see module doc), paper_class, agrees
     (class == paper_class; None for objects the paper did not test).
