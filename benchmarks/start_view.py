@@ -3,8 +3,9 @@
 Per benchmark object, over the first --poses poses of its fixed pose set: does the start state (one view) have a
 grasp (a) with the study's rules, (b) with the original's first-view rule (no column kept behind tall objects,
 first_view_column_margin=None), (c) with also the original's lattice extent, (d) with the start at polar 10 or
-45 deg instead of 180/7, and (e) with the unexplored points above the table ignored (only the table layers
-kept: what the object cloud alone would allow)?
+45 deg instead of 180/7, (e) with the unexplored points above the table ignored (only the table layers
+kept: what the object cloud alone would allow), and (f) with the grazing-angle depth model (pixels seen at
+70-90 deg dropped: a NaN pixel frees the lattice points behind it)?
 
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/start_view.py [--objects paper12] [--poses 5]
 """
@@ -38,6 +39,8 @@ def main() -> None:
         "start polar 10": (base, 10.0, False),
         "start polar 45": (base, 45.0, False),
         "unexplored above table ignored": (base, None, True),
+        "grazing-angle dropouts": (base.with_(noise=dataclasses.replace(base.noise, models=("grazing",))), None,
+                                   False),
     }
     synth = default_synthesizer()
     total = {k: 0 for k in variants}
