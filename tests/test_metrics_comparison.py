@@ -115,8 +115,9 @@ def test_average_steps_comparison_has_a_separate_effective_steps_lane():
 
 def test_ranking_checks_state_what_holds():
     c = C.ranking_checks(ranked_table())["holds"].tolist()
-    # 3D best; 3D (2.0) before 2D (2.5); all beat random; brick fails only 072-a; 3D best on 072-a and not on 025
-    assert c == ["yes", "yes", "yes", "yes", "yes"]
+    # 3D best; 3D (2.0) before 2D (2.5); all beat random; brick fails only 072-a; 3D best on 072-a and not on 025;
+    # the table has no pose numbers, so the BFS bound cannot be checked
+    assert c == ["yes", "yes", "yes", "yes", "yes", "n/a"]
     b = C.best_per_object(ranked_table()).set_index("object")
     assert b.loc["025_mug", "best"] == "brick,heuristic2d" and not b.loc["025_mug", "heuristic3d_best"]
     assert b.loc["072-a_toy_airplane", "heuristic3d_best"] and b["agrees"].all()
@@ -125,7 +126,7 @@ def test_ranking_checks_state_what_holds():
     df.loc[(df.policy == "brick") & (df.object == "025_mug"), "success"] = False
     df.loc[(df.policy == "heuristic2d") & (df.object == "072-a_toy_airplane"), "steps"] = 1
     c2 = C.ranking_checks(df)
-    assert list(c2["holds"]) == ["no", "no", "no", "no", "no"]
+    assert list(c2["holds"]) == ["no", "no", "no", "no", "no", "n/a"]
     assert c2["ours"].iloc[0].startswith("fewest: heuristic2d 1.00; heuristic3d 2.00 (rank 2 of 4)")
     assert "brick overall (6.00 vs 4.50)" in c2["ours"].iloc[2]
     assert "025_mug 0 %" in c2["ours"].iloc[3]
@@ -134,7 +135,7 @@ def test_ranking_checks_state_what_holds():
 
 def test_ranking_checks_missing_policies_are_na():
     df = ranked_table()[lambda d: d.policy.isin(["bfs", "random"])]
-    assert list(C.ranking_checks(df)["holds"]) == ["n/a", "n/a", "n/a", "n/a", "n/a"]
+    assert list(C.ranking_checks(df)["holds"]) == ["n/a", "n/a", "n/a", "n/a", "n/a", "n/a"]
 
 
 def test_fig11_checks_hardest_object():
@@ -231,3 +232,15 @@ def test_class_ratio_interval_is_the_sampling_noise_of_the_poses():
     same = frame([{**ep("b", p, True, 1), "pose_number": k} for k in range(20) for p in ("bfs", "random")])
     assert class_ratio_interval(same, "b") == (1.0, 1.0)
     assert math.isnan(class_ratio_interval(same, "nope")[0])
+
+
+def test_bfs_bound_check_finds_the_pose_a_policy_beat():
+    rows = [{**ep("a", "bfs", True, 2), "pose_number": 0}, {**ep("a", "random", True, 2), "pose_number": 0},
+            {**ep("a", "bfs", True, 1), "pose_number": 1}, {**ep("a", "random", False, 5), "pose_number": 1},
+            {**ep("a", "infogain", True, 1), "pose_number": 1}]  # information gain is not bounded by BFS
+    claim, ours, holds = C.bfs_bound_check(frame(rows))
+    assert holds == "yes" and ours.startswith("on 0 of 2 poses")
+    rows[1] = {**ep("a", "random", True, 1), "pose_number": 0}
+    claim, ours, holds = C.bfs_bound_check(frame(rows))
+    assert holds == "no" and "a pose 0" in ours
+    assert C.bfs_bound_check(frame([ep("a", "random", True, 1)]))[2] == "n/a"

@@ -162,7 +162,25 @@ def ranking_checks(df: pd.DataFrame) -> pd.DataFrame:
         rows.append((claim, ours + ("; " + _fmt_list(diff) if diff else ""), _yes(not diff)))
     else:
         rows.append((claim, "needs heuristic3d episodes on the paper's objects", "n/a"))
+    rows.append(bfs_bound_check(df))
     return pd.DataFrame(rows, columns=["claim", "ours", "holds"])
+
+
+def bfs_bound_check(df: pd.DataFrame) -> tuple[str, str, str]:
+    """(claim, ours, holds): BFS, the optimum, needs no more steps (failures = 6) than any step-wise policy on
+    any pose (object, pose_number)."""
+    claim = "BFS is optimal: no step-wise policy needs fewer steps on any pose"
+    need = {"object", "pose_number", "policy", "success", "steps"}
+    if not need <= set(df.columns) or not (df["policy"] == "bfs").any():
+        return (claim, "needs bfs episodes with pose numbers", "n/a")
+    d = df[df["policy"].map(T.is_stepwise).astype(bool)].assign(_s=T.effective_step_count(df))
+    w = d.pivot_table(index=["object", "pose_number"], columns="policy", values="_s", aggfunc="min")
+    if "bfs" not in w.columns or len(w.columns) < 2:
+        return (claim, "needs bfs and another step-wise policy", "n/a")
+    beaten = w.drop(columns="bfs").min(axis=1) < w["bfs"] - _TOL
+    ours = (f"on {int(beaten.sum())} of {len(w)} poses a policy needs fewer steps than BFS"
+            + (": " + _fmt_list([f"{o} pose {k}" for o, k in w.index[beaten]]) if beaten.any() else ""))
+    return (claim, ours, _yes(not beaten.any()))
 
 
 def fig11_comparison(df: pd.DataFrame, classes="paper", paper: dict | None = None) -> pd.DataFrame:
