@@ -463,3 +463,15 @@ def test_derive_seed_is_seedsequence_over_crc32_of_names():
     assert derive_seed(3, "a") != derive_seed(3, "b") and 0 <= derive_seed(1, 2) < 2 ** 63
     with pytest.raises(ValueError, match="bits"):
         derive_seed(1, bits=16)
+
+
+def test_release_memory_trims_only_above_its_limit():
+    """Below the limit nothing is done (no re-faulting of freed memory); above it glibc's trim runs."""
+    import sys
+
+    from avlib.study.executors import _rss_mb, release_memory
+
+    assert _rss_mb() > 10
+    assert release_memory(above_mb=1e9) is False
+    if sys.platform.startswith("linux"):
+        assert release_memory(above_mb=0) is True

@@ -82,28 +82,42 @@ def _worker_init(fn_bytes: bytes, config_bytes: bytes) -> None:
     _WORKER.update(fn=pickle.loads(fn_bytes), config=pickle.loads(config_bytes), key=(fn_bytes, config_bytes))
 
 
-def release_memory() -> None:
-    """Hand freed heap memory back to the system (glibc's malloc_trim; a no-op elsewhere). Episodes free large
-    temporaries that glibc otherwise keeps mapped: a worker's RSS grew to 4.5 GB over the full study."""
+TRIM_ABOVE_MB = 768  # a worker hands freed heap memory back once its RSS exceeds this
+
+
+def _rss_mb() -> float:
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def release_memory(above_mb: float = TRIM_ABOVE_MB) -> bool:
+    """Hand freed heap memory back to the system (glibc's malloc_trim) when the process's RSS exceeds
+    `above_mb`; True if it trimmed. Episodes free large temporaries that glibc otherwise keeps mapped (a worker
+    grew to 4.5 GB over the full study); trimming only above the limit avoids re-faulting that memory in every
+    pose group (trimming after every task made a sub-study 1.7x slower). A no-op off Linux."""
+    if not sys.platform.startswith("linux") or _rss_mb() <= above_mb:
+        return False
     import gc
 
     gc.collect()
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            import ctypes
+    with contextlib.suppress(OSError, AttributeError):
+        import ctypes
 
-            ctypes.CDLL("libc.so.6").malloc_trim(0)
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+        return True
+    return False
 
 
 def _worker_run(unit: list[Task], fn_bytes: bytes | None = None, config_bytes: bytes = b"") -> list[dict]:
-    """Run a unit of tasks in a worker, in order, releasing freed memory after each; ray passes (function,
+    """Run a unit of tasks (a pose group) in a worker, in order, then release freed memory; ray passes (function,
     config) with every unit and the worker loads them once."""
     if fn_bytes is not None and _WORKER.get("key") != (fn_bytes, config_bytes):
         _worker_init(fn_bytes, config_bytes)
-    rows = []
-    for t in unit:
-        rows.append(run_one(_WORKER["fn"], _WORKER["config"], t))
-        release_memory()
+    rows = [run_one(_WORKER["fn"], _WORKER["config"], t) for t in unit]
+    release_memory()
     return rows
 
 

@@ -158,6 +158,6 @@ def ssl_dir(smoke: bool) -> Path:
 
 
 def table2_dir(smoke: bool) -> Path:
-    """The trial table of `table2(smoke)`: <notebook results>/table2_smoke at smoke size, results/table2 at full
-    size."""
-    return notebook_dirs()[0] / "table2_smoke" if smoke else committed("table2")
+    """The trial table of `table2(smoke)`: <notebook results>/table2_smoke at smoke size; at full size the
+    study's folder results/paper12, whose report then holds Table 2 too (the committed trials.parquet)."""
+    return notebook_dirs()[0] / "table2_smoke" if smoke else committed("paper12")
