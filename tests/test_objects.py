@@ -79,6 +79,28 @@ def test_corrupt_mesh_gives_clear_error(tmp_path, content):
         load_mesh(spec)
 
 
+def test_a_mesh_file_changed_after_loading_is_read_again(tmp_path):
+    import os
+
+    import trimesh
+
+    f = tmp_path / "999_widget" / "google_16k" / "textured.obj"
+    _write_obj(f, trimesh.creation.box((0.05, 0.04, 0.03)))
+    spec = get_object("999_widget", tmp_path)
+    first = load_mesh(spec)
+    again = load_mesh(spec)  # from the process's mesh cache: equal, and a separate object
+    assert np.array_equal(first.vertices, again.vertices) and np.array_equal(first.faces, again.faces)
+    again.vertices[0] += 1.0
+    assert np.array_equal(load_mesh(spec).vertices, first.vertices)
+    _write_obj(f, trimesh.creation.box((0.10, 0.04, 0.03)))
+    os.utime(f, ns=(1, 1))  # a new modification time even on a coarse clock
+    ext = np.ptp(load_mesh(spec).vertices, axis=0)
+    assert ext[0] == pytest.approx(0.10)
+    f.write_bytes(b"this is not a mesh\n\x00garbage")
+    with pytest.raises(ObjectError, match="could not be read|no triangles"):
+        load_mesh(spec)
+
+
 def test_resolve_object_lists(ycb_root):
     assert ob.resolve_objects("paper12", ycb_root) == list(ob.PAPER12)
     assert ob.resolve_objects("train", ycb_root)[0] == "prism_6x6x6"

@@ -112,6 +112,17 @@ def test_fast_open3d_path_equals_casting_every_ray(prism_scene):
         assert np.nanmax(np.abs(fast - full)) < 1e-6
 
 
+def test_fast_open3d_path_equals_casting_every_ray_on_a_winged_mesh(ycb_root):
+    # the toy airplane's wings leave much of its bounding rectangle empty: the hull-span path skips those rays
+    with Scene("072-a_toy_airplane", yaw_deg=37.0) as s:
+        r = s.renderer("open3d")
+        for vp in (Viewpoint(0, 45), Viewpoint(120, 20), Viewpoint(250, 70), Viewpoint(300, 85), Viewpoint(10, 0)):
+            T = camera_pose(vp)
+            fast, full = r.render(T), r.render_full(T)
+            assert np.array_equal(np.isfinite(fast), np.isfinite(full)), vp
+            assert np.nanmax(np.abs(fast - full)) < 1e-6, vp
+
+
 def test_noise_models_corrupt_depth_reproducibly():
     from dataclasses import replace
 

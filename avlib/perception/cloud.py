@@ -244,11 +244,16 @@ def extract_object(points: np.ndarray, plane: TablePlane, table_centre: np.ndarr
         sub = inl[:: max(1, len(inl) // 2000), :2]
         try:
             hull = ConvexHull(sub)
+            eq = hull.equations  # a x + b y + c <= 0 inside
             x, y = cand[:, 0], cand[:, 1]
-            inside = np.ones(len(cand), bool)
-            for a, b, c in hull.equations:  # a x + b y + c <= 0 inside
-                inside &= a * x + b * y + c <= 1e-9
-            cand = cand[inside]
+            lo, hi = cand[:, :2].min(0), cand[:, :2].max(0)
+            corners = np.array([[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]])
+            # the hull is convex: when the candidates' bounding rectangle lies inside it, so does every point
+            if not (corners @ eq[:, :2].T + eq[:, 2] <= 1e-9).all():
+                inside = np.ones(len(cand), bool)
+                for a, b, c in eq:
+                    inside &= a * x + b * y + c <= 1e-9
+                cand = cand[inside]
         except QhullError:
             pass  # degenerate table view: keep the crop result
     return cand

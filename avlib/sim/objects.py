@@ -187,8 +187,17 @@ def resolve_objects(spec: str, root: str | Path | None = None) -> list[str]:
     return out
 
 
+_MESH_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # (path, mtime_ns, size) -> (vertices, faces)
+_MESH_CACHE_MAX = 32
+
+
 def load_mesh(spec: ObjectSpec) -> trimesh.Trimesh:
-    """Load and validate the object's mesh (trimesh.Trimesh, mesh frame, m); clear error when corrupt."""
+    """Load and validate the object's mesh (trimesh.Trimesh, mesh frame, m; geometry only: materials and
+    textures are not read); clear error when corrupt.
+
+    Each process keeps the vertices and faces of the last few meshes it loaded, keyed by path, modification
+    time and size, so the study's hundreds of scenes per object read the file once; a changed file is read
+    again. Every call returns a new Trimesh (callers may modify it)."""
     import trimesh
 
     path = Path(spec.mesh_path)
@@ -196,8 +205,25 @@ def load_mesh(spec: ObjectSpec) -> trimesh.Trimesh:
             else f"delete {path.parent} so that it is regenerated")
     if not path.is_file():
         raise ObjectError(f"mesh file {path} for {spec.id} is missing; {hint}")
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    hit = _MESH_CACHE.get(key)
+    if hit is not None:
+        return trimesh.Trimesh(hit[0].copy(), hit[1].copy(), process=False)
+    mesh = _read_mesh(path, spec, hint)
+    if len(_MESH_CACHE) >= _MESH_CACHE_MAX:
+        _MESH_CACHE.pop(next(iter(_MESH_CACHE)))
+    _MESH_CACHE[key] = (np.array(mesh.vertices, float), np.array(mesh.faces, np.int64))
+    return mesh
+
+
+def _read_mesh(path: Path, spec: ObjectSpec, hint: str) -> trimesh.Trimesh:
+    import trimesh
+
     try:
-        mesh = trimesh.load(path, force="mesh", process=False)
+        # skip_materials: the texture images are most of the load time (JPEG decoding, deep copies) and
+        # nothing here uses them; vertices and faces are the same either way (checked on the YCB meshes)
+        mesh = trimesh.load(path, force="mesh", process=False, skip_materials=True)
     except Exception as exc:  # trimesh raises many kinds of errors on bad files
         raise ObjectError(f"mesh file {path} for {spec.id} could not be read ({type(exc).__name__}: {exc}); "
                           f"{hint}") from None

@@ -8,6 +8,7 @@ u = fx X / Z + cx, v = fy Y / Z + cy.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -82,8 +83,10 @@ class Open3DRenderer:
             lo, hi = v.min(0), v.max(0)
             self._corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                                       for z in (lo[2], hi[2])])
+            self._hull = _hull_points(v)
         else:
             self._corners = None
+            self._hull = None
         self._dirs = camera_rays(cam).reshape(-1, 3).astype(np.float32)
 
     def _cast(self, origin: np.ndarray, dirs_w: np.ndarray) -> np.ndarray:
@@ -124,10 +127,64 @@ class Open3DRenderer:
         dw = [R[k, 0] * cx_ + R[k, 1] * cy_ + R[k, 2] for k in range(3)]
         depth = _ray_box_top_first(o, dw, *self.box)
         if u0 <= u1 and v0 <= v1:
-            img = depth.reshape(cam.height, cam.width)
-            sub = np.stack([d.reshape(cam.height, cam.width)[v0:v1 + 1, u0:u1 + 1].reshape(-1) for d in dw], 1)
-            img[v0:v1 + 1, u0:u1 + 1] = self._cast(o, sub).reshape(v1 - v0 + 1, u1 - u0 + 1)
+            idx = self._hull_pixels(Tinv, u0, u1, v0, v1)
+            if idx is None:  # no usable hull: every pixel of the rectangle
+                img = depth.reshape(cam.height, cam.width)
+                sub = np.stack([d.reshape(cam.height, cam.width)[v0:v1 + 1, u0:u1 + 1].reshape(-1) for d in dw], 1)
+                img[v0:v1 + 1, u0:u1 + 1] = self._cast(o, sub).reshape(v1 - v0 + 1, u1 - u0 + 1)
+            elif len(idx):
+                depth[idx] = self._cast(o, np.stack([d[idx] for d in dw], 1))
         return clip_depth(depth.reshape(cam.height, cam.width), cam)
+
+    def _hull_pixels(self, Tinv: np.ndarray, u0: int, u1: int, v0: int, v1: int) -> np.ndarray | None:
+        """Flat indices of the pixels of rectangle [u0,u1] x [v0,v1] whose rays may meet the meshes: the pixel
+        centres within one pixel of the projected convex hull of the mesh vertices (a ray through a pixel
+        centre outside that polygon misses the hull, hence every mesh; the margin absorbs rounding). None when
+        the hull is unusable (degenerate); then the caller casts the whole rectangle."""
+        from scipy.spatial import ConvexHull, QhullError
+
+        cam = self.cam
+        pc = self._hull @ Tinv[:3, :3].T + Tinv[:3, 3]
+        uv = np.stack([cam.fx * pc[:, 0] / pc[:, 2] + cam.cx, cam.fy * pc[:, 1] / pc[:, 2] + cam.cy], 1)
+        try:
+            poly = uv[ConvexHull(uv).vertices]
+        except QhullError:
+            return None
+        rows = np.arange(v0, v1 + 1, dtype=float)
+        lo_y, hi_y = poly[:, 1].min(), poly[:, 1].max()
+        y = np.clip(rows, lo_y, hi_y)[:, None]  # rows beyond the polygon take its nearest extent (margin only)
+        p, q = poly, np.roll(poly, -1, axis=0)
+        dy = q[:, 1] - p[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (y - p[:, 1]) / dy
+            x = p[:, 0] + t * (q[:, 0] - p[:, 0])
+        on = (t >= 0) & (t <= 1) & (dy != 0)
+        on_vertex = np.abs(y - p[:, 1]) <= 1e-9  # horizontal edges and extreme vertices
+        xs = np.where(on, x, np.nan)
+        xv = np.where(on_vertex, p[:, 0], np.nan)
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows are handled below
+            left = np.fmin(np.nanmin(xs, axis=1), np.nanmin(xv, axis=1))
+            right = np.fmax(np.nanmax(xs, axis=1), np.nanmax(xv, axis=1))
+        if not (np.isfinite(left).all() and np.isfinite(right).all()):
+            return None
+        # one pixel of margin on every side: neighbouring rows' extents and one column
+        left = np.minimum.reduce([left, np.r_[left[:1], left[:-1]], np.r_[left[1:], left[-1:]]]) - 1.0
+        right = np.maximum.reduce([right, np.r_[right[:1], right[:-1]], np.r_[right[1:], right[-1:]]]) + 1.0
+        cols = np.arange(u0, u1 + 1, dtype=float)
+        inside = (cols[None, :] >= left[:, None]) & (cols[None, :] <= right[:, None])
+        r, c = np.nonzero(inside)
+        return (r + v0) * cam.width + (c + u0)
+
+
+def _hull_points(v: np.ndarray) -> np.ndarray | None:
+    """The vertices of the convex hull of points v (n,3) (all of v when qhull cannot build one)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return np.asarray(v[ConvexHull(v).vertices], float)
+    except QhullError:
+        return np.asarray(v, float)
 
 
 def _ray_box_top_first(o: np.ndarray, dw: list[np.ndarray], lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
