@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -244,7 +245,10 @@ def _cmd_train_dqn(args: argparse.Namespace) -> int:
             args.parser.error(f"--start must be AZ,POLAR in degrees, got {args.start!r}")
         start = (az, pol)
     env = ActiveVisionEnv(objects, start=start)
-    settings = DQNSettings(target_sync=args.target_sync, loss="huber" if args.huber else "mse")
+    if args.double and args.target_sync <= 0:
+        print("error: --double needs a target network (add --target-sync K, e.g. --target-sync 100)", file=sys.stderr)
+        return 2
+    settings = DQNSettings(target_sync=args.target_sync, loss="huber" if args.huber else "mse", double=args.double)
     desc = {"env": "avlib/ActiveVision-v0", "objects": objects,
             "start": [env.start.azimuth, env.start.polar], "max_moves": env.max_moves}
     try:
@@ -255,6 +259,46 @@ def _cmd_train_dqn(args: argparse.Namespace) -> int:
     print(json.dumps({"model": str(Path(args.out) / DQN_MODEL_FILE), "episodes": len(rows),
                       "last_100": curve_summary(rows[-100:])}))
     return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from avlib.reproduce import STAGES, ReproduceError, make_plan, reproduce, where
+
+    stages = tuple(x.strip() for x in args.stages.split(",") if x.strip()) if args.stages else STAGES
+    bad = [x for x in stages if x not in STAGES]
+    if bad:
+        print(f"error: unknown stage(s) {', '.join(bad)} (choose from {','.join(STAGES)})", file=sys.stderr)
+        return 2
+    if args.workers < 1:
+        print(f"error: --workers must be >= 1, got {args.workers} (use 1 or 2 on a 2-core machine)", file=sys.stderr)
+        return 2
+    plan = make_plan(args.smoke, args.out, workers=min(args.workers, os.cpu_count() or 1))
+    print(f"reproduce ({'smoke' if plan.smoke else 'full size'}): stages {','.join(stages)}; record {plan.state}")
+    try:
+        state = reproduce(plan, stages, progress=not args.no_progress)
+    except ReproduceError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"reproduce: finished in {state['seconds_this_run']:.0f} s")
+    for line in where(plan):
+        print(f"  {line}")
+    return 0
+
+
+def _add_reproduce_parser(sub) -> None:
+    s = sub.add_parser("reproduce", help="the paper end to end: data, fitting, DQN, benchmark, Table 2, report",
+                       description="Run the paper's simulation study end to end, one resumable stage after "
+                                   "another (data, fit, dqn, bench, table2, report); a rerun skips finished "
+                                   "stages and resumes an interrupted one. Full size writes the committed "
+                                   "folders (results/models, results/paper12, figures/paper12) unless --out "
+                                   "is given; --smoke runs the same chain in minutes under --out (default "
+                                   "results/reproduce_smoke).")
+    s.add_argument("--smoke", action="store_true", help="smoke sizes (minutes) instead of the paper's")
+    s.add_argument("--out", default=None, help="folder for everything (full size default: the committed folders)")
+    s.add_argument("--stages", default=None, help="comma-separated subset of data,fit,dqn,bench,table2,report")
+    s.add_argument("--workers", type=int, default=2, help="worker processes for data and bench (default 2)")
+    s.add_argument("--no-progress", action="store_true", help="no progress bars")
+    s.set_defaults(func=_cmd_reproduce, parser=s)
 
 
 def _add_report_parser(sub) -> None:
@@ -308,6 +352,8 @@ def _add_train_parsers(sub) -> None:
                    help="start viewpoint in degrees (default: the benchmark start 180,25.714; original: 180,45)")
     p.add_argument("--target-sync", type=int, default=0, help="target network sync period (0: paper, none)")
     p.add_argument("--huber", action="store_true", help="Huber loss instead of the paper's MSE")
+    p.add_argument("--double", action="store_true",
+                   help="double DQN (needs --target-sync K > 0: the target network values the online argmax)")
     p.add_argument("--no-resume", action="store_true", help="ignore an existing checkpoint")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     p.set_defaults(func=_cmd_train_dqn, parser=p)
@@ -361,6 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_report_parser(sub)
     _add_train_parsers(sub)
+    _add_reproduce_parser(sub)
 
     s = sub.add_parser("assets", help="asset management")
     asub = s.add_subparsers(dest="assets_command", required=True)

@@ -171,6 +171,28 @@ def test_options_target_network_and_huber():
         DQNSettings(loss="l1")
 
 
+def test_double_dqn_values_the_online_argmax_with_the_target_network():
+    st = DQNSettings(hidden=(8,), min_buffer=1, batch_size=4, fit_batch=4, target_sync=1000, double=True,
+                     epsilon_start=0.0)
+    agent = DQNAgent(3, 2, st, seed=0)
+    with torch.no_grad():  # make the two networks disagree: the target's output is the online one, negated
+        agent.target.load_state_dict(agent.q.state_dict())
+        *_, w, b = agent.target.parameters()
+        w.neg_()
+        b.neg_()
+    obs, obs2 = np.array([1.0, 0.0, 0.0], np.float32), np.array([0.0, 1.0, 0.0], np.float32)
+    agent.remember(obs, 0, -1.0, obs2, False)
+    with torch.no_grad():
+        q_s = agent.q(torch.as_tensor(obs[None]))[0]
+        a_star = int(agent.q(torch.as_tensor(obs2[None]))[0].argmax())
+        t2 = agent.target(torch.as_tensor(obs2[None]))[0]
+    assert float(t2[a_star]) < float(t2.max())  # so plain DQN's target would differ
+    y = -1.0 + 0.9 * float(t2[a_star])  # not max(t2): the online network chose the action
+    assert agent.learn() == pytest.approx((float(q_s[0]) - y) ** 2 / 2, rel=1e-5)
+    with pytest.raises(ValueError, match="target network"):
+        DQNSettings(double=True)
+
+
 def test_replay_buffer_ring_and_sampling():
     b = ReplayBuffer(3, 2)
     for i in range(5):

@@ -15,7 +15,8 @@ The paper's setting is the default (`DQNSettings()`):
   2 gradient steps per learning step; `fit_batch=64` gives one);
 - the step-limit truncation is not stored as terminal (done = terminated only).
 Options (not the paper's): `target_sync=K` > 0 uses a target network copied every K learning steps;
-`loss="huber"` uses the Huber (smooth L1) loss.
+`loss="huber"` uses the Huber (smooth L1) loss; `double=True` (with a target network) is double DQN: the online
+network chooses the bootstrap action and the target network values it.
 
 `train_dqn` writes to out_dir: dqn.pt ({"state_dict", "metadata"}), dqn.json (the metadata), learning_curve.csv
 (episode, return, steps, epsilon, loss, ...), learning_curve.png, and checkpoint.pt every 50 episodes (network,
@@ -65,6 +66,7 @@ class DQNSettings:
     fit_batch: int = 32  # Keras fit's default mini-batch: 64 samples -> 2 gradient steps per learning step
     loss: str = "mse"  # "mse" (paper) or "huber"
     target_sync: int = 0  # 0: bootstrap from the same network (paper); K > 0: target network synced every K steps
+    double: bool = False  # double DQN: the online network picks a', the target network (if any) values it
     init: str = "glorot"  # "glorot" (Keras default) or "torch" (PyTorch's default Linear init)
 
     def __post_init__(self) -> None:
@@ -73,6 +75,8 @@ class DQNSettings:
             raise ValueError(f"loss must be 'mse' or 'huber', got {self.loss!r}")
         if self.init not in ("glorot", "torch"):
             raise ValueError(f"init must be 'glorot' or 'torch', got {self.init!r}")
+        if self.double and self.target_sync <= 0:
+            raise ValueError("double DQN needs a target network: set target_sync > 0 (e.g. 100 learning steps)")
         if not (0 < self.fit_batch <= self.batch_size):
             raise ValueError(f"fit_batch must be in 1..batch_size ({self.batch_size}), got {self.fit_batch}")
 
@@ -158,7 +162,11 @@ class DQNAgent:
             return None
         s, a, r, s2, done = (torch.as_tensor(x) for x in self.buffer.sample(self.rng, st.batch_size))
         with torch.no_grad():  # targets once, before fitting (Keras predict, then fit)
-            boot = (self.target or self.q)(s2).max(1).values
+            q2 = (self.target or self.q)(s2)
+            if st.double and self.target is not None:  # van Hasselt et al. 2016: select online, evaluate target
+                boot = q2.gather(1, self.q(s2).argmax(1, keepdim=True))[:, 0]
+            else:
+                boot = q2.max(1).values
             y = r + st.gamma * boot * (1.0 - done)
         perm = torch.as_tensor(self.rng.permutation(st.batch_size))
         losses = []

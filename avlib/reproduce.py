@@ -1,0 +1,250 @@
+"""`python -m avlib reproduce`: the paper's simulation study end to end, one resumable stage after another.
+
+Stages, in order (full size = the paper's; `smoke=True` = the same chain in minutes):
+
+    data    self-supervised training data (avlib.learning.selfsup.generate; resumable per pose)
+    fit     PCA+LDA and PCA+LR on that data (avlib.learning.fitting.train_all; seconds)
+    dqn     the Q-network (avlib.learning.dqn.train_dqn; resumes from its checkpoint every 50 episodes)
+    bench   the benchmark grid with every policy (avlib.study.run_benchmark; resumable per episode)
+    table2  Table 2 in simulation (avlib.study.table2.run_table2; a minute, re-run whole if interrupted)
+    report  figures, tables and the comparison with the paper (avlib.metrics.report.write_report)
+
+Each finished stage is recorded in <out>/reproduce.json with its parameters; a rerun skips the finished stages
+whose parameters are unchanged and resumes the one that was interrupted. Folders: at full size the committed
+ones (results/models/{ssl,dqn}, results/paper12, figures/paper12); at smoke size everything goes under `out`
+(default results/reproduce_smoke), and the benchmark's learned policies read the models trained there.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from avlib.files import atomic_write
+from avlib.paths import FIGURES_DIR, MODELS_ENV, RESULTS_DIR, models_dir, models_root
+
+STAGES: tuple[str, ...] = ("data", "fit", "dqn", "bench", "table2", "report")
+STATE_FILE = "reproduce.json"
+SMOKE_DIR = RESULTS_DIR / "reproduce_smoke"
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What each stage runs and where it writes (paths absolute)."""
+
+    smoke: bool
+    models: Path  # models root: <models>/ssl and <models>/dqn
+    bench: Path  # benchmark store (also Table 2's trials.parquet and the report's tables)
+    figures: Path
+    state: Path  # the stage record (reproduce.json)
+    ssl_objects: tuple[str, ...]
+    ssl_poses: int
+    ssl_components: int | float
+    dqn_objects: tuple[str, ...]
+    dqn_episodes: int
+    dqn_max_moves: int
+    bench_objects: tuple[str, ...]
+    bench_poses: int
+    policies: tuple[str, ...]
+    table2_objects: tuple[str, ...] | None
+    table2_policies: tuple[str, ...]
+    table2_trials: int
+    workers: int
+    seed: int = 0
+
+    def params(self, stage: str) -> dict:
+        """The parameters a finished stage is recorded with (a change re-runs it)."""
+        p = {"data": {"objects": self.ssl_objects, "poses": self.ssl_poses, "seed": self.seed},
+             "fit": {"components": self.ssl_components, "seed": self.seed},
+             "dqn": {"objects": self.dqn_objects, "episodes": self.dqn_episodes, "max_moves": self.dqn_max_moves,
+                     "seed": self.seed},
+             "bench": {"objects": self.bench_objects, "poses": self.bench_poses, "policies": self.policies,
+                       "seed": self.seed},
+             "table2": {"objects": self.table2_objects, "policies": self.table2_policies,
+                        "trials": self.table2_trials, "seed": self.seed},
+             "report": {}}[stage]
+        return json.loads(json.dumps(p))  # tuples -> lists, as stored
+
+
+def make_plan(smoke: bool = False, out: str | Path | None = None, workers: int = 2) -> Plan:
+    """The full-size plan (the paper's sizes, committed folders) or the smoke plan (minutes, under `out`)."""
+    from avlib.study import presets
+
+    bench, train, t2 = presets.benchmark(smoke), presets.training(smoke), presets.table2(smoke)
+    if smoke:
+        root = Path(out) if out is not None else SMOKE_DIR
+        return Plan(True, root / "models", root / "bench", root / "figures", root / STATE_FILE,
+                    ssl_objects=train.objects, ssl_poses=max(train.poses, 4), ssl_components=0.85,
+                    dqn_objects=train.dqn_objects, dqn_episodes=train.dqn_episodes,
+                    dqn_max_moves=train.dqn_max_moves, bench_objects=bench.objects, bench_poses=bench.poses,
+                    policies=tuple(dict.fromkeys([*bench.policies, "pca_lda", "pca_lr", "dqn"])),
+                    table2_objects=t2.objects, table2_policies=t2.policies, table2_trials=t2.trials,
+                    workers=1)
+    root = Path(out) if out is not None else None
+    return Plan(False, root / "models" if root else models_root(), root / "paper12" if root else presets.committed("paper12"),
+                root / "figures" if root else FIGURES_DIR / "paper12",
+                (root if root else RESULTS_DIR) / STATE_FILE,
+                ssl_objects=train.objects, ssl_poses=train.poses, ssl_components=26,
+                dqn_objects=train.dqn_objects, dqn_episodes=train.dqn_episodes, dqn_max_moves=train.dqn_max_moves,
+                bench_objects=bench.objects, bench_poses=bench.poses, policies=bench.policies,
+                table2_objects=t2.objects, table2_policies=t2.policies, table2_trials=t2.trials,
+                workers=workers)
+
+
+def _load_state(path: Path) -> dict:
+    if not path.is_file():
+        return {"stages": {}}
+    try:
+        st = json.loads(path.read_text())
+    except ValueError:
+        raise ReproduceError(f"{path} is not valid JSON: move it aside and rerun (finished stages resume from "
+                             "their own stores)") from None
+    return st if isinstance(st.get("stages"), dict) else {"stages": {}}
+
+
+class ReproduceError(RuntimeError):
+    """A stage cannot run (missing input, unreadable record); the message says what to do."""
+
+
+def _with_models(plan: Plan, fn: Callable[[], object]) -> object:
+    """Run fn with AVLIB_MODELS pointing at the plan's models root (the policies and the workers read it)."""
+    old = os.environ.get(MODELS_ENV)
+    os.environ[MODELS_ENV] = str(plan.models)
+    try:
+        return fn()
+    finally:
+        if old is None:
+            os.environ.pop(MODELS_ENV, None)
+        else:
+            os.environ[MODELS_ENV] = old
+
+
+def run_stage(stage: str, plan: Plan, progress: bool = True) -> dict:
+    """Run one stage of `plan` (resuming what its store already holds); returns a summary for the record."""
+    if stage == "data":
+        from avlib.learning.selfsup import generate
+
+        df = generate(plan.ssl_poses, plan.models / "ssl", objects=plan.ssl_objects, seed=plan.seed,
+                      workers=plan.workers, progress=progress)
+        return {"rows": int(len(df)), "folder": str(plan.models / "ssl")}
+    if stage == "fit":
+        from avlib.learning.fitting import train_all
+
+        meta = train_all(plan.models / "ssl", plan.ssl_components, plan.seed)
+        return {k: {"n_rows": v["n_rows"], "held_out_accuracy": v.get("held_out_accuracy")} for k, v in meta.items()}
+    if stage == "dqn":
+        from avlib.learning.dqn import curve_summary, train_dqn
+        from avlib.learning.gym_env import ActiveVisionEnv
+
+        env = ActiveVisionEnv(list(plan.dqn_objects), max_moves=plan.dqn_max_moves)
+        desc = {"env": "avlib/ActiveVision-v0", "objects": list(plan.dqn_objects),
+                "start": [env.start.azimuth, env.start.polar], "max_moves": env.max_moves}
+        try:
+            _, rows = train_dqn(env, episodes=plan.dqn_episodes, seed=plan.seed, out_dir=plan.models / "dqn",
+                                env_description=desc, log=print if progress else None)
+        finally:
+            env.close()
+        return {"episodes": len(rows), "last_100": curve_summary(rows[-100:])}
+    if stage == "bench":
+        from avlib.study.runner import run_benchmark
+        from avlib.study.tasks import make_tasks
+
+        tasks = make_tasks(list(plan.bench_objects), plan.bench_poses, list(plan.policies), seed=plan.seed)
+        executor = "serial" if plan.workers <= 1 else "process"
+        df = _with_models(plan, lambda: run_benchmark(tasks, plan.bench, executor=executor, workers=plan.workers,
+                                                       progress=progress))
+        errors = int((df["error"].fillna("").astype(str) != "").sum()) if "error" in df else 0
+        return {"rows": int(len(df)), "errors": errors, "folder": str(plan.bench)}
+    if stage == "table2":
+        from avlib.study.table2 import run_table2
+
+        df = _with_models(plan, lambda: run_table2(plan.table2_objects, policies=plan.table2_policies,
+                                                   trials=plan.table2_trials, seed=plan.seed, out=plan.bench,
+                                                   progress=progress))
+        return {"trials": int(len(df))}
+    if stage == "report":
+        from avlib.metrics.report import write_report
+
+        write_report(plan.bench, plan.figures)
+        return {"figures": str(plan.figures), "tables": str(plan.bench)}
+    raise ValueError(f"unknown stage {stage!r}; stages are {', '.join(STAGES)}")
+
+
+# a stage re-runs when one it reads re-ran (the report always runs: it is cheap and reads everything)
+DEPENDS: dict[str, tuple[str, ...]] = {"data": (), "fit": ("data",), "dqn": (), "bench": ("fit", "dqn"),
+                                       "table2": ("dqn",), "report": ("bench", "table2")}
+LEARNED = ("pca_lda", "pca_lr", "dqn")
+
+
+def _stored_learned_rows(folder: Path) -> int:
+    """Rows of learned policies already in a benchmark store (0 when there is none)."""
+    from avlib.study.store import load_results
+
+    if not folder.is_dir() or not any(folder.glob("part-*.parquet")):
+        return 0
+    df = load_results(folder)
+    return int(df["policy"].isin(LEARNED).sum()) if len(df) else 0
+
+
+def reproduce(plan: Plan, stages: tuple[str, ...] = STAGES, progress: bool = True,
+              log: Callable[[str], None] = print) -> dict:
+    """Run the stages of `plan` in order, skipping those recorded as finished with the same parameters whose
+    inputs did not re-run. Returns the record ({"stages": {name: {"params", "summary", "seconds", "finished"}}}).
+
+    A benchmark store that already holds learned-policy rows is never mixed with rows of newly trained models:
+    when fit or dqn re-ran, the bench stage stops with a ReproduceError that says to move the store aside."""
+    unknown = [s for s in stages if s not in STAGES]
+    if unknown:
+        raise ValueError(f"unknown stage(s) {', '.join(unknown)}; stages are {', '.join(STAGES)}")
+    state = _load_state(plan.state)
+    plan.state.parent.mkdir(parents=True, exist_ok=True)
+    todo = [s for s in STAGES if s in stages]
+    ran: set[str] = set()
+    t_all = time.perf_counter()
+    for i, stage in enumerate(todo):
+        head = f"[{i + 1}/{len(todo)}] {stage}"
+        done = state["stages"].get(stage)
+        fresh = not (set(DEPENDS[stage]) & ran)
+        if stage != "report" and fresh and done and done.get("params") == plan.params(stage):
+            log(f"{head}: finished before ({done.get('seconds', 0):.0f} s), skipped")
+            continue
+        if stage == "bench" and ran & {"fit", "dqn"} and _stored_learned_rows(plan.bench):
+            raise ReproduceError(
+                f"{plan.bench} holds learned-policy rows made with the models trained before; the models were "
+                f"retrained now ({', '.join(sorted(ran & {'fit', 'dqn'}))}): move {plan.bench} aside and rerun "
+                "(or use --out DIR for a fresh run)")
+        log(f"{head}: running")
+        t0 = time.perf_counter()
+        summary = run_stage(stage, plan, progress)
+        secs = time.perf_counter() - t0
+        ran.add(stage)
+        state["stages"][stage] = {"params": plan.params(stage), "summary": summary, "seconds": round(secs, 1),
+                                  "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        atomic_write(plan.state, lambda fh: fh.write(json.dumps(state, indent=2).encode()))
+        log(f"{head}: done in {secs:.0f} s")
+    state["seconds_this_run"] = round(time.perf_counter() - t_all, 1)
+    return state
+
+
+def where(plan: Plan) -> list[str]:
+    """Where each figure and table of the report is."""
+    f, b = plan.figures, plan.bench
+    return [f"Figure 10 (success vs steps per object): {f / 'fig10.png'}",
+            f"Figure 11 (policy/BFS ratio per class): {f / 'fig11.png'}",
+            f"difficulty classes: {b / 'classes.csv'}",
+            f"Table 1 (3D heuristic vs information gain): {b / 'table1.csv'}",
+            f"Table 2 in simulation: {b / 'table2.csv'}",
+            f"comparison with the paper: {b / 'comparison.md'}",
+            f"trained models: {plan.models / 'ssl'}, {plan.models / 'dqn'}"]
+
+
+def plan_summary(plan: Plan) -> str:
+    d = dataclasses.asdict(plan)
+    return ", ".join(f"{k}={v}" for k, v in d.items() if k not in ("state",))
+
+
+__all__ = ["STAGES", "Plan", "ReproduceError", "make_plan", "reproduce", "run_stage", "where", "models_dir"]

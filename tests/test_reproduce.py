@@ -1,0 +1,73 @@
+"""`python -m avlib reproduce --smoke`: the whole chain (data, fit, dqn, bench, table2, report) at smoke size,
+its stage record, skipping finished stages, and never mixing benchmark rows of old and new models."""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+from avlib.reproduce import STAGES, ReproduceError, make_plan, reproduce
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    plan = make_plan(True, out)
+    lines: list[str] = []
+    state = reproduce(plan, progress=False, log=lines.append)
+    return plan, state, lines
+
+
+def test_smoke_chain_runs_every_stage_and_the_benchmark_uses_the_models_it_trained(smoke_run):
+    from avlib.study.store import load_results
+
+    plan, state, lines = smoke_run
+    assert list(state["stages"]) == list(STAGES)
+    assert all(f"{s}: running" in "\n".join(lines) for s in STAGES)
+    for kind in ("pca_lda.joblib", "pca_lr.joblib", "data.parquet"):
+        assert (plan.models / "ssl" / kind).is_file()
+    assert (plan.models / "dqn" / "dqn.pt").is_file()
+    df = load_results(plan.bench)
+    assert len(df) == plan.bench_poses * len(plan.bench_objects) * len(plan.policies)
+    assert set(df["policy"]) == set(plan.policies) >= {"pca_lda", "pca_lr", "dqn"}
+    assert (df["error"].fillna("").astype(str) == "").all()
+    # the learned policies' models came from this run's training, not the committed ones
+    meta = json.loads((plan.models / "ssl" / "pca_lda.json").read_text())
+    assert meta["n_poses"] == plan.ssl_poses * len(plan.ssl_objects)
+    assert (plan.figures / "fig10.png").is_file() and (plan.bench / "comparison.md").is_file()
+    assert (plan.bench / "trials.parquet").is_file()
+    record = json.loads(plan.state.read_text())
+    assert record["stages"]["bench"]["summary"]["rows"] == len(df)
+
+
+def test_a_rerun_skips_finished_stages_and_adds_no_rows(smoke_run):
+    from avlib.study.store import load_results
+
+    plan, _, _ = smoke_run
+    before = load_results(plan.bench)
+    lines: list[str] = []
+    reproduce(plan, progress=False, log=lines.append)
+    text = "\n".join(lines)
+    for s in STAGES[:-1]:
+        assert f"{s}: finished before" in text, text
+    assert "report: running" in text
+    assert len(load_results(plan.bench)) == len(before)
+
+
+def test_retrained_models_never_mix_with_stored_benchmark_rows(smoke_run):
+    plan, _, _ = smoke_run
+    more = dataclasses.replace(plan, ssl_poses=plan.ssl_poses + 1)  # new data -> refit -> other models
+    lines: list[str] = []
+    with pytest.raises(ReproduceError, match="move .* aside"):
+        reproduce(more, progress=False, log=lines.append)
+    assert "data: running" in "\n".join(lines) and "fit: running" in "\n".join(lines)
+
+
+def test_reproduce_command_line_errors(tmp_path, capsys):
+    from avlib.cli import main
+
+    assert main(["reproduce", "--smoke", "--out", str(tmp_path), "--stages", "data,bogus"]) == 2
+    assert "unknown stage(s) bogus" in capsys.readouterr().err
+    assert main(["reproduce", "--smoke", "--out", str(tmp_path), "--workers", "0"]) == 2
+    assert not (tmp_path / "reproduce.json").exists()
