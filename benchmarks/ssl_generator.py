@@ -1,0 +1,89 @@
+"""Seconds per pose of the self-supervised data generator (avlib.learning.selfsup), and its labels.
+
+For each object (default: the paper's two training prisms) and pose number 0..n-1 of the seeded training poses
+(`make_ssl_tasks`), runs `generate_task` (scene build included, one core) and records its wall time, views,
+syntheses and every training row's (home node, label, steps, path, quality). Prints the median and maximum
+seconds per pose per object and over all poses.
+
+Before/after: `--json FILE` saves every pose; run the script on other code (e.g. `PYTHONPATH=/path/to/other/checkout
+python benchmarks/ssl_generator.py --json before.json`) and `--against before.json` prints both medians and checks
+that every pose gives the same rows (labels, steps, paths, qualities to 1e-9). The machine may be shared, so times
+are indicative; labels are deterministic.
+
+Usage: python benchmarks/ssl_generator.py [--objects prism_10x8x4,prism_20x6x5] [--poses 10] [--json FILE]
+       [--against FILE]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+
+def run(objects: list[str], n_poses: int) -> list[dict]:
+    from tqdm import tqdm
+
+    from avlib.learning.selfsup import generate_task, make_ssl_tasks
+
+    out = []
+    tasks = make_ssl_tasks(objects, n_poses)
+    for t in tqdm(tasks, desc="ssl poses", unit="pose"):
+        t0 = time.perf_counter()
+        res = generate_task(t)
+        out.append({"object": t.object, "pose_number": t.pose_number, "wall_s": time.perf_counter() - t0,
+                    "views": res["n_views"], "syntheses": res["n_syntheses"],
+                    "rows": [{k: r[k] for k in ("home_node", "label", "steps", "path_dirs", "quality")}
+                             for r in res["rows"]]})
+    return out
+
+
+def summary(rows: list[dict]) -> None:
+    objs = sorted({r["object"] for r in rows})
+    print(f"{'object':16s} {'poses':>5s} {'median s':>9s} {'max s':>7s} {'views':>6s} {'synth':>6s} {'rows':>5s}")
+    for o in objs + ["all"]:
+        rs = [r for r in rows if o in ("all", r["object"])]
+        t = [r["wall_s"] for r in rs]
+        print(f"{o:16s} {len(rs):5d} {statistics.median(t):9.2f} {max(t):7.2f} "
+              f"{statistics.median(r['views'] for r in rs):6.0f} {statistics.median(r['syntheses'] for r in rs):6.0f} "
+              f"{sum(len(r['rows']) for r in rs):5d}")
+
+
+def same_rows(a: list[dict], b: list[dict]) -> bool:
+    if len(a) != len(b):
+        return False
+    for x, y in zip(a, b):
+        if (x["home_node"], x["label"], x["steps"], x["path_dirs"]) != (y["home_node"], y["label"], y["steps"],
+                                                                          y["path_dirs"]):
+            return False
+        if abs(x["quality"] - y["quality"]) > 1e-9:
+            return False
+    return True
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--objects", default="prism_10x8x4,prism_20x6x5")
+    ap.add_argument("--poses", type=int, default=10, help="pose numbers 0..n-1 per object (default 10: 20 poses)")
+    ap.add_argument("--json", default=None, help="write every pose's numbers here")
+    ap.add_argument("--against", default=None, help="a --json file of another run: compare times and rows")
+    a = ap.parse_args()
+    rows = run([o.strip() for o in a.objects.split(",") if o.strip()], a.poses)
+    summary(rows)
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(rows, fh)
+    if a.against:
+        with open(a.against) as fh:
+            before = {(r["object"], r["pose_number"]): r for r in json.load(fh)}
+        both = [(before[(r["object"], r["pose_number"])], r) for r in rows if (r["object"], r["pose_number"]) in before]
+        tb, tn = [b["wall_s"] for b, _ in both], [n["wall_s"] for _, n in both]
+        same = sum(same_rows(b["rows"], n["rows"]) for b, n in both)
+        n_rows = sum(len(n["rows"]) for _, n in both)
+        print(f"before ({a.against}) -> now, {len(both)} poses run by both: median {statistics.median(tb):.2f} -> "
+              f"{statistics.median(tn):.2f} s per pose ({statistics.median(tb) / statistics.median(tn):.2f}x); "
+              f"same rows (labels, steps, paths, quality) on {same} of {len(both)} poses ({n_rows} rows)")
+
+
+if __name__ == "__main__":
+    main()
