@@ -83,6 +83,8 @@ def test_generated_rows_and_training(generated, tmp_path):
     X = df[list(selfsup.STATE_COLUMNS)].to_numpy()
     assert X.shape[1] == 52 and np.isfinite(X).all()
     assert (df["home_node"] == 0).any()
+    known = df[list(selfsup.KNOWN_COLUMNS)].to_numpy()  # the flat table carries known_steps as known0..known7
+    assert (known[np.arange(len(df)), df["label"].to_numpy()] == df["steps"].to_numpy()).all()
     # label = the first move of the path found from the home pose: a valid move from the home viewpoint, and
     # path_dirs (steps moves) starts with it; the home path is the home node's moves from the start
     for r in df.itertuples(index=False):
@@ -271,3 +273,28 @@ def test_the_older_ssl_dir_variable_still_selects_the_model_folder(tmp_path, mon
     with pytest.raises(PolicyError, match="AVLIB_SSL_DIR") as e:
         make_policy("pca_lda")
     assert str(tmp_path / "old_ssl") in str(e.value)
+
+
+@pytest.mark.slow
+def test_known_steps_hold_the_label_and_every_one_step_grasp():
+    """known_steps[d] = the fewest moves to a grasp found along a path that starts with direction d. The label's
+    entry is the row's steps and no direction is known to be faster; a direction known to work in one move does
+    give a grasp in one move, and every direction that does (all 8 are tried) is known; a 2+-move row has no
+    direction known to work in one move."""
+    task = selfsup.make_ssl_tasks(OBJ, 2, 0)[1]
+    with Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index) as scene:
+        cache = ViewCache(scene)
+        rows = selfsup.generate_pose(cache, task.seed, selfsup.GenParams(tree="d1", rounds=1))["rows"]
+        assert rows
+        for r in rows:
+            known = r["known_steps"]
+            assert len(known) == 8 and all(0 <= k <= 5 for k in known)
+            assert known[r["label"]] == r["steps"] and min(k for k in known if k) == r["steps"]
+            home = home_viewpoints(r["home_path"])
+            state = cache.start_state(home[0])
+            for vp in home[1:]:
+                state = cache.add(state, vp)
+            for d in range(8):
+                nv = move(home[-1], d)
+                one = is_valid(nv) and synthesize(cache.add(state, nv)) is not None
+                assert one == (known[d] == 1), (r["home_node"], d, known)

@@ -8,13 +8,16 @@ Data generation, per random object pose (one benchmark task, policy "ssl"):
     nodes 1..8 = one step in direction 0..7, nodes 9..16 = a second step in the same direction (tree "d2"; "d1"
     drops the grandchildren, "d0" keeps only the start). A node is the fused state of the views along its
     path. Nodes whose state already has a grasp are dropped, with their descendants; invalid moves too;
-  * each home pose, deepest first: one step in each of the 8 directions (seeded random order, stop at the
-    first grasp); if none, `rounds` (3) rounds of random walks of up to `max_walk` (4) moves from each one-step
+  * each home pose, deepest first: one step in each of the 8 directions (seeded random order; the first grasp
+    is the one-step solution, and the remaining directions are still checked, only to record which work); if none, `rounds` (3) rounds of random walks of up to `max_walk` (4) moves from each one-step
     child (each move uniform among the valid directions; stop at a grasp), the walk budget shrinking to beat
     the best path found so far; a child home pose's solution (one step more) counts too. Shortest path wins
     (ties: higher grasp quality). Rows are kept for 1..max_steps (5) moves;
   * row = HAF vector (avlib.policies.haf, 52 long) of the home pose's state seen from the home viewpoint, label
-    = first direction (0..7) taken from the home pose, steps, path, grasp quality.
+    = first direction (0..7) taken from the home pose, steps, path, grasp quality, and `known_steps`: per first
+    direction the fewest moves to a grasp found along a path starting with it (every one-step grasp, the first
+    direction of each successful walk, a child home pose's solution; 0 = none found). It is a lower bound of the
+    set of directions that work (a direction a walk never tried may work too); the label is unchanged by it.
 Every viewpoint of a pose is rendered once (ViewCache) and grasp synthesis is memoised by the set of views.
 
 Storage (``out`` = results/models/ssl by default):
@@ -58,6 +61,9 @@ GEN_DIR = "gen"
 PARAMS_FILE = "ssl_params.json"
 STATE_LEN = 52
 STATE_COLUMNS = tuple(f"s{i:02d}" for i in range(STATE_LEN))
+# per first direction 0..7 (N..NW): the fewest moves to a grasp the generator found from the home pose along a
+# path starting with it (0 = none found); -1 in every column for data generated before this was recorded
+KNOWN_COLUMNS = tuple(f"known{d}" for d in range(8))
 POLICY = "ssl"
 N_POSES_OPEN = 0  # Task.n_poses of the ssl grid: poses are seeded one by one, so the grid has no fixed size
 
@@ -171,6 +177,12 @@ class _HomePose:
     state: EnvironmentState
     keys: frozenset
     solution: _Solution | None = None
+    known: list[int] = dataclasses.field(default_factory=lambda: [0] * 8)  # per first direction: fewest steps found
+
+    def know(self, d: int, steps: int) -> None:
+        """Record that a path starting with direction d reached a grasp in `steps` moves."""
+        if self.known[d] == 0 or steps < self.known[d]:
+            self.known[d] = int(steps)
 
 
 def _extend(cache: ViewCache, state: EnvironmentState, keys: frozenset, vp: Viewpoint
@@ -235,9 +247,10 @@ def _solve_home(cache: ViewCache, memo: GraspMemo, home: dict[int, _HomePose], h
     for c in home.values():  # a child home pose's solution, one step more
         if c.parent == h.id and c.solution is not None:
             best.offer([c.dirs[-1]] + c.solution[2], -c.solution[1])
+            h.know(c.dirs[-1], 1 + c.solution[0])
     children = _one_step(cache, memo, h, rng, best)
     if best.solution is None or best.solution[0] > 1:
-        _random_walks(cache, memo, children, rng, params, best)
+        _random_walks(cache, memo, children, rng, params, best, h)
     return best.solution
 
 
@@ -250,6 +263,7 @@ def _one_step(cache: ViewCache, memo: GraspMemo, h: _HomePose, rng: np.random.Ge
     vcfg = cache.config.viewsphere
     cur = h.path[-1]
     children = []
+    found = False
     for d in rng.permutation(8):
         d = int(d)
         vp = move(cur, d, vcfg.step_deg)
@@ -258,14 +272,18 @@ def _one_step(cache: ViewCache, memo: GraspMemo, h: _HomePose, rng: np.random.Ge
         st, keys = _extend(cache, h.state, h.keys, vp)
         g = memo.grasp(keys, st)
         if g is not None:
-            best.offer([d], _quality(g))
-            break
-        children.append((d, vp, st, keys))
+            h.know(d, 1)
+            if not found:  # the label: the first one-step grasp in the seeded order
+                best.offer([d], _quality(g))
+                found = True
+            continue  # the remaining directions are checked only to record which ones work
+        if not found:
+            children.append((d, vp, st, keys))
     return children
 
 
 def _random_walks(cache: ViewCache, memo: GraspMemo, children: list[tuple[int, Viewpoint, EnvironmentState, frozenset]],
-                  rng: np.random.Generator, params: GenParams, best: _Best) -> None:
+                  rng: np.random.Generator, params: GenParams, best: _Best, home: _HomePose | None = None) -> None:
     """`params.rounds` rounds of one random walk from each one-step child; the walk budget (moves after the
     first) starts at max_walk and shrinks so that a walk can only beat the best solution so far."""
     limit = params.max_walk if best.solution is None else min(params.max_walk, best.solution[0] - 2)
@@ -276,6 +294,8 @@ def _random_walks(cache: ViewCache, memo: GraspMemo, children: list[tuple[int, V
             found = _random_walk(cache, memo, vp, st, keys, [d], limit, rng)
             if found is not None:
                 best.offer(found[0], _quality(found[1]))
+                if home is not None:
+                    home.know(found[0][0], len(found[0]))
                 limit = min(limit, best.solution[0] - 2)
 
 
@@ -308,7 +328,8 @@ def _training_row(h: _HomePose, best: _Solution) -> dict:
     return {"home_node": h.id, "home_depth": len(h.dirs),
             "home_path": [[round(v.azimuth, 6), round(v.polar, 6)] for v in h.path],
             "label": int(best[2][0]), "steps": int(best[0]), "path_dirs": [int(d) for d in best[2]],
-            "quality": float(-best[1]), "state": [round(float(v), 6) for v in x]}
+            "quality": float(-best[1]), "known_steps": [int(k) for k in h.known],
+            "state": [round(float(v), 6) for v in x]}
 
 
 def generate_task(task: Task, config: AvConfig | None = None, params: GenParams = GenParams()) -> dict:
@@ -378,9 +399,10 @@ def load_generated(gen_dir: str | Path) -> pd.DataFrame:
                          "home_depth": int(row["home_depth"]), "label": int(row["label"]),
                          "steps": int(row["steps"]), "quality": float(row["quality"]),
                          "home_path": json.dumps(row["home_path"]), "path_dirs": json.dumps(row["path_dirs"]),
+                         **dict(zip(KNOWN_COLUMNS, _known(row))),
                          **dict(zip(STATE_COLUMNS, (float(v) for v in st)))})
     cols = ["object", "pose_number", "pose_index", "yaw_deg", "home_node", "home_depth", "label", "steps",
-            "quality", "home_path", "path_dirs", *STATE_COLUMNS]
+            "quality", "home_path", "path_dirs", *KNOWN_COLUMNS, *STATE_COLUMNS]
     df = pd.DataFrame(recs, columns=cols)
     return df.sort_values(["object", "pose_number", "home_node"], kind="stable").reset_index(drop=True)
 
@@ -399,6 +421,11 @@ def generation_stats(gen_dir: str | Path) -> dict:
             "time_s_mean": float(t.mean()) if t is not None and len(t) else None,
             "syntheses_median": float(ok["n_syntheses"].median()) if len(ok) else None,
             "views_median": float(ok["n_views"].median()) if len(ok) else None}
+
+
+def _known(row: dict) -> list[int]:
+    k = row.get("known_steps")
+    return [int(v) for v in k] if isinstance(k, list) and len(k) == 8 else [-1] * 8
 
 
 def write_data(df: pd.DataFrame, path: str | Path) -> Path:
