@@ -104,14 +104,15 @@ def random_pose(object_id: str, pose_number: int, seed: int = 0) -> tuple[int, f
 
 
 def make_ssl_tasks(objects: Sequence[str] = TRAIN_PRISMS, n_poses: int = 1000, seed: int = 0) -> list[Task]:
-    """One benchmark Task per (object, pose number 0..n_poses-1), policy "ssl"."""
+    """One benchmark Task per (object, pose number 0..n_poses-1), policy "ssl", in the order pose 0 of every
+    object, pose 1 of every object, ..."""
     from avlib.study.tasks import Task, episode_seed
 
     if n_poses < 0 or seed < 0:
         raise ValueError(f"need n_poses >= 0 and seed >= 0 (got {n_poses}, {seed})")
     out = []
-    for o in objects:
-        for i in range(n_poses):
+    for i in range(n_poses):  # pose by pose across the objects: an interrupted run has every object alike
+        for o in objects:
             p, yaw = random_pose(o, i, seed)
             out.append(Task(o, p, i, yaw, POLICY, episode_seed(seed, o, i, POLICY), seed, N_POSES_OPEN))
     return out
