@@ -298,3 +298,33 @@ def test_known_steps_hold_the_label_and_every_one_step_grasp():
                 nv = move(home[-1], d)
                 one = is_valid(nv) and synthesize(cache.add(state, nv)) is not None
                 assert one == (known[d] == 1), (r["home_node"], d, known)
+
+
+def _known_table():
+    """Three home poses: depth 0 with N in 1 move and E in 3; depth 3 (2 moves left) with N in 3 and S in 2;
+    depth 4 (1 move left) with only NW in 2 moves (too late)."""
+    base = {c: 0.0 for c in selfsup.STATE_COLUMNS}
+    rows = [dict(base, object="p", pose_number=0, home_depth=0, label=0, steps=1,
+                 **dict(zip(selfsup.KNOWN_COLUMNS, [1, 0, 3, 0, 0, 0, 0, 0]))),
+            dict(base, object="p", pose_number=1, home_depth=3, label=4, steps=2,
+                 **dict(zip(selfsup.KNOWN_COLUMNS, [3, 0, 0, 0, 2, 0, 0, 0]))),
+            dict(base, object="p", pose_number=2, home_depth=4, label=7, steps=2,
+                 **dict(zip(selfsup.KNOWN_COLUMNS, [0, 0, 0, 0, 0, 0, 0, 2])))]
+    return pd.DataFrame(rows)
+
+
+def test_good_directions_count_only_paths_within_the_remaining_moves():
+    df = _known_table()
+    good = fitting.good_directions(df)
+    assert good[0].tolist() == [True, False, True] + [False] * 5  # 5 moves left: N (1) and E (3)
+    assert np.flatnonzero(good[1]).tolist() == [4]  # 2 moves left: S (2) yes, N (3) no
+    assert not good[2].any()  # 1 move left, the only known path needs 2
+    multi = fitting.expand_multilabel(df)
+    assert sorted(multi.groupby("pose_number")["label"].apply(list).to_dict().items()) == [
+        (0, [0, 2]), (1, [4]), (2, [7])]  # a row without a good direction keeps its label
+    m = fitting.direction_metrics(np.array([2, 0, 7]), df)
+    assert m == {"good_rate": pytest.approx(1 / 3), "label_good_rate": pytest.approx(2 / 3),
+                 "any_good_rate": pytest.approx(2 / 3)}
+    old = df.drop(columns=list(selfsup.KNOWN_COLUMNS))  # data generated before known_steps: label only
+    assert fitting.direction_metrics(np.array([0, 4, 7]), old) == {}
+    assert (fitting.good_directions(old).sum(axis=1) == 1).all()

@@ -3,6 +3,11 @@ avlib.learning.selfsup generates: StandardScaler -> PCA(n_components) -> LinearD
 LogisticRegression(solver='liblinear'). n_components 26 (paper) or a float in (0, 1) = variance kept (the
 original code: 0.85). Held-out accuracy is measured on poses held out by pose (GroupShuffleSplit).
 Models are written to the ssl model folder (avlib.policies.models) as <kind>.joblib + <kind>.json.
+
+Beyond the paper: the multi-label variants pca_lda_multi / pca_lr_multi are the same pipelines fitted on every
+direction known to reach a grasp within the remaining moves (`expand_multilabel`), and every model is also scored
+by `direction_metrics`: the share of held-out states whose predicted direction is one of those (good_rate), which
+is what matters to an episode (several directions often work; the single label picks one of them).
 """
 from __future__ import annotations
 
@@ -14,17 +19,19 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
+from avlib.config import MAX_MOVES
 from avlib.files import atomic_write, file_sha256
 from avlib.learning.selfsup import (
     DATA_FILE,
     GEN_DIR,
+    KNOWN_COLUMNS,
     PARAMS_FILE,
     STATE_COLUMNS,
     SSLError,
     load_data,
 )
 from avlib.paths import REPO_ROOT
-from avlib.policies.models import SSL_KINDS, SSL_TRAIN_HINT, ssl_model_dir
+from avlib.policies.models import SSL_ALL_KINDS, SSL_MULTI_KINDS, SSL_TRAIN_HINT, ssl_model_dir
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -50,12 +57,13 @@ def make_pipeline(kind: str, n_components: int | float = 26, seed: int = 0) -> P
     from sklearn.pipeline import Pipeline
     from sklearn.preprocessing import StandardScaler
 
-    if kind == "pca_lda":
+    base = kind.removesuffix("_multi")  # a multi-label variant is the same pipeline fitted on expanded rows
+    if kind not in SSL_ALL_KINDS:
+        raise ValueError(f"unknown model kind {kind!r}: {', '.join(SSL_ALL_KINDS)}")
+    if base == "pca_lda":
         clf = LinearDiscriminantAnalysis()
-    elif kind == "pca_lr":  # liblinear is binary only in sklearn >= 1.7: one-vs-rest made explicit
+    else:  # liblinear is binary only in sklearn >= 1.7: one-vs-rest made explicit
         clf = OneVsRestClassifier(LogisticRegression(solver="liblinear"))
-    else:
-        raise ValueError(f"unknown model kind {kind!r}: {', '.join(SSL_KINDS)}")
     return Pipeline([("scale", StandardScaler()), ("pca", PCA(n_components=n_components, random_state=seed)),
                      ("clf", clf)])
 
@@ -76,6 +84,49 @@ def fit(kind: str, X: np.ndarray, y: np.ndarray, n_components: int | float = 26,
     return make_pipeline(kind, nc, seed).fit(X, y)
 
 
+def has_known(df) -> bool:
+    """True when the table records the directions known to work (data generated with known_steps)."""
+    return all(c in df.columns for c in KNOWN_COLUMNS) and bool((df[list(KNOWN_COLUMNS)].to_numpy() >= 0).all())
+
+
+def good_directions(df, max_moves: int = MAX_MOVES) -> np.ndarray:
+    """(rows, 8) bool: direction d is known to reach a grasp within the moves an episode has left at the home
+    pose (0 < known_d <= max_moves - home_depth). Rows of data without known_steps: the label alone."""
+    if not has_known(df):
+        out = np.zeros((len(df), 8), bool)
+        out[np.arange(len(df)), df["label"].to_numpy(int)] = True
+        return out
+    k = df[list(KNOWN_COLUMNS)].to_numpy(int)
+    left = (max_moves - df["home_depth"].to_numpy(int))[:, None]
+    return (k > 0) & (k <= left)
+
+
+def expand_multilabel(df) -> "pd.DataFrame":
+    """The training rows of the multi-label variants: one copy of a row per direction known to work within the
+    remaining moves (good_directions), labelled with it; a row with none keeps its own label."""
+    import pandas as pd
+
+    good = good_directions(df)
+    good[np.arange(len(df)), df["label"].to_numpy(int)] |= ~good.any(axis=1)
+    r, d = np.nonzero(good)
+    out = df.iloc[r].copy()
+    out["label"] = d
+    return pd.DataFrame(out).reset_index(drop=True)
+
+
+def direction_metrics(pred: np.ndarray, df) -> dict[str, float]:
+    """How often the predicted directions are ones known to work within the remaining moves (`good_rate`), next
+    to the same share for the stored labels (`label_good_rate`) and for the best possible choice
+    (`any_good_rate`: some direction is known to work). Empty without known_steps in the data."""
+    if not has_known(df) or len(df) == 0:
+        return {}
+    good = good_directions(df)
+    idx = np.arange(len(df))
+    return {"good_rate": float(good[idx, np.asarray(pred, int)].mean()),
+            "label_good_rate": float(good[idx, df["label"].to_numpy(int)].mean()),
+            "any_good_rate": float(good.any(axis=1).mean())}
+
+
 def _groups(df) -> np.ndarray:
     return (df["object"].astype(str) + "|" + df["pose_number"].astype(str)).to_numpy()
 
@@ -88,16 +139,29 @@ def train(df: pd.DataFrame, kind: str, n_components: int | float = 26, seed: int
 
     X, y = _xy(df)
     groups = _groups(df)
+    multi = kind in SSL_MULTI_KINDS
+
+    def fit_rows(rows) -> Pipeline:
+        part = expand_multilabel(rows) if multi else rows
+        return fit(kind, *_xy(part), n_components, seed)
+
     m: dict[str, Any] = {}
     if held_out > 0 and len(np.unique(groups)) >= 5:
         tr, te = next(GroupShuffleSplit(n_splits=1, test_size=held_out, random_state=seed).split(X, y, groups))
         if len(np.unique(y[tr])) >= 2:
-            part = fit(kind, X[tr], y[tr], n_components, seed)
-            m.update(held_out_accuracy=float((part.predict(X[te]) == y[te]).mean()),
+            part = fit_rows(df.iloc[tr])
+            pred = part.predict(X[te])
+            m.update(held_out_accuracy=float((pred == y[te]).mean()),
                      held_out_train_accuracy=float((part.predict(X[tr]) == y[tr]).mean()),
                      held_out_rows=int(len(te)), held_out_poses=int(len(np.unique(groups[te]))),
                      held_out_majority_accuracy=float((y[te] == np.bincount(y[tr]).argmax()).mean()))
-    model = fit(kind, X, y, n_components, seed)
+            m.update({f"held_out_{k}": v for k, v in direction_metrics(pred, df.iloc[te]).items()})
+            maj = np.full(len(te), np.bincount(y[tr]).argmax())
+            if "held_out_good_rate" in m:
+                m["held_out_majority_good_rate"] = direction_metrics(maj, df.iloc[te])["good_rate"]
+    model = fit_rows(df) if multi else fit(kind, X, y, n_components, seed)
+    if multi:
+        m["multi_label_rows"] = int(len(expand_multilabel(df)))
     pca = model.named_steps["pca"]
     m.update(train_accuracy=float((model.predict(X) == y).mean()), n_components_fitted=int(pca.n_components_),
              explained_variance=float(pca.explained_variance_ratio_.sum()))
@@ -113,7 +177,7 @@ def _display(path: Path) -> str:
 
 
 def train_all(out: str | Path | None = None, n_components: int | float = 26, seed: int = 0,
-              kinds: Sequence[str] = SSL_KINDS, data: str | Path | None = None) -> dict[str, dict]:
+              kinds: Sequence[str] = SSL_ALL_KINDS, data: str | Path | None = None) -> dict[str, dict]:
     """Train each kind on <out>/data.parquet (or `data`); save <out>/<kind>.joblib + <kind>.json."""
     import joblib
     import sklearn

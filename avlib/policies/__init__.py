@@ -137,5 +137,19 @@ def make_policy(name: str, config: AvConfig | None = None, **kwargs) -> Policy:
     return policy
 
 
+def _multi(kind: str) -> Callable[..., Policy]:
+    def build(config: AvConfig | None = None, **kwargs) -> Policy:
+        from avlib.policies.learned import PCAPolicy
+
+        return PCAPolicy(kind, config, **kwargs)
+    build.__qualname__ = f"multi_label_{kind}"
+    return build
+
+
+# beyond the paper's nine: the self-supervised policies trained on every direction that works (avlib.learning.fitting)
+for _kind in ("pca_lda_multi", "pca_lr_multi"):
+    register_policy(_kind, _multi(_kind))
+
+
 __all__ = ["Policy", "Decision", "PolicyError", "RandomPolicy", "BrickPolicy", "make_policy", "POLICY_NAMES",
            "POLICY_MODULES_ENV", "register_policy", "unregister_policy", "available_policies", "load_policy_modules"]

@@ -12,19 +12,19 @@ from avlib.config import AvConfig
 from avlib.geometry import Viewpoint
 from avlib.policies.base import PolicyError
 from avlib.policies.haf import state_vector
-from avlib.policies.models import SSL_KINDS, load_ssl_model
+from avlib.policies.models import SSL_ALL_KINDS, load_ssl_model
 
 if TYPE_CHECKING:
     from avlib.perception.state import EnvironmentState
 
 
 class PCAPolicy:
-    """name "pca_lda" or "pca_lr"; `model`: a fitted pipeline, a .joblib path or a model folder (default: the
+    """name "pca_lda" or "pca_lr" (or the multi-label variants "pca_lda_multi", "pca_lr_multi"); `model`: a fitted pipeline, a .joblib path or a model folder (default: the
     trained model in $AVLIB_MODELS/ssl or <repo>/results/models/ssl; missing -> PolicyError saying how to train)."""
 
     def __init__(self, kind: str, config: AvConfig | None = None, model: Any = None):
-        if kind not in SSL_KINDS:
-            raise PolicyError(f"unknown self-supervised policy {kind!r}: {', '.join(SSL_KINDS)}")
+        if kind not in SSL_ALL_KINDS:
+            raise PolicyError(f"unknown self-supervised policy {kind!r}: {', '.join(SSL_ALL_KINDS)}")
         self.name = kind
         self.config = config
         self.model = load_ssl_model(kind, model) if model is None or isinstance(model, (str, Path)) else model

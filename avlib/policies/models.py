@@ -18,7 +18,10 @@ if TYPE_CHECKING:
 
     from avlib.policies.qnetwork import QNetwork
 
-SSL_KINDS: tuple[str, ...] = ("pca_lda", "pca_lr")
+SSL_KINDS: tuple[str, ...] = ("pca_lda", "pca_lr")  # the paper's: trained on the single label of each state
+# beyond the paper: trained on every direction known to reach a grasp within the remaining moves (multi-label)
+SSL_MULTI_KINDS: tuple[str, ...] = ("pca_lda_multi", "pca_lr_multi")
+SSL_ALL_KINDS: tuple[str, ...] = SSL_KINDS + SSL_MULTI_KINDS
 SSL_TRAIN_HINT = "python -m avlib train ssl --poses 1000"
 DQN_TRAIN_HINT = "python -m avlib train dqn --episodes 1300"
 DQN_MODEL_FILE = "dqn.pt"
@@ -40,8 +43,8 @@ def load_ssl_model(kind: str, path: str | Path | None = None) -> Pipeline:
     Missing -> PolicyError saying how to train it and where it looked."""
     import joblib
 
-    if kind not in SSL_KINDS:
-        raise PolicyError(f"unknown self-supervised model {kind!r}: {', '.join(SSL_KINDS)}")
+    if kind not in SSL_ALL_KINDS:
+        raise PolicyError(f"unknown self-supervised model {kind!r}: {', '.join(SSL_ALL_KINDS)}")
     p = Path(path) if path is not None else ssl_model_path(kind)
     if p.is_dir():
         p = p / f"{kind}.joblib"
