@@ -3,6 +3,7 @@
 #   make test    create/refresh .venv if needed, check system libraries, lint (ruff, import layers), run pytest
 #   make demo    same setup, then run `python -m avlib demo`
 #   make lint    ruff + the import-linter layers contract (part of make test)
+#   make reproduce  same setup, then `python -m avlib reproduce` (the paper end to end; REPRODUCE_ARGS=--smoke)
 #   make bench   same setup, then run every benchmarks/*.py
 #   make clean   remove caches (never results/ or figures/)
 #   make venv    (internal) create or refresh .venv from environment.txt + pyproject.toml
@@ -15,7 +16,7 @@
 SHELL := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
 .DEFAULT_GOAL := help
-.PHONY: help venv sysdeps lint test demo bench clean distclean
+.PHONY: help venv sysdeps lint test demo reproduce bench clean distclean
 
 PYTHON      ?= python3
 VENV        := .venv
@@ -37,7 +38,7 @@ endif
 export MPLBACKEND ?= Agg
 
 help:
-	@sed -n '2,14p' Makefile | sed 's/^# \{0,1\}//'
+	@sed -n '2,15p' Makefile | sed 's/^# \{0,1\}//'
 
 # ---------------------------------------------------------------------------------------------
 venv:
@@ -98,6 +99,13 @@ demo: venv sysdeps
 	@echo "==> demo: AVLIB_YCB_ROOT=$${AVLIB_YCB_ROOT:-<unset: procedural objects only>}"
 	@echo "==> demo: $(PY) -m avlib demo"
 	@$(PY) -m avlib demo
+
+# The paper end to end at full size (hours; resumable: rerun to continue). REPRODUCE_ARGS, e.g. "--smoke"
+# or "--out DIR" (a fresh run outside the committed folders).
+REPRODUCE_ARGS ?=
+reproduce: venv sysdeps
+	@echo "==> reproduce: $(PY) -m avlib reproduce $(REPRODUCE_ARGS)"
+	@$(PY) -m avlib reproduce $(REPRODUCE_ARGS)
 
 bench: venv sysdeps
 	@shopt -s nullglob; files=(benchmarks/*.py); failed=(); \
