@@ -10,8 +10,15 @@ from typing import Sequence
 
 import numpy as np
 
-from avlib.geometry import InvalidViewpointError, Viewpoint, move, parse_views
-from avlib.sim.objects import ObjectError
+from avlib.cli_errors import (
+    UsageError,
+    check_out_dir,
+    check_out_file,
+    fix_negative_values,
+    print_error,
+    print_interrupted,
+)
+from avlib.geometry import Viewpoint, move, parse_views
 
 
 def _cmd_objects(args: argparse.Namespace) -> int:
@@ -31,6 +38,9 @@ def _cmd_capture(args: argparse.Namespace) -> int:
         from avlib.geometry import check_valid
 
         check_valid(vp)
+    check_out_file(args.out, "--out")
+    if args.rrd:
+        check_out_file(args.rrd, "--rrd")
     with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
         cap = capture(scene, views, renderer=args.renderer)
     out = save_npz(cap, args.out)
@@ -49,15 +59,17 @@ def _cmd_episode(args: argparse.Namespace) -> int:
     from avlib.sim.scene import Scene
     from avlib.study.dispatch import BFS, run_named_episode
 
+    if args.rrd:
+        check_out_file(args.rrd, "--rrd")
     with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
         rec = run_named_episode(scene, args.policy, seed=args.seed)
+        print(json.dumps(rec.to_json()), flush=True)  # first: the record is not lost if the recording fails
         if args.rrd:
             if args.policy == BFS:  # BFS keeps no views: replay its optimal path for the recording
                 rec_views = run_episode(scene, ReplayPolicy(rec.path), seed=args.seed)
                 save_episode_rrd(rec_views, args.rrd)
             else:
                 save_episode_rrd(rec, args.rrd)
-    print(json.dumps(rec.to_json()))
     return 0
 
 
@@ -86,17 +98,41 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_count(n: int, flag: str, example: str) -> None:
+    """UsageError unless n >= 1."""
+    if n < 1:
+        raise UsageError(f"{flag} must be >= 1, got {n} ({example})")
+
+
+def _cap_workers(workers: int, flag: str = "--workers") -> int:
+    """Workers >= 1 (else UsageError), capped at the machine's cores with a note on stderr."""
+    _check_count(workers, flag, f"use 1 to {os.cpu_count() or 1} on this machine")
+    cores = os.cpu_count() or 1
+    if workers > cores:
+        print(f"note: {flag} {workers} capped at {cores}, the number of cores of this machine", file=sys.stderr)
+    return min(workers, cores)
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from avlib.sim.objects import resolve_objects
+    from avlib.sim.objects import check_meshes, resolve_objects
     from avlib.study.dispatch import check_episode_names
     from avlib.study.runner import progress_summary, run_benchmark
     from avlib.study.tasks import make_tasks
 
+    _check_count(args.poses, "--poses", "poses per object, e.g. --poses 5")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    args.workers = _cap_workers(args.workers)
+    check_out_dir(args.out, "--out")
     objects = resolve_objects(args.objects)
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
+    if not policies:
+        raise UsageError("--policies is empty (give comma-separated names, e.g. --policies random,bfs)")
     check_episode_names(policies)  # fail early, with the clear error, on unknown or unavailable policies
+    check_meshes(objects)  # a broken mesh is a setup error: stop before any episode runs
     tasks = make_tasks(objects, args.poses, policies, seed=args.seed)
-    df = run_benchmark(tasks, args.out, executor=args.executor, workers=args.workers, force=args.force)
+    df = run_benchmark(tasks, args.out, executor=args.executor, workers=args.workers, force=args.force,
+                       retry_errors=not args.keep_errors)
     print(progress_summary(df, tasks).to_string())
     print(f"results: {args.out} ({len(df)} rows)")
     return 0
@@ -161,28 +197,24 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _report(results_dir: str | Path, figures_dir: str | Path | None, classes: str = "computed",
-            time: str = "policy", readme: str | Path | None = None) -> int:
+            time: str = "policy", readme: str | Path | None = None, tables: str | Path | None = None) -> int:
     """Write the report (and the README's comparison tables); any error is one `error:` line and exit code 2
     (AVLIB_DEBUG=1 re-raises)."""
-    import os
-
     from avlib.metrics.report import ReportError, write_report
 
     try:
-        write_report(results_dir, figures_dir, classes=classes, time=time, readme=readme)
+        write_report(results_dir, figures_dir, classes=classes, time=time, readme=readme, tables_dir=tables)
     except ReportError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except Exception as exc:
-        if os.environ.get("AVLIB_DEBUG"):
-            raise
-        print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 2
+    except Exception as exc:  # noqa: BLE001 - one line (an OSError names the file), AVLIB_DEBUG=1 re-raises
+        return print_error(exc)
     return 0
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    return _report(args.dir, args.figures, classes=args.classes, time=args.time, readme=args.readme)
+    return _report(args.dir, args.figures, classes=args.classes, time=args.time, readme=args.readme,
+                   tables=args.tables)
 
 
 def _cmd_train_ssl(args: argparse.Namespace) -> int:
@@ -203,6 +235,12 @@ def _cmd_train_ssl(args: argparse.Namespace) -> int:
     from avlib.policies.models import ssl_model_dir
 
     nc = parse_components(args.components)  # a ValueError is main's `error:` line, exit 2
+    if not args.train_only:
+        from avlib.sim.objects import resolve_objects
+
+        _check_count(args.poses, "--poses", "random poses per training object, e.g. --poses 20")
+        args.workers = _cap_workers(args.workers)
+        resolve_objects(args.objects)  # an unknown object: the ObjectError line, before any work
     out = ssl_model_dir(args.out)
     t0 = time.perf_counter()
     try:
@@ -215,8 +253,7 @@ def _cmd_train_ssl(args: argparse.Namespace) -> int:
         gen_s = time.perf_counter() - t0
         meta = train_all(out, nc, args.seed)
     except SSLError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+        return print_error(e)
     summary = {"out": str(out), "generation_s": round(gen_s, 1),
                **({"generation": generation_stats(out / GEN_DIR)} if (out / GEN_DIR).is_dir() else {}),
                **{k: {f: v.get(f) for f in ("n_rows", "n_poses", "label_counts", "n_components_fitted",
@@ -239,10 +276,16 @@ def _cmd_train_dqn(args: argparse.Namespace) -> int:
     objects = resolve_objects(args.objects)  # an ObjectError is main's `error:` line, exit 2
     start = None
     if args.start:
+        from avlib.geometry import InvalidViewpointError, check_valid
+
         try:
             az, pol = (float(x) for x in args.start.split(","))
         except ValueError:
             args.parser.error(f"--start must be AZ,POLAR in degrees, got {args.start!r}")
+        try:
+            check_valid(Viewpoint(az, pol))
+        except InvalidViewpointError as exc:
+            raise UsageError(f"--start {args.start}: {exc}") from None
         start = (az, pol)
     env = ActiveVisionEnv(objects, start=start)
     if args.double and args.target_sync <= 0:
@@ -307,6 +350,8 @@ def _add_report_parser(sub) -> None:
                                    "paper (comparison.md) from a result folder")
     s.add_argument("dir", help="result folder written by `python -m avlib bench` (parquet chunks)")
     s.add_argument("--figures", default=None, help="folder for the PNG figures (default: DIR/figures)")
+    s.add_argument("--tables", default=None, metavar="TDIR",
+                   help="folder for the CSV/markdown tables and comparison.md (default: DIR)")
     s.add_argument("--classes", choices=("computed", "paper"), default="computed",
                    help="difficulty classes for Figure 11: from this data's Random/BFS ratio (default) or the "
                         "paper's list")
@@ -322,19 +367,22 @@ def _add_train_parsers(sub) -> None:
     from avlib.paths import models_dir
     from avlib.study.presets import TRAIN_PRISMS
 
-    t = sub.add_parser("train", help="train the learned policies: train ssl [--poses N] | train dqn [--episodes N]")
-    tsub = t.add_subparsers(dest="train_command", required=True)
+    t = sub.add_parser("train", help="train the learned policies: train ssl [--poses N] | train dqn [--episodes N]",
+                       description="Train the learned policies: `train ssl` (self-supervised data, then the "
+                                   "pca_lda and pca_lr models) or `train dqn` (the deep Q-network); "
+                                   "`train ssl --help` and `train dqn --help` list their options.")
+    tsub = t.add_subparsers(dest="train_command", required=True, metavar="{ssl,dqn}")
     p = tsub.add_parser("ssl", help="self-supervised data and the PCA policies",
                         description="generate self-supervised training data (resumable) and fit the "
                                     "pca_lda and pca_lr policies")
     p.add_argument("--poses", type=int, default=1000, help="random poses per training prism (paper: 1000)")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1; at most the cores)")
     p.add_argument("--executor", choices=("serial", "process", "ray"), default=None,
                    help="default: serial for 1 worker, process otherwise")
     p.add_argument("--out", default=None, help="model folder (default $AVLIB_MODELS/ssl or results/models/ssl)")
     p.add_argument("--components", default="26",
                    help="PCA components (26, the paper) or a variance fraction (0.85, the original code)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the poses and of the fitting (default 0)")
     p.add_argument("--objects", default=",".join(TRAIN_PRISMS), help="comma-separated training objects")
     p.add_argument("--tree", choices=("d0", "d1", "d2"), default="d2", help="home-pose tree (default d2)")
     p.add_argument("--train-only", action="store_true", help="skip generation; fit on the stored data")
@@ -344,7 +392,7 @@ def _add_train_parsers(sub) -> None:
                         description="Train the paper's deep Q-learning viewpoint policy on "
                                     "avlib/ActiveVision-v0 (resumes from OUT/checkpoint.pt).")
     p.add_argument("--episodes", type=int, default=1300, help="training episodes (paper: about 1300)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
     p.add_argument("--out", default=str(models_dir("dqn")), help="output folder")
     p.add_argument("--objects", default="train",
                    help="comma-separated object ids, or train / paper12 / all (default: the six training objects)")
@@ -359,6 +407,23 @@ def _add_train_parsers(sub) -> None:
     p.set_defaults(func=_cmd_train_dqn, parser=p)
 
 
+VIEWS_HELP = ('"AZIMUTH,POLAR;AZIMUTH,POLAR" in degrees, polar 0..85 (a negative first azimuth: '
+              '--views=-10,30 or --views -10,30)')
+
+
+def _object_help() -> str:
+    from avlib.sim.objects import PAPER12, procedural_ids
+
+    return (f"Objects: the YCB ids under the YCB root (AVLIB_YCB_ROOT; the paper's: {', '.join(PAPER12)}) and the "
+            f"procedural {', '.join(procedural_ids())}; `python -m avlib objects` lists those available")
+
+
+def _policy_help() -> str:
+    from avlib.policies import POLICY_NAMES
+
+    return f"Policies: {', '.join(POLICY_NAMES)} (or one registered through AVLIB_POLICY_MODULES)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m avlib", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -367,12 +432,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_objects)
 
     scene_args = argparse.ArgumentParser(add_help=False)  # the scene of capture, grasp and episode
-    scene_args.add_argument("--object", required=True, help="object id (`python -m avlib objects` lists them)")
-    scene_args.add_argument("--yaw", type=float, default=0.0, help="yaw about z, degrees")
-    scene_args.add_argument("--pose", type=int, default=0, help="stable pose index")
+    scene_args.add_argument("--object", required=True, metavar="ID", help="object id. " + _object_help())
+    scene_args.add_argument("--yaw", type=float, default=0.0, metavar="DEG",
+                            help="turn of the object about the vertical axis, degrees (default 0)")
+    scene_args.add_argument("--pose", type=int, default=0, metavar="K", help="stable pose index (default 0)")
 
     s = sub.add_parser("capture", parents=[scene_args], help="fuse depth views of an object and save the state (.npz)")
-    s.add_argument("--views", required=True, help='"AZIMUTH,POLAR;AZIMUTH,POLAR" in degrees')
+    s.add_argument("--views", required=True, help=VIEWS_HELP)
     s.add_argument("--out", required=True, help="output .npz")
     s.add_argument("--rrd", help="also write a rerun recording to this file")
     s.add_argument("--renderer", choices=("open3d", "pybullet"), default=None)
@@ -380,29 +446,32 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("grasp", parents=[scene_args],
                        help="fuse views, synthesise a grasp, optionally try it in physics")
-    s.add_argument("--views", required=True, help='"AZIMUTH,POLAR;AZIMUTH,POLAR" in degrees')
+    s.add_argument("--views", required=True, help=VIEWS_HELP)
     s.add_argument("--trial", action="store_true", help="run the physics grasp trial (lift, rotate, shake)")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0, help="seed of the physics trial (default 0)")
     s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
     s.set_defaults(func=_cmd_grasp)
 
     s = sub.add_parser("episode", parents=[scene_args], help="run one active-vision episode and print its record")
-    s.add_argument("--policy", required=True)
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--policy", required=True, metavar="NAME", help=_policy_help())
+    s.add_argument("--seed", type=int, default=0, help="episode seed (default 0; random and dqn use it)")
     s.add_argument("--rrd", help="write a rerun recording of the episode")
     s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
     s.set_defaults(func=_cmd_episode)
 
     s = sub.add_parser("bench", help="run the benchmark grid (objects x poses x policies), resumable")
-    s.add_argument("--objects", required=True, help="comma-separated ids, or paper12 / train / all")
-    s.add_argument("--poses", type=int, required=True, help="poses per object")
-    s.add_argument("--policies", required=True, help="comma-separated policy names")
-    s.add_argument("--workers", type=int, default=1)
+    s.add_argument("--objects", required=True, metavar="LIST",
+                   help="comma-separated ids, or paper12 / train / all. " + _object_help())
+    s.add_argument("--poses", type=int, required=True, help="poses per object (>= 1)")
+    s.add_argument("--policies", required=True, metavar="LIST", help="comma-separated names. " + _policy_help())
+    s.add_argument("--workers", type=int, default=1, help="worker processes (default 1; at most the cores)")
     s.add_argument("--executor", choices=("serial", "process", "ray"), default=None,
                    help="default: serial for 1 worker, process otherwise")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0, help="grid seed: pose yaws and episode seeds (default 0)")
     s.add_argument("--out", required=True, help="results folder (parquet chunks + manifest.json)")
     s.add_argument("--force", action="store_true", help="allow mixing with results of another configuration")
+    s.add_argument("--keep-errors", action="store_true",
+                   help="keep the stored episodes that raised an error (default: a rerun runs them again)")
     s.set_defaults(func=_cmd_bench)
 
     _add_report_parser(sub)
@@ -430,22 +499,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+    """Run one command; every error is one `error: <what> (<what to do>)` line and exit code 2, Ctrl-C exit code
+    130 (avlib.cli_errors; AVLIB_DEBUG=1 shows the traceback instead)."""
+    argv = fix_negative_values(list(sys.argv[1:] if argv is None else argv))
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # --help (0) or a usage error (2, message already printed)
         return int(exc.code or 0)
     if getattr(args, "command", None) == "bench" and args.executor is None:
         args.executor = "serial" if args.workers <= 1 else "process"
-    from avlib.perception.cloud import PerceptionError
-    from avlib.sim.scene import SettleError
-
     try:
         return int(args.func(args) or 0)
-    except (ObjectError, InvalidViewpointError, PerceptionError, SettleError, ValueError, RuntimeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-
+    except SystemExit as exc:  # parser.error() inside a handler: the message is printed
+        return int(exc.code or 0) if isinstance(exc.code, int) or exc.code is None else print_error(exc)
+    except KeyboardInterrupt as exc:
+        return print_interrupted(exc)
+    except Exception as exc:  # noqa: BLE001 - the contract: one line, never a traceback
+        return print_error(exc)
 
 if __name__ == "__main__":
     sys.exit(main())

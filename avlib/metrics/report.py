@@ -12,7 +12,10 @@ Writes into DIR (CSV for machines, markdown for people):
   table2.csv           Table 2 in simulation (needs DIR/trials.parquet)
   comparison.md        ours vs the paper (avlib.metrics.comparison), also written into a README between the
                        markers `<!-- comparison:begin -->` and `<!-- comparison:end -->` with --readme
-and into FIGDIR: fig10.png, fig11.png, and classes/table1/table2 as table images.
+and into FIGDIR: fig10.png, fig11.png, and classes/table1/table2 as table images. `--tables TDIR` writes the tables
+(and comparison.md) into TDIR instead of DIR, so a read-only results folder can be reported on.
+A run that is incomplete (killed, interrupted or still running) is reported with a warning saying how many of its
+episodes are missing (from the grid and runs recorded in DIR/manifest.json).
 Errors (missing folder, no episodes, bad tables, README without markers) print one line and return 2; no
 traceback (AVLIB_DEBUG=1 re-raises).
 """
@@ -143,8 +146,10 @@ def _shown_path(path: Path, base: Path) -> str:
         return str(path)
 
 
-def write_comparison(df: pd.DataFrame, out_dir: Path, time: str = "policy", readme: Path | None = None) -> Path:
-    """Write DIR/comparison.md and, with `readme`, the same tables into the README's marked region."""
+def write_comparison(df: pd.DataFrame, out_dir: Path, time: str = "policy", readme: Path | None = None,
+                     tables_dir: Path | None = None) -> Path:
+    """Write DIR/comparison.md (or tables_dir/comparison.md) and, with `readme`, the same tables into the README's
+    marked region."""
     from avlib.study.store import read_manifest
 
     man = read_manifest(out_dir)
@@ -152,7 +157,7 @@ def write_comparison(df: pd.DataFrame, out_dir: Path, time: str = "policy", read
     if len(commits) > 1:
         print(f"warning: the rows of {out_dir} come from {len(commits)} commits ({', '.join(commits)})")
     body = comparison.comparison_markdown(df, time=time)
-    path = out_dir / COMPARISON_FILE
+    path = (tables_dir or out_dir) / COMPARISON_FILE
     path.write_text("# Results vs the paper\n\n" + comparison.provenance(df, out_dir, man) + "\n\n" + body)
     if readme is not None:
         shown = _shown_path(out_dir, readme.parent)
@@ -162,19 +167,75 @@ def write_comparison(df: pd.DataFrame, out_dir: Path, time: str = "policy", read
     return path
 
 
+def missing_episodes(out_dir: Path, df: pd.DataFrame) -> tuple[int, int, str] | None:
+    """(stored, expected, state) when the run recorded in DIR/manifest.json has fewer rows than its grid; state is
+    "still running" (another process holds the folder's lock) or the last run's status. None when complete or
+    unknown (no manifest)."""
+    from avlib.study.store import read_manifest
+
+    try:
+        man = read_manifest(out_dir)
+    except (OSError, ValueError):
+        return None
+    grid = (man or {}).get("grid") or {}
+    n = grid.get("n_poses")
+    if not isinstance(n, int) or n < 1:
+        return None
+    runs = [r for r in man.get("runs", []) if r.get("objects") and r.get("policies")]
+    pairs = ({(o, p) for r in runs for o in r["objects"] for p in r["policies"]} if runs else
+             {(o, p) for o in grid.get("objects", []) for p in grid.get("policies", [])})
+    expected = n * len(pairs)
+    stored = int(sum((o, p) in pairs for o, p in zip(df["object"], df["policy"])))
+    if stored >= expected:
+        return None
+    state = "still running" if _locked_by_other(out_dir) else (man.get("runs") or [{}])[-1].get("status", "unknown")
+    return stored, expected, state
+
+
+def _locked_by_other(out_dir: Path) -> bool:
+    """True when a bench run holds DIR/.lock now."""
+    import fcntl
+    import os
+
+    try:
+        fd = os.open(out_dir / ".lock", os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return False
+    except OSError:
+        return True
+    finally:
+        os.close(fd)
+
+
 def write_report(results_dir: str | Path, figures_dir: str | Path | None = None, classes: str = "computed",
-                 time: str = "policy", readme: str | Path | None = None) -> list[Path]:
-    """Write the tables into `results_dir` and the figures into `figures_dir` (default: results_dir/figures); print
-    one line per table and note what was skipped and why. `readme`: also write the comparison tables between its
-    markers (checked first). Returns the files written; raises ReportError."""
+                 time: str = "policy", readme: str | Path | None = None,
+                 tables_dir: str | Path | None = None) -> list[Path]:
+    """Write the tables into `tables_dir` (default: results_dir) and the figures into `figures_dir` (default:
+    results_dir/figures); print one line per table and note what was skipped and why, and warn when the run is
+    incomplete. `readme`: also write the comparison tables between its markers (checked first). Returns the files
+    written; raises ReportError."""
     out_dir = Path(results_dir)
     readme = check_readme(readme) if readme is not None else None
     df = _load(out_dir)
     fig_dir = Path(figures_dir) if figures_dir else out_dir / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    out = _Out(out_dir, fig_dir)
+    tab_dir = Path(tables_dir) if tables_dir else out_dir
+    for d, flag in ((fig_dir, "--figures"), (tab_dir, "--tables")):
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ReportError(f"cannot make the folder {d} ({exc.strerror}; give a writable {flag} DIR)") from None
+    out = _Out(tab_dir, fig_dir)
     pols = set(df["policy"])
     print(f"{len(df)} episodes: {df['object'].nunique()} object(s) x policies {tables.ordered_policies(pols)}")
+    gap = missing_episodes(out_dir, df)
+    if gap is not None:
+        stored, expected, state = gap
+        print(f"warning: the run in {out_dir} is incomplete ({state}): {stored} of {expected} episodes stored, "
+              f"{expected - stored} missing; the tables and figures below use only the stored ones (rerun the same "
+              "bench command to finish it)")
     _notes(df)
     jumps = tables.ordered_policies(p for p in pols if not tables.is_stepwise(p))
     if jumps:
@@ -235,7 +296,7 @@ def write_report(results_dir: str | Path, figures_dir: str | Path | None = None,
     else:
         print(f"note: table2 skipped: no {TRIALS_FILE} in {out_dir}")
 
-    out.written.append(write_comparison(df, out_dir, time, readme))
-    print(f"tables -> {out_dir}: " + ", ".join(p.name for p in out.written if p.parent == out_dir))
+    out.written.append(write_comparison(df, out_dir, time, readme, tab_dir))
+    print(f"tables -> {tab_dir}: " + ", ".join(p.name for p in out.written if p.parent == tab_dir))
     print(f"figures -> {fig_dir}: " + ", ".join(p.name for p in out.written if p.parent == fig_dir))
     return out.written

@@ -246,3 +246,32 @@ def centre_of_mass(spec: ObjectSpec, mesh: trimesh.Trimesh) -> np.ndarray:
     if mesh.is_watertight and mesh.volume > 0:
         return np.asarray(mesh.center_mass, float)
     return np.asarray(mesh.bounds.mean(0), float)
+
+
+def mesh_files(spec: ObjectSpec) -> list[Path]:
+    """The files an object's geometry is read from: the mesh, then its convex parts (procedural)."""
+    return [Path(spec.mesh_path), *(Path(p) for p in spec.part_paths)]
+
+
+def mesh_digest(spec: ObjectSpec) -> str:
+    """SHA-256 over the object's mesh files (names and bytes): equal digests, equal geometry."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for p in mesh_files(spec):
+        h.update(p.name.encode() + b"\0")
+        with open(p, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def check_meshes(object_ids: list[str], root: str | Path | None = None) -> dict[str, dict]:
+    """Load and validate every object's mesh before a run (ObjectError, naming the file, on the first broken
+    one); id -> {"source", "path", "sha256"} (what a benchmark manifest records)."""
+    out: dict[str, dict] = {}
+    for oid in dict.fromkeys(object_ids):
+        spec = get_object(oid, root)
+        load_mesh(spec)
+        out[oid] = {"source": spec.source, "path": str(spec.mesh_path), "sha256": mesh_digest(spec)}
+    return out

@@ -14,9 +14,10 @@ from typing import Sequence
 from avlib.config import AvConfig, paper
 from avlib.episode.bfs import run_bfs_episode
 from avlib.episode.engine import EpisodeRecord, ViewCache, record_to_row, run_episode
-from avlib.policies import make_policy
-from avlib.sim.scene import Scene
-from avlib.study.executors import worker_cache
+from avlib.policies import PolicyError, make_policy
+from avlib.sim.objects import ObjectError
+from avlib.sim.scene import Scene, SettleError
+from avlib.study.executors import setup_error, worker_cache
 from avlib.study.tasks import Task
 
 BFS = "bfs"
@@ -39,7 +40,9 @@ def run_named_episode(scene: Scene, name: str, seed: int = 0, config: AvConfig |
 
 
 def run_task(task: Task, config: AvConfig | None = None) -> dict:
-    """One benchmark task -> one flat row (avlib.episode.engine.record_to_row)."""
+    """One benchmark task -> one flat row (avlib.episode.engine.record_to_row). A scene that cannot be built (object,
+    mesh, configuration; not an object that fails to settle) or a policy that cannot be made (unknown name, missing
+    model) raises SetupError: no row."""
     cfg = config or paper()
     wc = worker_cache()
     key = (task.object, task.pose_index, round(float(task.yaw_deg), 6), id(cfg))
@@ -48,8 +51,21 @@ def run_task(task: Task, config: AvConfig | None = None) -> dict:
         if old is not None:
             old.close()
         wc["scene_key"] = None
-        wc["scene"] = Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index, config=cfg)
+        try:
+            wc["scene"] = Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index, config=cfg)
+        except SettleError:
+            raise
+        except (ObjectError, ValueError) as exc:
+            raise setup_error(task, exc) from None
         # rows need no depth images; grasps are shared between the episodes of the pose
         wc["view_cache"] = ViewCache(wc["scene"], cfg, keep_depth=False, share_grasps=True)
         wc["scene_key"] = key
-    return record_to_row(run_named_episode(wc["scene"], task.policy, task.seed, cfg, wc["view_cache"]))
+    if task.policy == BFS:
+        rec = run_bfs_episode(wc["scene"], seed=task.seed, config=cfg, cache=wc["view_cache"])
+    else:
+        try:
+            policy = make_policy(task.policy, cfg)
+        except PolicyError as exc:
+            raise setup_error(task, exc) from None
+        rec = run_episode(wc["scene"], policy, seed=task.seed, config=cfg, cache=wc["view_cache"])
+    return record_to_row(rec)

@@ -22,6 +22,7 @@ from avlib.config import FAILED_STEPS
 from avlib.study.store import (
     TASK_COLUMNS,
     BenchmarkError,
+    SetupError,
     _cell,
     _rows_table,
     _write_table,
@@ -41,13 +42,25 @@ def failure_fields(exc: BaseException) -> dict:
             "traceback": "".join(traceback.format_exception(exc))[-2000:]}
 
 
+def setup_error(task: Task, exc: BaseException) -> SetupError:
+    """The SetupError of a task whose object, mesh or model is broken (never an episode row)."""
+    if isinstance(exc, SetupError):
+        return exc
+    return SetupError(f"task {task.key}: {exc}")
+
+
 def run_one(episode_fn: Callable, config: "AvConfig", task: Task) -> dict:
-    """Run one episode; return its normalised row (task fields first). Exceptions become failure rows."""
+    """Run one episode; return its normalised row (task fields first). Exceptions become failure rows, except
+    setup errors (SetupError, or an ObjectError: a missing or broken object or mesh), which are raised."""
+    from avlib.sim.objects import ObjectError
+
     try:
         out = episode_fn(task, config)
         if not isinstance(out, Mapping):
             raise TypeError(f"the episode function returned {type(out).__name__}, expected a dict")
         row = {str(k): _cell(v) for k, v in out.items() if k not in TASK_COLUMNS}  # the task's fields win
+    except (SetupError, ObjectError) as exc:
+        raise setup_error(task, exc) from None
     except Exception as exc:  # noqa: BLE001 - a long run records the failed episode and carries on
         row = failure_fields(exc)
     row.setdefault("error", "")
@@ -72,7 +85,12 @@ def fn_ref(fn: Callable) -> str:
 
 
 def _worker_init(fn_bytes: bytes, config_bytes: bytes) -> None:
-    """Worker initializer: one BLAS/OpenMP thread, then load the episode function and the config once."""
+    """Worker initializer: one BLAS/OpenMP thread, then load the episode function and the config once. Ctrl-C is
+    left to the parent (which saves the rows and stops the workers), so workers print no traceback."""
+    import signal
+
+    with contextlib.suppress(ValueError, OSError):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.update(THREAD_ENV)
     with contextlib.suppress(Exception):
         from threadpoolctl import threadpool_limits
@@ -167,6 +185,7 @@ def _run_process(units: list[list[Task]], fn_bytes: bytes, cfg_bytes: bytes, wor
     saved = {k: os.environ.get(k) for k in THREAD_ENV}
     os.environ.update(THREAD_ENV)  # spawned workers inherit it before they import numpy; restored below
     pool = new_pool()
+    stopping = True
     try:
         while queue or inflight:
             while queue and len(inflight) < 2 * workers and not (queue[0][0].key in suspects and inflight):
@@ -186,6 +205,8 @@ def _run_process(units: list[list[Task]], fn_bytes: bytes, cfg_bytes: bytes, wor
                         sink.add(row)
                 elif isinstance(exc, BrokenProcessPool):
                     crashed += u
+                elif isinstance(exc, SetupError):
+                    raise exc
                 elif isinstance(exc, Exception):  # e.g. a result that cannot be pickled
                     for t in u:
                         sink.add({**t.fields(), **failure_fields(exc)})
@@ -200,7 +221,12 @@ def _run_process(units: list[list[Task]], fn_bytes: bytes, cfg_bytes: bytes, wor
                     suspects.update(t.key for t in crashed)
                     queue.extendleft([t] for t in reversed(crashed))
                 pool = new_pool()
+        stopping = False
     finally:
+        if stopping and inflight:  # Ctrl-C or a setup error: stop the workers now, their rows are not wanted
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                with contextlib.suppress(Exception):
+                    proc.terminate()
         pool.shutdown(wait=not inflight, cancel_futures=True)
         for k, v in saved.items():
             os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
@@ -238,6 +264,9 @@ def _run_ray(units: list[list[Task]], fn_bytes: bytes, cfg_bytes: bytes, workers
             try:
                 rows = ray.get(obj)
             except Exception as exc:  # noqa: BLE001 - e.g. the worker died: retry alone, then record it
+                cause = exc if isinstance(exc, SetupError) else getattr(exc, "cause", None)
+                if isinstance(cause, SetupError):
+                    raise SetupError(str(cause)) from None
                 if len(u) > 1:
                     queue.extendleft([t] for t in reversed(u))
                     continue

@@ -73,6 +73,23 @@ class ResultsLockedError(BenchmarkError):
     """Another run is writing to the same output folder."""
 
 
+class SetupError(BenchmarkError):
+    """A problem of the setup (object, mesh, model, configuration) met while running a task: it stops the run and
+    never becomes an episode row (the rows saved before it are kept)."""
+
+
+class DamagedResultsError(BenchmarkError):
+    """A file of the result folder cannot be read or fails its checksum; the message names it and what to do."""
+
+
+class BenchmarkInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run, after the rows finished so far were saved: `saved` of `total` tasks are stored."""
+
+    def __init__(self, saved: int, total: int):
+        super().__init__(f"{saved} of {total} episodes saved")
+        self.saved, self.total = saved, total
+
+
 # ------------------------------------------------------------------------------------------- running one episode
 class _Json(str):
     """A value stored as JSON text (lists, tuples, dicts, arrays)."""
@@ -284,6 +301,43 @@ def stored_costs(out_dir: str | Path) -> dict[tuple[str, str], tuple[float, int]
     return {k: (float(np.mean(v)), len(v)) for k, v in tot.items()}
 
 
+def error_keys(out_dir: str | Path) -> set[str]:
+    """Keys of the stored rows whose episode raised (non-empty `error`)."""
+    import pyarrow.parquet as pq
+    out: set[str] = set()
+    for p in _live_parts(Path(out_dir))[0]:
+        if "error" in pq.read_schema(p).names:
+            d = pq.read_table(p, columns=["key", "error"]).to_pydict()
+            out.update(k for k, e in zip(d["key"], d["error"]) if e)
+    return out
+
+
+def drop_rows(out_dir: str | Path, keys: set[str]) -> int:
+    """Remove the stored rows of `keys` (e.g. episodes that raised, to run them again); kill-safe: each chunk that
+    holds some is rewritten without them (the new file names the chunk it replaces) or, when none is left, deleted.
+    Hold the lock. Returns the number of rows removed."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+    out_dir, n = Path(out_dir), 0
+    for p in _live_parts(out_dir)[0]:
+        table = pq.read_table(p)
+        drop = pc.is_in(table["key"], value_set=pa.array(sorted(keys), pa.string()))
+        k = int(pc.sum(drop).as_py() or 0)
+        if not k:
+            continue
+        n += k
+        kept = table.filter(pc.invert(drop))
+        if len(kept):
+            meta = dict(table.schema.metadata or {})
+            meta[_META_REPLACES] = json.dumps([*_meta(table.schema, _META_REPLACES), p.name])
+            _write_table(out_dir, kept.replace_schema_metadata(meta))
+        else:
+            p.unlink()
+    _cleanup(out_dir)
+    return n
+
+
 def pending_tasks(tasks: Sequence[Task], out_dir: str | Path) -> list[Task]:
     """The tasks whose rows are not stored in out_dir yet."""
     done = _stored_tasks(Path(out_dir))
@@ -325,8 +379,11 @@ def _write_manifest(out_dir: Path, man: dict) -> None:
     atomic_write(out_dir / MANIFEST, lambda fh: fh.write(data), durable=True)
 
 
-def _open_manifest(out_dir: Path, tasks: list[Task], cfg: dict, ref: str, force: bool, run: dict) -> tuple[dict, set]:
-    """Check the folder against this run (refuse to mix) and record the run; returns (manifest, stored keys)."""
+def _open_manifest(out_dir: Path, tasks: list[Task], cfg: dict, ref: str, force: bool, run: dict,
+                   meshes: dict | None = None, retry: set | None = None) -> tuple[dict, set]:
+    """Check the folder against this run (refuse to mix) and record the run; returns (manifest, stored keys).
+    meshes: object -> {"source", "path", "sha256"} of this run (a YCB mesh whose digest differs from the recorded
+    one is refused); retry: stored keys that are run again (their rows were dropped)."""
     seeds, ns = {t.grid_seed for t in tasks}, {t.n_poses for t in tasks}
     if len(seeds) > 1 or len(ns) > 1:
         raise ValueError(f"the tasks come from several grids (seeds {sorted(seeds)}, n_poses {sorted(ns)}); "
@@ -344,16 +401,31 @@ def _open_manifest(out_dir: Path, tasks: list[Task], cfg: dict, ref: str, force:
         why += [f"episode function {old.get('episode_fn')!r} != {ref!r}"] if old_ref != ref else []
     why += [f"task {t.key} is stored with other (pose_index, yaw_deg, seed) {done[t.key]}" for t in tasks
             if t.key in done and done[t.key] != (t.pose_index, float(t.yaw_deg), int(t.seed))][:3]
+    old_meshes = (old or {}).get("meshes") or {}
+    why += [f"the mesh of {o} differs from the one its rows were made with (sha256 {old_meshes[o].get('sha256', '')[:12]}"
+            f" != {m['sha256'][:12]}, {m['path']})" for o, m in (meshes or {}).items()
+            if m.get("source") == "ycb" and o in old_meshes and old_meshes[o].get("sha256") != m["sha256"]
+            and any(k.split("|", 1)[0] == o for k in done)]
     if why and not force:
         raise IncompatibleResultsError(f"{out_dir} holds results of a different run: {'; '.join(why)}. Refusing to "
-                                       "mix them: use a new --out folder (or force=True to mix anyway)")
+                                       "mix them: use a new --out folder (or --force, in Python force=True, to mix "
+                                       "anyway)")
     man = old if old is not None else {"format": "avlib-bench/1", **new, "created": _now()}
+    if meshes:
+        man["meshes"] = {**(man.get("meshes") or {}), **meshes}
+        run["meshes"] = {o: m["sha256"] for o, m in meshes.items()}
+    if retry:
+        run["retried_errors"] = len(retry)
     mg = man.setdefault("grid", grid)
     for k in ("objects", "policies"):
         mg[k] = list(dict.fromkeys([*mg.get(k, []), *grid[k]]))
+    done = {k: v for k, v in done.items() if k not in (retry or ())}
+    run.update(objects=grid["objects"], policies=grid["policies"])
     run.update(started=_now(), finished=None, n_tasks=len(tasks), already_done=sum(t.key in done for t in tasks),
                forced=bool(why), **({"forced_why": why, "config": cfg} if why else {}), **environment_info())
     man.update({k: run[k] for k in ("code_version", "packages", "python", "host", "started", "finished")})
+    if "ycb_root" in run:
+        man["ycb_root"] = run["ycb_root"]
     man.setdefault("runs", []).append(run)
     _write_manifest(out_dir, man)
     return man, set(done)

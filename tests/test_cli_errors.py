@@ -1,0 +1,155 @@
+"""Every mistake a user can make on the command line is one `error: <what> (<what to do>)` line on stderr and exit
+code 2, never a traceback (issue 13; docs/method.md M9.1). Each case is a row: arguments, expected exit code, a
+phrase the output must contain. Run as subprocesses, so that what is printed is exactly what a user sees."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LONG = "x" * 300
+P = ["--object", "prism_6x6x6"]  # a small procedural object: no YCB root needed
+
+
+def run_cli(*args: str, env: dict | None = None, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    e = {**os.environ, **(env or {})}
+    return subprocess.run([sys.executable, "-m", "avlib", *args], capture_output=True, text=True, env=e, cwd=cwd,
+                          timeout=300)
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("cli_errors")
+    (d / "a_file").write_text("not a folder\n")
+    (d / "a_dir").mkdir()
+    bad = d / "bad_ycb" / "025_mug" / "google_16k"
+    bad.mkdir(parents=True)
+    (bad / "textured.obj").write_text("")  # an empty mesh
+    return d
+
+
+# (arguments with {w} = the work folder, exit code, phrase of stderr, or of stdout for exit code 0)
+CASES = [
+    # output paths (issue 13 item 2)
+    (["capture", *P, "--views", "180,45", "--out", "{w}/a_dir"], 2, "is a folder"),
+    (["capture", *P, "--views", "180,45", "--out", "{w}/a_file/x.npz"], 2, "is a file, not a folder"),
+    (["capture", *P, "--views", "180,45", "--out", "/sys/x.npz"], 2, "cannot write in /sys"),
+    (["capture", *P, "--views", "180,45", "--out", "{w}/" + LONG + ".npz"], 2, "choose a shorter name"),
+    (["capture", *P, "--views", "180,45", "--out", "{w}/x.npz", "--rrd", "/sys/x.rrd"], 2, "--rrd /sys/x.rrd"),
+    (["episode", *P, "--policy", "random", "--rrd", "{w}/a_dir", "--json"], 2, "--rrd"),
+    (["bench", "--objects", "prism_6x6x6", "--poses", "1", "--policies", "random", "--out", "{w}/a_file"], 2,
+     "is a file, not a folder"),
+    (["bench", "--objects", "prism_6x6x6", "--poses", "1", "--policies", "random", "--out", "{w}/a_file/sub"], 2,
+     "is a file, not a folder"),
+    (["bench", "--objects", "prism_6x6x6", "--poses", "1", "--policies", "random", "--out", "/sys/b"], 2,
+     "cannot write in /sys"),
+    # numbers out of range (items 2, 4)
+    (["bench", "--objects", "prism_6x6x6", "--poses", "0", "--policies", "random", "--out", "{w}/b0"], 2,
+     "--poses must be >= 1"),
+    (["bench", "--objects", "prism_6x6x6", "--poses", "1", "--policies", "random", "--workers", "0",
+      "--out", "{w}/b0"], 2, "--workers must be >= 1"),
+    (["bench", "--objects", "prism_6x6x6", "--poses", "1", "--policies", "random", "--seed", "-1",
+      "--out", "{w}/b0"], 2, "--seed must be >= 0"),
+    (["train", "ssl", "--poses", "-1", "--out", "{w}/ssl"], 2, "--poses must be >= 1"),
+    (["train", "ssl", "--poses", "1", "--workers", "0", "--out", "{w}/ssl"], 2, "--workers must be >= 1"),
+    (["train", "ssl", "--poses", "1", "--objects", "nope", "--out", "{w}/ssl"], 2, "unknown object 'nope'"),
+    (["train", "dqn", "--start", "10,95", "--episodes", "1", "--out", "{w}/dqn"], 2, "polar angle must be <= 85"),
+    (["train", "dqn", "--start", "10", "--episodes", "1", "--out", "{w}/dqn"], 2, "--start must be AZ,POLAR"),
+    # names
+    (["bench", "--objects", "nope", "--poses", "1", "--policies", "random", "--out", "{w}/b0"], 2,
+     "unknown object 'nope'"),
+    (["bench", "--objects", "prism_6x6x6", "--poses", "1", "--policies", "nope", "--out", "{w}/b0"], 2,
+     "unknown policy 'nope'"),
+    (["episode", *P, "--policy", "nope", "--json"], 2, "unknown policy 'nope'"),
+    (["capture", "--object", "bogus", "--views", "180,45", "--out", "{w}/x.npz"], 2, "unknown object 'bogus'"),
+    # a broken mesh is a setup error: stopped before any episode runs (item 1)
+    (["bench", "--objects", "025_mug", "--poses", "1", "--policies", "random", "--out", "{w}/b_bad",
+      "AVLIB_YCB_ROOT={w}/bad_ycb"], 2, "holds no triangles"),
+    # views (item 7): a negative azimuth is a value, not an option
+    (["capture", *P, "--views", "-10,95", "--out", "{w}/x.npz"], 2, "polar angle must be <= 85"),
+    (["grasp", *P, "--views", "-10,95", "--json"], 2, "polar angle must be <= 85"),
+    (["capture", *P, "--views", "180", "--out", "{w}/x.npz"], 2, "AZIMUTH,POLAR"),
+    # report (items 4, 6)
+    (["report", "{w}/missing"], 2, "does not exist"),
+    (["report", "{w}/a_file"], 2, "is not a folder"),
+    # help (item 7)
+    (["train", "--help"], 0, "train ssl"),
+    (["train"], 2, "{ssl,dqn}"),
+    (["episode", "--help"], 0, "Policies: random, brick, bfs"),
+    (["capture", "--help"], 0, "prism_6x6x6"),
+    (["bench", "--help"], 0, "--keep-errors"),
+    (["report", "--help"], 0, "--tables"),
+]
+
+
+def _ids(case) -> str:
+    return " ".join(a if len(a) < 30 else a[:12] + "..." for a in case[0])
+
+
+@pytest.mark.parametrize("args,code,phrase", CASES, ids=[_ids(c) for c in CASES])
+def test_each_mistake_is_one_line_and_exit_code(args, code, phrase, work):
+    env = {}
+    argv = []
+    for a in args:
+        a = a.replace("{w}", str(work))
+        if a.startswith("AVLIB_") and "=" in a:
+            k, v = a.split("=", 1)
+            env[k] = v
+        else:
+            argv.append(a)
+    r = run_cli(*argv, env=env)
+    assert r.returncode == code, (r.stdout[-500:], r.stderr[-2000:])
+    assert "Traceback" not in r.stderr and "Traceback" not in r.stdout
+    assert "build time" not in r.stderr  # pybullet's banner is silenced
+    assert phrase in (r.stdout if code == 0 else r.stderr), r.stderr
+    if code == 2 and not argv[-1] == "--help" and "usage:" not in r.stderr:
+        errors = [ln for ln in r.stderr.splitlines() if ln.startswith("error: ")]
+        assert len(errors) == 1, r.stderr  # one line, and it is the last thing said
+        assert r.stderr.rstrip().endswith(errors[0])
+    if "b_bad" in " ".join(argv):
+        assert not list((work / "b_bad").glob("part-*.parquet"))  # no row of a setup error
+
+
+def test_workers_above_the_cores_are_capped_with_a_note(work):
+    r = run_cli("bench", "--objects", "prism_6x6x6", "--poses", "1", "--policies", "brick", "--workers", "1000",
+                "--executor", "serial", "--out", str(work / "b_cap"))
+    assert r.returncode == 0, r.stderr
+    assert f"--workers 1000 capped at {os.cpu_count()}" in r.stderr and "build time" not in r.stderr
+    import json
+
+    man = json.loads((work / "b_cap" / "manifest.json").read_text())
+    assert man["runs"][-1]["workers"] == os.cpu_count()
+
+
+_SLOW_BENCH = """
+import sys, tests._fake_episode as fe, avlib.study.runner as r
+r.run_task = fe.slow_episode   # the default episode function of `bench`, slowed, no simulator
+from avlib.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_ctrl_c_during_bench_saves_rows_and_says_how_many(tmp_path):
+    out = tmp_path / "b"
+    args = ["bench", "--objects", "prism_6x6x6", "--poses", "8", "--policies", "random,brick", "--out", str(out)]
+    p = subprocess.Popen([sys.executable, "-c", _SLOW_BENCH, *args], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "AVLIB_FAKE_SLEEP": "0.2"})
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (out / "manifest.json").exists():
+        time.sleep(0.1)
+    time.sleep(1.5)  # a few episodes
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err
+    from avlib.study.store import load_results
+
+    n = len(load_results(out))
+    assert 0 < n < 16
+    assert f"interrupted: {n} of 16 episodes saved, rerun the same command to resume" in err
