@@ -254,7 +254,8 @@ def read_curve(path: str | Path) -> list[dict]:
 
 
 def plot_curve(rows: list[dict], path: str | Path, window: int = 50) -> Path:
-    """Return and steps per episode with a moving average, plus epsilon and loss, as a PNG at `path`. Uses a
+    """Return and steps per episode with a moving average, epsilon, loss and the success rate over the last 100
+    episodes, as a PNG at `path`. Uses a
     matplotlib Figure without pyplot, so it never changes the backend of a running notebook."""
     from matplotlib.figure import Figure
 
@@ -263,19 +264,25 @@ def plot_curve(rows: list[dict], path: str | Path, window: int = 50) -> Path:
     steps = np.array([float(r["steps"]) for r in rows])
     eps = np.array([float(r["epsilon"]) for r in rows])
     loss = np.array([float(r["loss"]) if r["loss"] not in ("", None) else np.nan for r in rows])
+    success = np.array([float(r.get("success", np.nan) or 0.0) for r in rows])
 
     def smooth(x):
         w = max(1, min(window, len(x)))
         c = np.cumsum(np.insert(np.nan_to_num(x), 0, 0.0))
         return (c[w:] - c[:-w]) / w, ep[w - 1:]
 
-    fig = Figure(figsize=(8, 8))
-    ax = fig.subplots(3, 1, sharex=True)
+    fig = Figure(figsize=(8, 10))
+    ax = fig.subplots(4, 1, sharex=True)
     ax[0].plot(ep, ret, ".", ms=2, alpha=0.3, label="return")
     m, e = smooth(ret)
     ax[0].plot(e, m, "C1", label=f"mean of {min(window, len(ret))}")
     ax[0].set_ylabel("return")
     ax[0].legend(loc="lower right")
+    w100 = max(1, min(100, len(success)))
+    c = np.cumsum(np.insert(success, 0, 0.0))
+    ax[3].plot(ep[w100 - 1:], (c[w100:] - c[:-w100]) / w100, "C0")
+    ax[3].set_ylim(-0.02, 1.02)
+    ax[3].set_ylabel(f"success, last {w100}")
     m, e = smooth(steps)
     ax[1].plot(e, m, "C2", label="moves (mean)")
     ax[1].set_ylabel("moves per episode")
@@ -284,7 +291,7 @@ def plot_curve(rows: list[dict], path: str | Path, window: int = 50) -> Path:
     a2.set_ylabel("epsilon", color="C3")
     ax[2].semilogy(ep, loss, "C4", lw=0.8)
     ax[2].set_ylabel("mean loss")
-    ax[2].set_xlabel("episode")
+    ax[3].set_xlabel("episode")
     fig.suptitle("DQN learning curve")
     fig.tight_layout()
     path = Path(path)
