@@ -248,6 +248,31 @@ def test_unexplored_block_beside_a_face_blocks_that_face_pair():
     assert synthesize(cube_cloud(0.06, np.concatenate([block, lattice_block(lo2, hi2), inside]))) is None
 
 
+def test_every_no_grasp_names_the_stage_that_removed_the_last_candidate():
+    from avlib.grasp.synthesis import FUNNEL_STAGES
+
+    def stage(cloud, cfg=GraspConfig(), accept=None):
+        info = {}
+        g = synthesize(cloud, cfg, accept=accept, info=info)
+        assert info["stage"] in FUNNEL_STAGES + ("chosen",)
+        assert (g is not None) == (info["stage"] == "chosen")
+        return info["stage"], info
+
+    assert stage(cube_cloud(0.06))[0] == "chosen"
+    assert stage(Cloud(np.zeros((0, 3)), table_layers()))[0] == "points"
+    assert stage(cube_cloud(0.06), GraspConfig(min_height=0.2))[0] == "height_curvature"  # above the cube's top
+    assert stage(cube_cloud(0.06), GraspConfig(patch_min_radius=0.05))[0] == "contact_patch"  # 5 cm pads: none fits
+    st, info = stage(cube_cloud(0.12), GraspConfig(thin_candidates=False))  # faces 12 cm apart, no thin candidates
+    assert st == "pairs" and info["n_usable"] > 0 and info["n_candidates"] == 0
+    # a cube buried in unexplored space (as before any view): every candidate collides
+    buried = lattice_block([CENTRE[0] - 0.1, CENTRE[1] - 0.1, TABLE_Z], [CENTRE[0] + 0.1, CENTRE[1] + 0.1, TABLE_Z + 0.15])
+    st, info = stage(cube_cloud(0.06, buried))
+    assert st in ("axis_boxes", "gripper_boxes") and info["n_candidates"] > 0
+    assert info["n_axis_blocked"] + info["n_gripper_blocked"] == info["n_frame_ok"]
+    st, info = stage(cube_cloud(0.06), accept=lambda g: False)
+    assert st == "accept" and info["n_rejected"] > 0
+
+
 def test_hand_pose_conventions():
     g = synthesize(cube_cloud(0.06))
     T = g.hand_pose

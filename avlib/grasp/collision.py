@@ -200,6 +200,10 @@ class GripperChecker:
         self.pitches = [float(a) for a in pitches_deg]
         self.rot = np.stack([rot_y(math.radians(a)) for a in self.pitches])  # (A,3,3)
         self.n_exact = 0  # candidates that reached the exact tests
+        # the grasp funnel (complete when no candidate is free): candidates stopped by the two axis-check boxes
+        # beside the contacts, and candidates whose every pitch collides with the gripper model
+        self.n_axis_blocked = 0
+        self.n_gripper_blocked = 0
         self.max_witnesses = max_witnesses
         self._wit = np.zeros((0, 3))
         self._box_order = [0, 1, 2, 3]  # camera, right finger, left finger, hand (the original's order)
@@ -280,6 +284,7 @@ class GripperChecker:
             side = np.stack([c + Rb[:, :, 1] * (s_ * (w / 2 + 0.0125))[:, None] for s_ in (1.0, -1.0)], 1)
             b_coll, b_free = self._ball_status(side, r_b_in, r_b_out, 0)
             live = np.flatnonzero(~b_coll.any(axis=1))
+            self.n_axis_blocked += int(len(ks) - len(live))
             if len(live) == 0:
                 continue
             ks, Rb, c, w, b_free = ks[live], Rb[live], c[live], w[live], b_free[live]
@@ -298,6 +303,7 @@ class GripperChecker:
                 m_free[:, :, j][sel] = free
             for i, k in enumerate(ks):
                 if bad[i].all():
+                    self.n_gripper_blocked += 1
                     continue
                 wk = float(w[i])
                 self.n_exact += 1
@@ -305,8 +311,10 @@ class GripperChecker:
                     T0 = hand_pose(Rb[i], c[i], 0.0, sz)
                     basic = basic_finger_boxes(wk, sz)
                     if any(not b_free[i, j] and cc.box_collides(T0, basic[j]) for j in range(2)):
+                        self.n_axis_blocked += 1
                         continue
                 boxes = gripper_model_boxes(wk, fz, self.allowance)
+                any_free = False
                 for a_i in np.flatnonzero(~bad[i]):
                     T = np.eye(4)
                     T[:3, :3] = Rh[i, a_i]
@@ -321,4 +329,7 @@ class GripperChecker:
                                 self._box_order.sort(key=lambda m: -self._fails[m])
                             break
                     else:
+                        any_free = True
                         yield int(k), self.pitches[a_i], T
+                if not any_free:
+                    self.n_gripper_blocked += 1

@@ -45,9 +45,16 @@ from avlib.grasp.collision import (
 from avlib.grasp.patch import PatchParams, patch_ok
 from avlib.perception.normals import kdtree, normals_and_curvature, orient_normals
 
-__all__ = ["GraspConfig", "GraspInput", "Grasp", "Candidate", "synthesize", "grasp_before",
+__all__ = ["FUNNEL_STAGES", "GraspConfig", "GraspInput", "Grasp", "Candidate", "synthesize", "grasp_before",
            "compare_candidates", "sort_candidates", "gripper_boxes", "points_in_gripper", "object_centroid",
            "contact_normals"]
+
+# where "no grasp" comes from, in test order: too few object points; no point passes the height and curvature
+# filter; none passes the contact-patch test; no antipodal pair and no thin candidate; no candidate has a gripper
+# frame (closing axis vertical); every candidate is blocked by the two axis-check boxes beside its contacts; every
+# remaining one collides with the gripper model at every approach pitch; the `accept` callback refused the rest
+FUNNEL_STAGES: tuple[str, ...] = ("points", "height_curvature", "contact_patch", "pairs", "frame", "axis_boxes",
+                                  "gripper_boxes", "accept")
 
 # the paper's intended list (-90 first, then alternating tilts in 22.5 deg steps); the original code has
 # [-90, -68, -122, -45, -135, -22, -157] (typos: -68 for -67.5, -122 for -112.5, -22/-157 for -22.5/-157.5)
@@ -282,7 +289,8 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
     """The first candidate (in Algorithm 2 order, pairs then thin candidates) with a collision-free gripper
     pose, or None. `accept(grasp)` (e.g. a reachability check) is consulted for each collision-free
     (candidate, pitch) before it is accepted; False moves on to the next pitch, then the next candidate.
-    `info`, if given, is filled with counts and stage timings (s)."""
+    `info`, if given, is filled with counts and stage timings (s), and `info["stage"]`: "chosen" when a grasp is
+    returned, else the stage that removed the last candidates (FUNNEL_STAGES, in test order)."""
     cfg = config or GraspConfig()
     if cfg.check_reachability and accept is None:
         raise ValueError("GraspConfig.check_reachability is set but grasp synthesis does no reachability "
@@ -291,7 +299,9 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
     info = info if info is not None else {}
     P = np.asarray(state.object_points, float).reshape(-1, 3)
     U = np.asarray(state.unexplored_points, float).reshape(-1, 3)
-    info.update(n_points=len(P), n_usable=0, n_pairs=0, n_thin=0, n_candidates=0, n_checked=0, rank=-1)
+    info.update(n_points=len(P), n_curvature_height_ok=0, n_usable=0, n_pairs=0, n_thin=0, n_candidates=0,
+                n_frame_ok=0, n_axis_blocked=0, n_gripper_blocked=0, n_rejected=0, n_checked=0, rank=-1,
+                stage="points")
     if len(P) < max(3, cfg.k_normals // 2):
         info["t_total"] = time.perf_counter() - t0
         return None
@@ -321,6 +331,8 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
     t4 = time.perf_counter()
     info.update(t_normals=t1 - t0, t_patch=t2 - t1, t_pairs=t3 - t2, t_sort=t4 - t3)
     if n_cand == 0:
+        info["stage"] = ("height_curvature" if info["n_curvature_height_ok"] == 0 else
+                         "contact_patch" if info["n_usable"] == 0 else "pairs")
         info["t_collision"] = 0.0
         info["t_total"] = time.perf_counter() - t0
         return None
@@ -429,12 +441,24 @@ def _first_collision_free(P, U, p1s, p2s, ws, qs, cfg: GraspConfig, accept, info
     cloud = cloud[np.all((cloud >= lo) & (cloud <= hi), axis=1)]
     checker = GripperChecker(cloud, sz, fz, cfg.finger_allowance, cfg.approach_pitches_deg, low_z)
     R_all, valid = base_frames(p1s, p2s)
+    n_rejected = 0
+
+    def funnel(stage: str) -> None:
+        info.update(n_frame_ok=int(valid.sum()), n_axis_blocked=checker.n_axis_blocked,
+                    n_gripper_blocked=checker.n_gripper_blocked, n_rejected=n_rejected, n_checked=checker.n_exact,
+                    n_box_tests=checker.cloud.n_box_tests, stage=stage)
+
     for k, alpha, T in checker.iter_free(R_all, centres, ws, np.flatnonzero(valid)):
         g = Grasp(np.stack([p1s[k], p2s[k]]), float(ws[k]), float(qs[k]), alpha, T, centres[k].copy(), n_cand, k)
         if accept is None or accept(g):
-            info.update(rank=k, n_checked=checker.n_exact, n_box_tests=checker.cloud.n_box_tests)
+            funnel("chosen")
+            info["rank"] = k
             return g
-    info.update(n_checked=checker.n_exact, n_box_tests=checker.cloud.n_box_tests)
+        n_rejected += 1
+    # no grasp: the stage that removed the last candidates, in test order
+    n_valid = int(valid.sum())
+    funnel("frame" if n_valid == 0 else "axis_boxes" if checker.n_axis_blocked >= n_valid else
+           "gripper_boxes" if checker.n_axis_blocked + checker.n_gripper_blocked >= n_valid else "accept")
     return None
 
 
