@@ -5,7 +5,15 @@ States: per object (yaw 30 deg) four view sets, fused: the start view alone; sta
 and views all around (the start view, a ring at polar 45 deg every 45 deg, the top). Rendering and fusion are
 not timed. Each state is synthesised `--repeats` times; its time is the median of those.
 
-Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp.py [--objects a,b|paper12] [--repeats N] [--stages]
+`--funnel`: instead of timing, the grasp funnel (issue 12) over every available object (or --objects) at yaws
+0, 90, 180, 270 from views all around (the start view, 8 views at polar 45, 8 at polar 70 and the top): per
+state the counts after each stage (object points -> height/curvature filter -> contact patch -> antipodal pairs
++ thin candidates -> with a gripper frame -> past the axis-check boxes -> past the gripper model) and the stage
+that removed the last candidate when there is no grasp (avlib.grasp.synthesis.FUNNEL_STAGES), then how often
+each stage ends the funnel per object.
+
+Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp.py [--objects a,b|paper12|all] [--repeats N] [--stages]
+       [--funnel]
 """
 from __future__ import annotations
 
@@ -38,14 +46,54 @@ def view_sets() -> dict[str, list[Viewpoint]]:
             "all-around": [START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)] + [Viewpoint(0.0, 0.0)]}
 
 
+def all_around() -> list[Viewpoint]:
+    """The start view, 8 views at polar 45, 8 at polar 70 and the top: the object is fully seen."""
+    return ([START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)] + [Viewpoint(a, 70.0) for a in range(0, 360, 45)]
+            + [Viewpoint(0.0, 0.0)])
+
+
+def funnel(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0)) -> None:
+    """Print the grasp funnel of every (object, yaw) from views all around (module docstring)."""
+    from collections import Counter
+
+    from avlib.grasp.synthesis import FUNNEL_STAGES
+
+    cols = ("n_points", "n_curvature_height_ok", "n_usable", "n_candidates", "n_frame_ok")
+    print(f"{'object':26s} {'yaw':>4s} {'points':>6s} {'h/curv':>6s} {'patch':>6s} {'cands':>6s} {'frame':>6s} "
+          f"{'axis-':>6s} {'grip-':>6s} {'stage':>14s}")
+    ends: dict[str, Counter] = {}
+    for obj in objects:
+        for yaw in yaws:
+            with Scene(obj, yaw_deg=yaw) as scene:
+                state = capture(scene, all_around()).state
+            info: dict = {}
+            synthesize(state, GraspConfig(), info=info)
+            ends.setdefault(obj, Counter())[info["stage"]] += 1
+            print(f"{obj:26s} {yaw:4.0f} " + " ".join(f"{info[c]:6d}" for c in cols)
+                  + f" {info['n_axis_blocked']:6d} {info['n_gripper_blocked']:6d} {info['stage']:>14s}")
+    print("\nwhere the funnel ends, per object (chosen = a grasp):")
+    for obj, c in ends.items():
+        print(f"  {obj:26s} " + ", ".join(f"{s} {c[s]}" for s in ("chosen",) + FUNNEL_STAGES if c[s]))
+    total = sum(ends.values(), Counter())
+    print(f"  {'all':26s} " + ", ".join(f"{s} {total[s]}" for s in ("chosen",) + FUNNEL_STAGES if total[s]))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--objects", default="", help="comma-separated ids, or 'paper12' (default: six YCB objects)")
+    ap.add_argument("--objects", default="", help="comma-separated ids, 'paper12' or 'all' (default: six YCB "
+                                                  "objects; --funnel: all)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--stages", action="store_true", help="also print the median time of each stage")
+    ap.add_argument("--funnel", action="store_true", help="the grasp funnel instead of timings (module docstring)")
     args = ap.parse_args()
 
     ycb = ycb_ids()
+    if args.funnel:
+        objs = (ycb or PROCEDURAL) if args.objects in ("", "all") else (
+            [o for o in PAPER12 if o in ycb] if args.objects == "paper12" else
+            [o.strip() for o in args.objects.split(",") if o.strip()])
+        funnel(list(objs))
+        return
     if args.objects == "paper12":
         objects = [o for o in PAPER12 if o in ycb]
     elif args.objects:
