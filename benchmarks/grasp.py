@@ -12,8 +12,13 @@ state the counts after each stage (object points -> height/curvature filter -> c
 that removed the last candidate when there is no grasp (avlib.grasp.synthesis.FUNNEL_STAGES), then how often
 each stage ends the funnel per object.
 
+`--normals`: per object (yaw 30, views all around) the median angle between the estimated normals of the fused
+cloud (k = 10 as synthesis uses, and k = 20) and the true mesh normals at the nearest surface points (all points,
+and the points the curvature filter keeps), the cloud's median distance to the surface, and the chosen grasp's
+reported quality against its quality with the true normals.
+
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp.py [--objects a,b|paper12|all] [--repeats N] [--stages]
-       [--funnel]
+       [--funnel | --normals]
 """
 from __future__ import annotations
 
@@ -78,6 +83,56 @@ def funnel(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0)) -> None:
     print(f"  {'all':26s} " + ", ".join(f"{s} {total[s]}" for s in ("chosen",) + FUNNEL_STAGES if total[s]))
 
 
+def true_normals(scene: Scene, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(unit face normals, distances) of the true mesh (world frame) at the surface points nearest `points`."""
+    import open3d as o3d
+
+    T = np.asarray(scene.object_pose, float)
+    V = np.asarray(scene.mesh.vertices, float) @ T[:3, :3].T + T[:3, 3]
+    rs = o3d.t.geometry.RaycastingScene()
+    rs.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(np.asarray(scene.mesh.faces, np.uint32)))
+    q = rs.compute_closest_points(o3d.core.Tensor(np.asarray(points, np.float32)))
+    n = q["primitive_normals"].numpy().astype(float)
+    d = np.linalg.norm(q["points"].numpy() - points, axis=1)
+    return n / np.linalg.norm(n, axis=1, keepdims=True), d
+
+
+def true_quality(scene: Scene, contacts: np.ndarray) -> float:
+    """180 - (A + B) with the true mesh normals at the two contacts (deg, sign ignored as in synthesis)."""
+    n, _ = true_normals(scene, contacts)
+    axis = (contacts[0] - contacts[1]) / np.linalg.norm(contacts[0] - contacts[1])
+    a, b = (np.degrees(np.arccos(min(1.0, abs(float(axis @ v))))) for v in n)
+    return 180.0 - (a + b)
+
+
+def normals_report(objects: list[str], ks=(10, 20), yaw: float = 30.0) -> None:
+    """Per object, from views all around: the median angle (deg, sign ignored) between the estimated normals of
+    the fused cloud (k nearest neighbours, as synthesis computes them) and the true mesh normals at the nearest
+    surface points, the median distance of the cloud to the surface, and the chosen grasp's reported quality
+    against its quality with the true normals."""
+    from avlib.perception.normals import normals_and_curvature
+
+    print(f"{'object':26s} {'points':>6s} {'dist mm':>7s} " + " ".join(f"{'k=' + str(k) + ' deg':>9s}" for k in ks)
+          + f" {'curv<=2m':>8s} {'GQ rep':>7s} {'GQ true':>7s}")
+    for obj in objects:
+        with Scene(obj, yaw_deg=yaw) as scene:
+            state = capture(scene, all_around()).state
+            P = state.object_points
+            nt, dist = true_normals(scene, P)
+            angles = []
+            for k in ks:
+                ne, curv = normals_and_curvature(P, k)
+                ang = np.degrees(np.arccos(np.clip(np.abs(np.einsum("ij,ij->i", ne, nt)), 0, 1)))
+                angles.append(float(np.median(ang)))
+                if k == 10:
+                    flat = curv <= 2 * curv.mean()  # the points the contact filter keeps
+                    ang_flat = float(np.median(ang[flat]))
+            g = synthesize(state, GraspConfig())
+            rep, tru = (g.quality, true_quality(scene, g.contacts)) if g is not None else (float("nan"),) * 2
+        print(f"{obj:26s} {len(P):6d} {1e3 * float(np.median(dist)):7.2f} " + " ".join(f"{a:9.1f}" for a in angles)
+              + f" {ang_flat:8.1f} {rep:7.1f} {tru:7.1f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--objects", default="", help="comma-separated ids, 'paper12' or 'all' (default: six YCB "
@@ -85,14 +140,15 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--stages", action="store_true", help="also print the median time of each stage")
     ap.add_argument("--funnel", action="store_true", help="the grasp funnel instead of timings (module docstring)")
+    ap.add_argument("--normals", action="store_true", help="estimated vs true normals per object (module docstring)")
     args = ap.parse_args()
 
     ycb = ycb_ids()
-    if args.funnel:
+    if args.funnel or args.normals:
         objs = (ycb or PROCEDURAL) if args.objects in ("", "all") else (
             [o for o in PAPER12 if o in ycb] if args.objects == "paper12" else
             [o.strip() for o in args.objects.split(",") if o.strip()])
-        funnel(list(objs))
+        (funnel if args.funnel else normals_report)(list(objs))
         return
     if args.objects == "paper12":
         objects = [o for o in PAPER12 if o in ycb]
