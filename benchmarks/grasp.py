@@ -17,8 +17,13 @@ cloud (k = 10 as synthesis uses, and k = 20) and the true mesh normals at the ne
 and the points the curvature filter keeps), the cloud's median distance to the surface, and the chosen grasp's
 reported quality against its quality with the true normals.
 
+`--truth`: per object, yaw (0, 90, 180, 270) and view set (start; start + NE; start + a ring at polar 45; views all
+around), the chosen grasp's boxes (fingers, palm, camera, the two axis-check boxes) against 20 000 samples of the
+true mesh: samples deeper inside a box than a voxel's half diagonal (6.5 mm) are violations; prints each and the
+count.
+
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp.py [--objects a,b|paper12|all] [--repeats N] [--stages]
-       [--funnel | --normals]
+       [--funnel | --normals | --truth]
 """
 from __future__ import annotations
 
@@ -133,6 +138,48 @@ def normals_report(objects: list[str], ks=(10, 20), yaw: float = 30.0) -> None:
               + f" {ang_flat:8.1f} {rep:7.1f} {tru:7.1f}")
 
 
+def truth_violations(scene: Scene, grasp, samples: np.ndarray, tol: float) -> dict[str, int]:
+    """True-surface samples (world) deeper than `tol` inside each gripper box of the grasp (camera, fingers,
+    hand; the two axis-check boxes at pitch 0 too)."""
+    from avlib.grasp.synthesis import gripper_boxes
+
+    out = {}
+    for name, T, lo, hi in gripper_boxes(grasp, include_basic=True):
+        local = (samples - T[:3, 3]) @ T[:3, :3]
+        inside = np.all((local >= np.asarray(lo) + tol) & (local <= np.asarray(hi) - tol), axis=1)
+        out[name] = int(inside.sum())
+    return out
+
+
+def truth_report(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0), n_samples: int = 20000) -> None:
+    """Per object, yaw and view set (start only, start + NE, a ring at polar 45 + start, views all around): does the
+    chosen grasp's finger, palm or camera box hold true-surface samples deeper than a voxel's half diagonal?"""
+    import trimesh
+
+    cfg = GraspConfig()
+    tol = cfg.voxel * np.sqrt(3) / 2
+    sets = {"start": [START], "start+NE": [START, move(START, "NE")],
+            "ring45": [START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)], "all-around": all_around()}
+    n_grasps = n_bad = 0
+    print(f"true-surface samples deeper than {1e3 * tol:.1f} mm inside a gripper box ({n_samples} samples per mesh)")
+    for obj in objects:
+        for yaw in yaws:
+            with Scene(obj, yaw_deg=yaw) as scene:
+                T = np.asarray(scene.object_pose, float)
+                pts, _ = trimesh.sample.sample_surface(scene.mesh, n_samples, seed=0)
+                samples = np.asarray(pts) @ T[:3, :3].T + T[:3, 3]
+                for name, views in sets.items():
+                    g = synthesize(capture(scene, views).state, cfg)
+                    if g is None:
+                        continue
+                    n_grasps += 1
+                    v = {k: c for k, c in truth_violations(scene, g, samples, tol).items() if c}
+                    if v:
+                        n_bad += 1
+                        print(f"  {obj:26s} yaw {yaw:4.0f} {name:10s}: " + ", ".join(f"{k} {c}" for k, c in v.items()))
+    print(f"{n_bad} of {n_grasps} grasps have true-surface samples inside a box")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--objects", default="", help="comma-separated ids, 'paper12' or 'all' (default: six YCB "
@@ -141,14 +188,15 @@ def main() -> None:
     ap.add_argument("--stages", action="store_true", help="also print the median time of each stage")
     ap.add_argument("--funnel", action="store_true", help="the grasp funnel instead of timings (module docstring)")
     ap.add_argument("--normals", action="store_true", help="estimated vs true normals per object (module docstring)")
+    ap.add_argument("--truth", action="store_true", help="gripper boxes against the true mesh (module docstring)")
     args = ap.parse_args()
 
     ycb = ycb_ids()
-    if args.funnel or args.normals:
+    if args.funnel or args.normals or args.truth:
         objs = (ycb or PROCEDURAL) if args.objects in ("", "all") else (
             [o for o in PAPER12 if o in ycb] if args.objects == "paper12" else
             [o.strip() for o in args.objects.split(",") if o.strip()])
-        (funnel if args.funnel else normals_report)(list(objs))
+        (funnel if args.funnel else normals_report if args.normals else truth_report)(list(objs))
         return
     if args.objects == "paper12":
         objects = [o for o in PAPER12 if o in ycb]
