@@ -21,6 +21,15 @@ from avlib.cli_errors import (
 from avlib.geometry import Viewpoint, move, parse_views
 
 
+def _note_open_mesh(object_id: str) -> None:
+    """A `note:` on stderr when the object's mesh has holes (avlib.sim.objects.open_mesh_note)."""
+    from avlib.sim.objects import check_meshes, get_object, open_mesh_note
+
+    n = check_meshes([object_id])[object_id]["open_edges"]
+    if n:
+        print(f"note: {open_mesh_note(get_object(object_id), n)}", file=sys.stderr)
+
+
 def _cmd_objects(args: argparse.Namespace) -> int:
     from avlib.sim.objects import available_objects
 
@@ -41,6 +50,7 @@ def _cmd_capture(args: argparse.Namespace) -> int:
     check_out_file(args.out, "--out")
     if args.rrd:
         check_out_file(args.rrd, "--rrd")
+    _note_open_mesh(args.object)
     with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
         cap = capture(scene, views, renderer=args.renderer)
     out = save_npz(cap, args.out)
@@ -61,6 +71,7 @@ def _cmd_episode(args: argparse.Namespace) -> int:
 
     if args.rrd:
         check_out_file(args.rrd, "--rrd")
+    _note_open_mesh(args.object)
     with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
         rec = run_named_episode(scene, args.policy, seed=args.seed)
         print(json.dumps(rec.to_json()), flush=True)  # first: the record is not lost if the recording fails
@@ -81,6 +92,7 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     from avlib.sim.scene import Scene
 
     views = parse_views(args.views)
+    _note_open_mesh(args.object)
     with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
         cap = capture(scene, views)
         t0 = time.perf_counter()
@@ -114,7 +126,7 @@ def _cap_workers(workers: int, flag: str = "--workers") -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from avlib.sim.objects import check_meshes, resolve_objects
+    from avlib.sim.objects import check_meshes, get_object, open_mesh_note, resolve_objects
     from avlib.study.dispatch import check_episode_names
     from avlib.study.runner import progress_summary, run_benchmark
     from avlib.study.tasks import make_tasks
@@ -125,11 +137,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     args.workers = _cap_workers(args.workers)
     check_out_dir(args.out, "--out")
     objects = resolve_objects(args.objects)
+    for oid, m in check_meshes(objects).items():  # a broken mesh is a setup error: stop before any episode runs
+        if m["open_edges"]:
+            print(f"note: {open_mesh_note(get_object(oid), m['open_edges'])}", file=sys.stderr)
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
     if not policies:
         raise UsageError("--policies is empty (give comma-separated names, e.g. --policies random,bfs)")
     check_episode_names(policies)  # fail early, with the clear error, on unknown or unavailable policies
-    check_meshes(objects)  # a broken mesh is a setup error: stop before any episode runs
     tasks = make_tasks(objects, args.poses, policies, seed=args.seed)
     df = run_benchmark(tasks, args.out, executor=args.executor, workers=args.workers, force=args.force,
                        retry_errors=not args.keep_errors)
@@ -252,8 +266,9 @@ def _cmd_train_ssl(args: argparse.Namespace) -> int:
             write_data(load_generated(out / GEN_DIR), out / DATA_FILE)
         gen_s = time.perf_counter() - t0
         meta = train_all(out, nc, args.seed)
-    except SSLError as e:
-        return print_error(e)
+    except SSLError as e:  # exit code 1 as before (tests/test_ssl.py pins it); the same one line
+        print_error(e)
+        return 1
     summary = {"out": str(out), "generation_s": round(gen_s, 1),
                **({"generation": generation_stats(out / GEN_DIR)} if (out / GEN_DIR).is_dir() else {}),
                **{k: {f: v.get(f) for f in ("n_rows", "n_poses", "label_counts", "n_components_fitted",

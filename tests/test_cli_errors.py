@@ -135,15 +135,16 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
-def test_ctrl_c_during_bench_saves_rows_and_says_how_many(tmp_path):
+@pytest.mark.parametrize("workers", ["1", "2"])  # serial, and spawned worker processes (stopped by the parent)
+def test_ctrl_c_during_bench_saves_rows_and_says_how_many(tmp_path, workers):
     out = tmp_path / "b"
-    args = ["bench", "--objects", "prism_6x6x6", "--poses", "8", "--policies", "random,brick", "--out", str(out)]
+    args = ["bench", "--objects", "prism_6x6x6", "--poses", "8", "--policies", "random,brick", "--workers", workers,
+            "--out", str(out)]
     p = subprocess.Popen([sys.executable, "-c", _SLOW_BENCH, *args], cwd=ROOT, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env={**os.environ, "AVLIB_FAKE_SLEEP": "0.2"})
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not (out / "manifest.json").exists():
-        time.sleep(0.1)
-    time.sleep(1.5)  # a few episodes
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "AVLIB_FAKE_SLEEP": "0.4"})
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not list(out.glob("part-*.parquet")):
+        time.sleep(0.1)  # the first rows are saved (every 5 s or 8 rows)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err
@@ -151,5 +152,5 @@ def test_ctrl_c_during_bench_saves_rows_and_says_how_many(tmp_path):
     from avlib.study.store import load_results
 
     n = len(load_results(out))
-    assert 0 < n < 16
+    assert 0 < n < 16, err
     assert f"interrupted: {n} of 16 episodes saved, rerun the same command to resume" in err

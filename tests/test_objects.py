@@ -112,3 +112,35 @@ def test_bad_pose_index():
     spec = get_object("prism_6x6x6")
     with pytest.raises(ObjectError, match="indices 0..0"):
         spec.pose(3)
+
+
+def _truncated_mug(ycb_root, tmp_path, keep=0.88):
+    """A YCB root whose 025_mug mesh lost its last 12 % of faces."""
+    root = tmp_path / "ycb"
+    (root / "025_mug" / "google_16k").mkdir(parents=True)
+    lines = (ycb_root / "025_mug" / "google_16k" / "textured.obj").read_text().splitlines(keepends=True)
+    faces = [i for i, ln in enumerate(lines) if ln.startswith("f ")]
+    cut = set(faces[int(keep * len(faces)):])
+    (root / "025_mug" / "google_16k" / "textured.obj").write_text("".join(ln for i, ln in enumerate(lines)
+                                                                         if i not in cut))
+    return root
+
+
+def test_open_edges_find_the_holes_of_a_truncated_mesh(ycb_root, tmp_path):
+    from avlib.sim.objects import check_meshes, open_edges
+
+    assert open_edges(load_mesh(get_object("025_mug", ycb_root))) == 0
+    assert open_edges(load_mesh(get_object("prism_10x8x4"))) == 0
+    root = _truncated_mug(ycb_root, tmp_path)
+    rec = check_meshes(["025_mug"], root)["025_mug"]
+    assert rec["open_edges"] > 50 and rec["path"].startswith(str(root)) and len(rec["sha256"]) == 64
+
+
+def test_bench_notes_a_mesh_with_holes_before_it_runs(ycb_root, tmp_path, monkeypatch, capsys):
+    from avlib.cli import main
+
+    monkeypatch.setenv("AVLIB_YCB_ROOT", str(_truncated_mug(ycb_root, tmp_path)))
+    assert main(["bench", "--objects", "025_mug", "--poses", "1", "--policies", "nope", "--out",
+                 str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert "note: the mesh of 025_mug" in err and "is not closed" in err and "unknown policy 'nope'" in err

@@ -266,12 +266,30 @@ def mesh_digest(spec: ObjectSpec) -> str:
     return h.hexdigest()
 
 
+def open_edges(mesh: trimesh.Trimesh) -> int:
+    """Edges used by one triangle only once coincident vertices are merged: 0 for a closed surface (every YCB
+    google_16k mesh and every procedural mesh), > 0 when faces are missing (a hole)."""
+    import trimesh
+
+    merged = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=True)
+    _, counts = np.unique(merged.edges_sorted, axis=0, return_counts=True)
+    return int((counts == 1).sum())
+
+
+def open_mesh_note(spec: ObjectSpec, n_open: int) -> str:
+    """What a mesh with holes means for a study (one line)."""
+    return (f"the mesh of {spec.id} ({spec.mesh_path}) is not closed: {n_open} open edges, faces are missing; the "
+            "camera sees into it through the holes, so its inside is counted as explored and the object cloud has "
+            "gaps there (grasps near the holes may be wrong); if the file is damaged, restore or re-download it")
+
+
 def check_meshes(object_ids: list[str], root: str | Path | None = None) -> dict[str, dict]:
     """Load and validate every object's mesh before a run (ObjectError, naming the file, on the first broken
-    one); id -> {"source", "path", "sha256"} (what a benchmark manifest records)."""
+    one); id -> {"source", "path", "sha256", "open_edges"} (open_mesh_note says what open edges mean)."""
     out: dict[str, dict] = {}
     for oid in dict.fromkeys(object_ids):
         spec = get_object(oid, root)
-        load_mesh(spec)
-        out[oid] = {"source": spec.source, "path": str(spec.mesh_path), "sha256": mesh_digest(spec)}
+        mesh = load_mesh(spec)
+        out[oid] = {"source": spec.source, "path": str(spec.mesh_path), "sha256": mesh_digest(spec),
+                    "open_edges": open_edges(mesh)}
     return out

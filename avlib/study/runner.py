@@ -31,6 +31,7 @@ from avlib.study.store import (
     error_keys,
     load_results,
     stored_costs,
+    verify_parts,
 )
 from avlib.study.tasks import Task
 
@@ -87,6 +88,7 @@ def run_benchmark(tasks: Sequence[Task], out_dir: str | Path, config: "AvConfig 
     meshes, ycb = _mesh_record(tasks)
     with _locked(out_dir):
         _cleanup(out_dir)
+        verify_parts(out_dir)  # a damaged chunk is named before anything runs
         run: dict = {"executor": executor, "workers": workers, "status": "running", "ycb_root": ycb}
         cfg = json.loads(json.dumps(dataclasses.asdict(config), default=_plain))
         retry = error_keys(out_dir) & {t.key for t in tasks} if retry_errors else set()

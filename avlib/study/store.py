@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
-from avlib.files import atomic_write, fsync_dir
+from avlib.files import atomic_write, file_sha256, fsync_dir
 from avlib.study.tasks import Task
 
 if TYPE_CHECKING:  # pandas/pyarrow are imported lazily: worker processes never need pandas
@@ -129,10 +129,78 @@ def _rows_table(rows: Sequence[dict]):
 
 
 def _write_table(out_dir: Path, table) -> Path:
+    """Write a chunk atomically, with parquet page checksums, and record its sha256 in the manifest (when there is
+    one: the runner writes it first)."""
     import pyarrow.parquet as pq
     path = out_dir / f"part-{uuid.uuid4().hex}.parquet"
-    atomic_write(path, lambda fh: pq.write_table(table, fh), durable=True)
+    atomic_write(path, lambda fh: pq.write_table(table, fh, write_page_checksum=True), durable=True)
+    _note_part(out_dir, path, table.num_rows)
     return path
+
+
+def _note_part(out_dir: Path, path: Path, rows: int) -> None:
+    """Record a chunk's sha256 and row count in manifest.json (parts), if the folder has a manifest."""
+    man = read_manifest(out_dir)
+    if man is not None:
+        man.setdefault("parts", {})[path.name] = {"sha256": file_sha256(path), "rows": int(rows)}
+        _write_manifest(out_dir, man)
+
+
+def _damaged(p: Path, what: str, rows: int | None = None) -> DamagedResultsError:
+    held = f"the {rows} episodes it held" if rows is not None else "the episodes it held"
+    return DamagedResultsError(f"result file {p} {what} (move it out of the folder, e.g. into {p.parent / 'damaged'}/, "
+                               f"and rerun the same bench command: {held} are run again)")
+
+
+def _read_schema(p: Path):
+    """The schema of a chunk, with its avlib metadata checked; DamagedResultsError naming the file."""
+    import pyarrow.parquet as pq
+    try:
+        schema = pq.read_schema(p)
+    except FileNotFoundError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - pyarrow raises several kinds on a damaged file
+        raise _damaged(p, f"cannot be read ({type(exc).__name__}: {exc})") from None
+    if "key" not in schema.names:
+        raise DamagedResultsError(f"{p} is not an avlib result chunk (no 'key' column; columns: "
+                                  f"{', '.join(schema.names[:8])}): move it out of {p.parent}, which holds only the "
+                                  "part-*.parquet files of `bench`")
+    for key in (_META_JSON, _META_REPLACES):
+        try:
+            if not isinstance(_meta(schema, key), list):
+                raise ValueError("not a list")
+        except ValueError as exc:
+            raise _damaged(p, f"has garbled metadata {key.decode()} ({exc})") from None
+    return schema
+
+
+def _read_part(p: Path, columns: list[str] | None = None):
+    """A chunk (or some of its columns), verifying its page checksums; DamagedResultsError naming the file."""
+    import pyarrow.parquet as pq
+    _read_schema(p)
+    try:
+        return pq.read_table(p, columns=columns, page_checksum_verification=True)
+    except FileNotFoundError:
+        raise
+    except Exception as exc:  # noqa: BLE001
+        raise _damaged(p, f"cannot be read ({type(exc).__name__}: {exc})") from None
+
+
+def verify_parts(out_dir: str | Path) -> int:
+    """Check every live chunk against the sha256 recorded in manifest.json when it was written; DamagedResultsError
+    naming the first that differs. Returns the number of chunks checked (chunks written before checksums were
+    recorded are not)."""
+    out_dir = Path(out_dir)
+    recorded = (read_manifest(out_dir) or {}).get("parts") or {}
+    n = 0
+    for p in _live_parts(out_dir)[0]:
+        rec = recorded.get(p.name)
+        if isinstance(rec, dict) and rec.get("sha256"):
+            n += 1
+            if file_sha256(p) != rec["sha256"]:
+                raise _damaged(p, "was changed after it was written (its sha256 differs from the one in "
+                                  f"{MANIFEST})", rec.get("rows"))
+    return n
 
 
 def _meta(schema, key: bytes) -> list:
@@ -141,9 +209,8 @@ def _meta(schema, key: bytes) -> list:
 
 def _live_parts(out_dir: Path) -> tuple[list[Path], list[Path]]:
     """(live chunks, chunks superseded by a merged file); reads only the parquet footers."""
-    import pyarrow.parquet as pq
     parts = sorted(Path(out_dir).glob("part-*.parquet"))
-    replaced = {n for p in parts for n in _meta(pq.read_schema(p), _META_REPLACES)}
+    replaced = {n for p in parts for n in _meta(_read_schema(p), _META_REPLACES)}
     return [p for p in parts if p.name not in replaced], [p for p in parts if p.name in replaced]
 
 
@@ -163,6 +230,15 @@ def _decode(v: Any) -> Any:
     return None if v is None or (isinstance(v, float) and math.isnan(v)) else v
 
 
+def _decode_cell(v: Any, column: str, key: str, parts: list[Path]) -> Any:
+    try:
+        return _decode(v)
+    except ValueError as exc:
+        where = next((p for p in parts if key in _read_part(p, ["key"])["key"].to_pylist()), None)
+        raise _damaged(where or Path(parts[0]).parent / "part-?.parquet",
+                       f"holds a garbled {column!r} value in the row of {key} ({exc})") from None
+
+
 def load_results(out_dir: str | Path, *, decode: bool = True, strict: bool = True) -> "pd.DataFrame":
     """All rows of a result folder, sorted by (object, pose_number, policy).
 
@@ -171,10 +247,11 @@ def load_results(out_dir: str | Path, *, decode: bool = True, strict: bool = Tru
     raise DuplicateResultsError (strict=False keeps the first, with a warning).
     """
     import pandas as pd
-    import pyarrow.parquet as pq
     for attempt in range(3):  # a concurrent merge may delete a chunk between listing and reading: list again
         try:
-            tables = [pq.read_table(p) for p in _live_parts(Path(out_dir))[0]]
+            verify_parts(out_dir)
+            parts = _live_parts(Path(out_dir))[0]
+            tables = [_read_part(p) for p in parts]
             break
         except FileNotFoundError:
             if attempt == 2:
@@ -200,7 +277,8 @@ def load_results(out_dir: str | Path, *, decode: bool = True, strict: bool = Tru
             warnings.warn(f"dropped {int(exact.sum())} exact duplicate row(s) in {out_dir}", stacklevel=2)
     if decode:
         for c in json_cols & set(df.columns):
-            df[c] = pd.Series([_decode(v) for v in df[c]], index=df.index, dtype=object)
+            df[c] = pd.Series([_decode_cell(v, c, k, parts) for v, k in zip(df[c], df["key"])], index=df.index,
+                              dtype=object)
     first = [c for c in (*TASK_COLUMNS, *EPISODE_COLUMNS) if c in df.columns]
     df = df[first + sorted(c for c in df.columns if c not in first)]
     return df.sort_values(["object", "pose_number", "policy"], kind="stable").reset_index(drop=True)
@@ -230,10 +308,9 @@ def compare_results(a: str | Path, b: str | Path, ignore: Sequence[str] = TIMING
 
 def compact(out_dir: str | Path) -> Path | None:
     """Merge all chunks into one; kill-safe (the merged file lists the chunks it replaces). Hold the lock."""
-    import pyarrow.parquet as pq
     out_dir = Path(out_dir)
     live, _ = _live_parts(out_dir)
-    tables = [pq.read_table(p) for p in live]
+    tables = [_read_part(p) for p in live]
     if len(tables) < 2:
         return None
     table, _ = _concat(tables)
@@ -251,6 +328,9 @@ def _cleanup(out_dir: Path) -> None:
     for p in [*out_dir.glob(".*.tmp"), *_live_parts(out_dir)[1]]:
         p.unlink(missing_ok=True)
     fsync_dir(out_dir)
+    man = read_manifest(out_dir)
+    if man is not None and any(not (out_dir / n).is_file() for n in man.get("parts") or {}):
+        _write_manifest(out_dir, man)  # forget the checksums of the chunks removed
 
 
 @contextlib.contextmanager
@@ -270,10 +350,9 @@ def _locked(out_dir: Path):
 
 def _stored_tasks(out_dir: Path) -> dict[str, tuple]:
     """key -> (pose_index, yaw_deg, seed) of the stored rows."""
-    import pyarrow.parquet as pq
     out: dict[str, tuple] = {}
     for p in _live_parts(out_dir)[0]:
-        cols = pq.read_table(p, columns=["key", "pose_index", "yaw_deg", "seed"]).to_pydict()
+        cols = _read_part(p, ["key", "pose_index", "yaw_deg", "seed"]).to_pydict()
         out.update((k, (i, float(y), int(s))) for k, i, y, s in zip(*cols.values()))
     return out
 
@@ -281,15 +360,14 @@ def _stored_tasks(out_dir: Path) -> dict[str, tuple]:
 def stored_costs(out_dir: str | Path) -> dict[tuple[str, str], tuple[float, int]]:
     """(object, policy) -> (mean seconds per episode, rows) of the stored rows without an error: the sum of their
     render_s, perception_s, grasp_s and policy_s (what avlib.study.schedule orders a resumed run by)."""
-    import pyarrow.parquet as pq
     timers = ("render_s", "perception_s", "grasp_s", "policy_s")
     tot: dict[tuple[str, str], list[float]] = {}
     for p in _live_parts(Path(out_dir))[0]:
-        names = set(pq.read_schema(p).names)
+        names = set(_read_schema(p).names)
         cols = [c for c in ("object", "policy", "error", *timers) if c in names]
         if not {"object", "policy"} <= set(cols):
             continue
-        d = pq.read_table(p, columns=cols).to_pydict()
+        d = _read_part(p, cols).to_pydict()
         for i, key in enumerate(zip(d["object"], d["policy"])):
             if "error" in d and d["error"][i]:
                 continue
@@ -303,11 +381,10 @@ def stored_costs(out_dir: str | Path) -> dict[tuple[str, str], tuple[float, int]
 
 def error_keys(out_dir: str | Path) -> set[str]:
     """Keys of the stored rows whose episode raised (non-empty `error`)."""
-    import pyarrow.parquet as pq
     out: set[str] = set()
     for p in _live_parts(Path(out_dir))[0]:
-        if "error" in pq.read_schema(p).names:
-            d = pq.read_table(p, columns=["key", "error"]).to_pydict()
+        if "error" in _read_schema(p).names:
+            d = _read_part(p, ["key", "error"]).to_pydict()
             out.update(k for k, e in zip(d["key"], d["error"]) if e)
     return out
 
@@ -318,10 +395,9 @@ def drop_rows(out_dir: str | Path, keys: set[str]) -> int:
     Hold the lock. Returns the number of rows removed."""
     import pyarrow as pa
     import pyarrow.compute as pc
-    import pyarrow.parquet as pq
     out_dir, n = Path(out_dir), 0
     for p in _live_parts(out_dir)[0]:
-        table = pq.read_table(p)
+        table = _read_part(p)
         drop = pc.is_in(table["key"], value_set=pa.array(sorted(keys), pa.string()))
         k = int(pc.sum(drop).as_py() or 0)
         if not k:
@@ -370,11 +446,29 @@ def environment_info() -> dict:
 
 
 def read_manifest(out_dir: str | Path) -> dict | None:
+    """The folder's manifest.json (None if there is none); DamagedResultsError naming it when it is not JSON."""
     p = Path(out_dir) / MANIFEST
-    return json.loads(p.read_text()) if p.is_file() else None
+    if not p.is_file():
+        return None
+    try:
+        man = json.loads(p.read_text())
+        if not isinstance(man, dict):
+            raise ValueError(f"a JSON {type(man).__name__}, not an object")
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise DamagedResultsError(f"{p} is damaged ({exc}); restore it from a backup, or move it aside and rerun "
+                                  "the same bench command with --force to write a new one (the stored rows are "
+                                  "kept)") from None
+    return man
 
 
 def _write_manifest(out_dir: Path, man: dict) -> None:
+    """Write manifest.json atomically; the chunk checksums recorded on disk are kept (pruned to existing files)."""
+    old = {}
+    with contextlib.suppress(BenchmarkError, OSError):
+        old = (read_manifest(out_dir) or {}).get("parts") or {}
+    parts = {**old, **(man.get("parts") or {})}
+    if parts or "parts" in man:
+        man["parts"] = {n: v for n, v in parts.items() if (out_dir / n).is_file()}
     data = json.dumps(man, indent=2, default=_plain).encode()
     atomic_write(out_dir / MANIFEST, lambda fh: fh.write(data), durable=True)
 
