@@ -157,7 +157,7 @@ def _cmd_fetch_ycb(args: argparse.Namespace) -> int:
     from avlib.sim.objects import YCB_ENV
     from avlib.sim.ycb_fetch import PAPER_OBJECTS, fetch_ycb
 
-    root = Path(args.root) if args.root else assets_dir() / "ycb"
+    root = check_out_dir(Path(args.root) if args.root else assets_dir() / "ycb", "--root")
     objs = args.objects.split(",") if args.objects else list(PAPER_OBJECTS)
     folders = fetch_ycb(objs, root, **({"base_url": args.base_url} if args.base_url else {}))
     print(f"{len(folders)} object(s) under {root}; use them with {YCB_ENV}={root} (or leave them in assets/ycb/)")
@@ -170,7 +170,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from avlib.sim.scene import Scene
 
     obj = args.object or ("003_cracker_box" if "003_cracker_box" in ycb_ids() else "prism_10x8x4")
-    out_dir = Path(args.out)
+    out_dir = check_out_dir(args.out, "--out")
+    check_out_dir(args.figures, "--figures")
     start = Viewpoint(180.0, 180.0 / 7.0)
     views = [start] + [move(start, d) for d in ("NE", "E", "SE")] + [Viewpoint(0.0, 45.0)]
     print(f"avlib demo: object {obj}, yaw {args.yaw} deg, {len(views)} views, renderer {args.renderer}")
@@ -221,7 +222,13 @@ def _report(results_dir: str | Path, figures_dir: str | Path | None, classes: st
     except ReportError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except Exception as exc:  # noqa: BLE001 - one line (an OSError names the file), AVLIB_DEBUG=1 re-raises
+    except OSError as exc:  # e.g. a read-only results folder: the tables can go elsewhere
+        if os.environ.get("AVLIB_DEBUG"):
+            raise
+        print(f"error: cannot write {exc.filename or 'a report file'}: {exc.strerror or exc} (give writable "
+              "folders with --tables TDIR and --figures FIGDIR)", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - one line, AVLIB_DEBUG=1 re-raises
         return print_error(exc)
     return 0
 
@@ -255,7 +262,7 @@ def _cmd_train_ssl(args: argparse.Namespace) -> int:
         _check_count(args.poses, "--poses", "random poses per training object, e.g. --poses 20")
         args.workers = _cap_workers(args.workers)
         resolve_objects(args.objects)  # an unknown object: the ObjectError line, before any work
-    out = ssl_model_dir(args.out)
+    out = check_out_dir(ssl_model_dir(args.out), "--out")
     t0 = time.perf_counter()
     try:
         if not args.train_only:
@@ -287,6 +294,7 @@ def _cmd_train_dqn(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         args.parser.error("--episodes must be >= 1")
+    check_out_dir(args.out, "--out")
     torch.set_num_threads(max(1, args.threads))
     objects = resolve_objects(args.objects)  # an ObjectError is main's `error:` line, exit 2
     start = None
@@ -330,6 +338,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.workers < 1:
         print(f"error: --workers must be >= 1, got {args.workers} (use 1 or 2 on a 2-core machine)", file=sys.stderr)
         return 2
+    if args.out:
+        check_out_dir(args.out, "--out")
     plan = make_plan(args.smoke, args.out, workers=min(args.workers, os.cpu_count() or 1))
     print(f"reproduce ({'smoke' if plan.smoke else 'full size'}): stages {','.join(stages)}; record {plan.state}")
     try:

@@ -49,6 +49,9 @@ CASES = [
      "is a file, not a folder"),
     (["bench", "--objects", "prism_6x6x6", "--poses", "1", "--policies", "random", "--out", "/sys/b"], 2,
      "cannot write in /sys"),
+    (["train", "ssl", "--poses", "1", "--out", "{w}/a_file"], 2, "is a file, not a folder"),
+    (["train", "dqn", "--episodes", "1", "--out", "{w}/a_file"], 2, "is a file, not a folder"),
+    (["assets", "fetch-ycb", "--objects", "025_mug", "--root", "{w}/a_file"], 2, "is a file, not a folder"),
     # numbers out of range (items 2, 4)
     (["bench", "--objects", "prism_6x6x6", "--poses", "0", "--policies", "random", "--out", "{w}/b0"], 2,
      "--poses must be >= 1"),
@@ -154,3 +157,22 @@ def test_ctrl_c_during_bench_saves_rows_and_says_how_many(tmp_path, workers):
     n = len(load_results(out))
     assert 0 < n < 16, err
     assert f"interrupted: {n} of 16 episodes saved, rerun the same command to resume" in err
+
+
+def test_the_episode_record_is_printed_even_when_the_recording_cannot_be_written(tmp_path, capsys, monkeypatch):
+    import errno
+    import json
+
+    import avlib.episode.engine as engine
+    from avlib.cli import main
+
+    def no_space(rec, path):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(engine, "save_episode_rrd", no_space)
+    assert main(["episode", *P, "--policy", "brick", "--rrd", str(tmp_path / "e.rrd"), "--json"]) == 2
+    out, err = capsys.readouterr()
+    rec = json.loads(out)
+    assert rec["object"] == "prism_6x6x6" and rec["policy"] == "brick" and isinstance(rec["success"], bool)
+    assert err.strip() == (f"error: cannot use {tmp_path / 'e.rrd'}: No space left on device (free some disk space "
+                           "and rerun the same command)")

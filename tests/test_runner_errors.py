@@ -154,3 +154,18 @@ def test_report_of_a_manifest_without_run_lists_uses_the_grid(tmp_path, capsys):
     man["grid"]["n_poses"] = 3
     (tmp_path / "manifest.json").write_text(json.dumps(man))
     assert missing_episodes(tmp_path, load_results(tmp_path)) == (8, 12, "complete")
+
+
+def test_report_says_a_run_that_holds_the_lock_is_still_running(tmp_path):
+    from avlib.metrics.report import missing_episodes
+
+    tasks = _tasks(2)
+    run_benchmark(tasks[:5], tmp_path, episode_fn=fe.fake_episode, progress=False)
+    df = load_results(tmp_path)
+    assert missing_episodes(tmp_path, df) is None  # the run asked for 5 rows and has them
+    man = store.read_manifest(tmp_path)
+    man["runs"][-1].update(status="running", n_tasks=8)  # as if it were a run of the whole 2 x 2 x 2 grid
+    (tmp_path / "manifest.json").write_text(json.dumps(man))
+    assert missing_episodes(tmp_path, df) == (5, 8, "running")
+    with store._locked(tmp_path):
+        assert missing_episodes(tmp_path, df) == (5, 8, "still running")

@@ -168,9 +168,10 @@ def write_comparison(df: pd.DataFrame, out_dir: Path, time: str = "policy", read
 
 
 def missing_episodes(out_dir: Path, df: pd.DataFrame) -> tuple[int, int, str] | None:
-    """(stored, expected, state) when the run recorded in DIR/manifest.json has fewer rows than its grid; state is
-    "still running" (another process holds the folder's lock) or the last run's status. None when complete or
-    unknown (no manifest)."""
+    """(stored, expected, state) when the runs recorded in DIR/manifest.json asked for more rows than are stored
+    (n_poses x the objects x policies of each run of a whole grid; the grid's, for a manifest without run lists);
+    state is "still running" (another process holds the folder's lock) or the last run's status. None when
+    complete or unknown (no manifest, or only runs of some tasks)."""
     from avlib.study.store import read_manifest
 
     try:
@@ -181,7 +182,12 @@ def missing_episodes(out_dir: Path, df: pd.DataFrame) -> tuple[int, int, str] | 
     n = grid.get("n_poses")
     if not isinstance(n, int) or n < 1:
         return None
-    runs = [r for r in man.get("runs", []) if r.get("objects") and r.get("policies")]
+    listed = [r for r in man.get("runs", []) if r.get("objects") and r.get("policies")]
+    # runs of a whole grid (every command-line run): all their (object, policy) pairs have n_poses rows; a run of
+    # some tasks only (Python API) says nothing about the rest
+    runs = [r for r in listed if r.get("n_tasks") == n * len(r["objects"]) * len(r["policies"])]
+    if listed and not runs:
+        return None
     pairs = ({(o, p) for r in runs for o in r["objects"] for p in r["policies"]} if runs else
              {(o, p) for o in grid.get("objects", []) for p in grid.get("policies", [])})
     expected = n * len(pairs)

@@ -57,7 +57,8 @@ def pose_set(object_id: str, n: int = 100, seed: int = 0) -> list[PoseSpec]:
     """The n benchmark poses of an object (module docstring); identical for every policy."""
     from avlib.sim.objects import get_object
     if n < 0 or seed < 0:
-        raise ValueError(f"pose_set needs n >= 0 and seed >= 0 (got n={n}, seed={seed})")
+        raise ValueError(f"the number of poses per object must be >= 0 and the seed >= 0 (got {n} poses, seed "
+                         f"{seed})")
     poses = get_object(object_id).poses
     out: list[PoseSpec] = []
     for p, (sp, share) in enumerate(zip(poses, pose_shares(len(poses), n))):
