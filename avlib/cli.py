@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -539,6 +540,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exc.code or 0) if isinstance(exc.code, int) or exc.code is None else print_error(exc)
     except KeyboardInterrupt as exc:
         return print_interrupted(exc)
+    except BrokenPipeError:  # the reader went away (e.g. `| head`): nothing to say; as a tool killed by SIGPIPE
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except Exception as exc:  # noqa: BLE001 - the contract: one line, never a traceback
         return print_error(exc)
 

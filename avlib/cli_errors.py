@@ -101,7 +101,6 @@ def check_out_dir(path: str | Path, flag: str = "--out") -> Path:
 
 def os_error_line(exc: OSError) -> str:
     """One line for an OSError: which file, what is wrong, what to do."""
-    where = exc.filename if exc.filename is not None else "a file"
     what = exc.strerror or str(exc)
     todo = {errno.EACCES: "permission denied; choose a writable location",
             errno.EROFS: "read-only file system; choose a writable location",
@@ -110,7 +109,7 @@ def os_error_line(exc: OSError) -> str:
             errno.EISDIR: "give a file name, not a folder",
             errno.ENOTDIR: "a part of the path is a file; choose another path",
             errno.ENOENT: "check the path"}.get(exc.errno or 0, "check the path and rerun")
-    return f"cannot use {where}: {what} ({todo})"
+    return f"cannot use {exc.filename}: {what} ({todo})" if exc.filename is not None else f"{what} ({todo})"
 
 
 def error_line(exc: BaseException) -> str:
