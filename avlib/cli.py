@@ -274,9 +274,9 @@ def _cmd_train_ssl(args: argparse.Namespace) -> int:
             write_data(load_generated(out / GEN_DIR), out / DATA_FILE)
         gen_s = time.perf_counter() - t0
         meta = train_all(out, nc, args.seed)
-    except SSLError as e:  # exit code 1 as before (tests/test_ssl.py pins it); the same one line
+    except SSLError as e:  # too little data, mixed parameters: one line, exit 2 like every other error
         print_error(e)
-        return 1
+        return 2
     summary = {"out": str(out), "generation_s": round(gen_s, 1),
                **({"generation": generation_stats(out / GEN_DIR)} if (out / GEN_DIR).is_dir() else {}),
                **{k: {f: v.get(f) for f in ("n_rows", "n_poses", "label_counts", "n_components_fitted",

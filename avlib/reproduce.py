@@ -156,7 +156,7 @@ def run_stage(stage: str, plan: Plan, progress: bool = True) -> dict:
         tasks = make_tasks(list(plan.bench_objects), plan.bench_poses, list(plan.policies), seed=plan.seed)
         executor = "serial" if plan.workers <= 1 else "process"
         df = _with_models(plan, lambda: run_benchmark(tasks, plan.bench, executor=executor, workers=plan.workers,
-                                                       progress=progress))
+                                                       progress=progress, retry_errors=True))
         errors = int((df["error"].fillna("").astype(str) != "").sum()) if "error" in df else 0
         return {"rows": int(len(df)), "errors": errors, "folder": str(plan.bench)}
     if stage == "table2":

@@ -257,7 +257,7 @@ def test_cli_train_only(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["pca_lda"]["n_rows"] == 150
     assert (tmp_path / "pca_lda.joblib").is_file() and (tmp_path / "pca_lr.joblib").is_file()
-    assert main(["train", "ssl", "--out", str(tmp_path / "empty"), "--train-only"]) == 1
+    assert main(["train", "ssl", "--out", str(tmp_path / "empty"), "--train-only"]) == 2
     assert "train ssl" in capsys.readouterr().err
 
 

@@ -376,7 +376,7 @@ def generate(n_poses: int, out: str | Path | None = None, *, objects: Sequence[s
     executor = executor or ("serial" if workers == 1 else "process")
     run_benchmark(tasks, gen_dir, config=config, executor=executor, workers=workers,
                   episode_fn=functools.partial(generate_task, params=params), chunk_size=4, progress=progress,
-                  force=force)
+                  force=force, retry_errors=True)
     df = load_generated(gen_dir)
     write_data(df, out / DATA_FILE)
     return df
