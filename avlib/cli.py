@@ -97,9 +97,13 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
         cap = capture(scene, views)
         t0 = time.perf_counter()
-        g = synthesize(cap.state)
+        info: dict = {}
+        g = synthesize(cap.state, info=info)
         out = {"grasp": None if g is None else g.to_json(), "object_pose": scene.object_pose.tolist(),
-               "mesh_path": str(scene.spec.mesh_path), "grasp_s": time.perf_counter() - t0}
+               "mesh_path": str(scene.spec.mesh_path), "grasp_s": time.perf_counter() - t0,
+               # the grasp funnel: counts after each stage, and where it ended ("chosen", or the stage that
+               # removed the last candidate: avlib.grasp.synthesis.FUNNEL_STAGES)
+               "funnel": {k: v for k, v in info.items() if k.startswith("n_") or k == "stage"}}
         if args.trial:
             from avlib.sim.trial import try_grasp
 

@@ -140,3 +140,18 @@ def test_demo_runs_on_procedural_object(tmp_path, capsys, monkeypatch):
 def test_report_command_is_wired(tmp_path, capsys):
     assert main(["report", str(tmp_path / "missing"), "--figures", str(tmp_path / "f")]) == 2
     assert "error" in capsys.readouterr().err.lower()
+
+
+def test_grasp_json_names_the_funnel_stage(capsys):
+    from avlib.grasp.synthesis import FUNNEL_STAGES
+
+    # all around: a grasp; the start view alone of a 20 cm long prism: whatever happens, the stage says why
+    for views in ("180,25.714;0,45;90,45;180,45;270,45;0,0", "180,25.714"):
+        assert main(["grasp", "--object", "prism_10x8x4", "--yaw", "20", "--views", views, "--json"]) == 0
+        out = json.loads(capsys.readouterr().out)
+        f = out["funnel"]
+        assert f["stage"] in FUNNEL_STAGES + ("chosen",)
+        assert (out["grasp"] is not None) == (f["stage"] == "chosen")
+        assert f["n_points"] >= f["n_curvature_height_ok"] >= f["n_usable"]
+        if out["grasp"] is not None:
+            assert 0 <= out["grasp"]["rank"] < f["n_candidates"]
