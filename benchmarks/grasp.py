@@ -41,7 +41,7 @@ from avlib.geometry import Viewpoint, move
 from avlib.grasp.synthesis import GraspConfig, synthesize
 from avlib.perception.capture import capture
 from avlib.sim.objects import PAPER12, ycb_ids
-from avlib.sim.scene import Scene
+from avlib.sim.scene import Scene, SettleError
 
 START = Viewpoint(180.0, 180.0 / 7.0)
 DEFAULT_YCB = ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can", "025_mug", "035_power_drill",
@@ -74,8 +74,13 @@ def funnel(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0)) -> None:
     ends: dict[str, Counter] = {}
     for obj in objects:
         for yaw in yaws:
-            with Scene(obj, yaw_deg=yaw) as scene:
-                state = capture(scene, all_around()).state
+            try:
+                with Scene(obj, yaw_deg=yaw) as scene:
+                    state = capture(scene, all_around()).state
+            except SettleError as exc:  # a novel object whose listed pose is not stable: say so, go on
+                print(f"{obj:26s} {yaw:4.0f} scene failed: {exc}")
+                ends.setdefault(obj, Counter())["no scene"] += 1
+                continue
             info: dict = {}
             synthesize(state, GraspConfig(), info=info)
             ends.setdefault(obj, Counter())[info["stage"]] += 1
@@ -83,9 +88,10 @@ def funnel(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0)) -> None:
                   + f" {info['n_axis_blocked']:6d} {info['n_gripper_blocked']:6d} {info['stage']:>14s}")
     print("\nwhere the funnel ends, per object (chosen = a grasp):")
     for obj, c in ends.items():
-        print(f"  {obj:26s} " + ", ".join(f"{s} {c[s]}" for s in ("chosen",) + FUNNEL_STAGES if c[s]))
+        print(f"  {obj:26s} " + ", ".join(f"{s} {c[s]}" for s in ("chosen",) + FUNNEL_STAGES + ("no scene",) if c[s]))
     total = sum(ends.values(), Counter())
-    print(f"  {'all':26s} " + ", ".join(f"{s} {total[s]}" for s in ("chosen",) + FUNNEL_STAGES if total[s]))
+    print(f"  {'all':26s} " + ", ".join(f"{s} {total[s]}" for s in ("chosen",) + FUNNEL_STAGES + ("no scene",)
+                                        if total[s]))
 
 
 def true_normals(scene: Scene, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -120,7 +126,12 @@ def normals_report(objects: list[str], ks=(10, 20), yaw: float = 30.0) -> None:
     print(f"{'object':26s} {'points':>6s} {'dist mm':>7s} " + " ".join(f"{'k=' + str(k) + ' deg':>9s}" for k in ks)
           + f" {'curv<=2m':>8s} {'GQ rep':>7s} {'GQ true':>7s}")
     for obj in objects:
-        with Scene(obj, yaw_deg=yaw) as scene:
+        try:
+            scene = Scene(obj, yaw_deg=yaw)
+        except SettleError as exc:
+            print(f"{obj:26s} scene failed: {exc}")
+            continue
+        with scene:
             state = capture(scene, all_around()).state
             P = state.object_points
             nt, dist = true_normals(scene, P)
@@ -164,7 +175,12 @@ def truth_report(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0), n_samples: 
     print(f"true-surface samples deeper than {1e3 * tol:.1f} mm inside a gripper box ({n_samples} samples per mesh)")
     for obj in objects:
         for yaw in yaws:
-            with Scene(obj, yaw_deg=yaw) as scene:
+            try:
+                scene = Scene(obj, yaw_deg=yaw)
+            except SettleError as exc:
+                print(f"  {obj:26s} yaw {yaw:4.0f}: scene failed: {exc}")
+                continue
+            with scene:
                 T = np.asarray(scene.object_pose, float)
                 pts, _ = trimesh.sample.sample_surface(scene.mesh, n_samples, seed=0)
                 samples = np.asarray(pts) @ T[:3, :3].T + T[:3, 3]
