@@ -103,7 +103,11 @@ def _load_state(path: Path) -> dict:
     except ValueError:
         raise ReproduceError(f"{path} is not valid JSON: move it aside and rerun (finished stages resume from "
                              "their own stores)") from None
-    return st if isinstance(st.get("stages"), dict) else {"stages": {}}
+    if not isinstance(st, dict) or not isinstance(st.get("stages"), dict) or \
+            not all(isinstance(v, dict) for v in st["stages"].values()):
+        raise ReproduceError(f"{path} is not a reproduce record: move it aside and rerun (finished stages resume "
+                             "from their own stores)")
+    return st
 
 
 class ReproduceError(RuntimeError):
@@ -174,10 +178,53 @@ def run_stage(stage: str, plan: Plan, progress: bool = True) -> dict:
     raise ValueError(f"unknown stage {stage!r}; stages are {', '.join(STAGES)}")
 
 
-# a stage re-runs when one it reads re-ran (the report always runs: it is cheap and reads everything)
+# what each stage reads from the stages before it (a stage is stale when one of them changes)
 DEPENDS: dict[str, tuple[str, ...]] = {"data": (), "fit": ("data",), "dqn": (), "bench": ("fit", "dqn"),
                                        "table2": ("dqn",), "report": ("bench", "table2")}
 LEARNED = ("pca_lda", "pca_lr", "dqn")
+
+
+def _dependents(stage: str) -> set[str]:
+    """Every stage that reads `stage`'s output, directly or through others."""
+    out: set[str] = set()
+    todo = [stage]
+    while todo:
+        s = todo.pop()
+        for t, deps in DEPENDS.items():
+            if s in deps and t not in out:
+                out.add(t)
+                todo.append(t)
+    return out
+
+
+def _input_files(stage: str, plan: Plan) -> list[Path]:
+    ssl, dqn = plan.models / "ssl", plan.models / "dqn"
+    return {"data": [], "fit": [ssl / "data.parquet"], "dqn": [],
+            "bench": [ssl / "pca_lda.joblib", ssl / "pca_lr.joblib", dqn / "dqn.pt"],
+            "table2": [dqn / "dqn.pt"], "report": []}[stage]
+
+
+def _fingerprints(stage: str, plan: Plan) -> dict[str, str | None]:
+    """sha256 of every file the stage reads (None when missing)."""
+    from avlib.files import file_sha256
+
+    return {p.name: (file_sha256(p) if p.is_file() else None) for p in _input_files(stage, plan)}
+
+
+def _outputs_present(stage: str, plan: Plan) -> bool:
+    """Whether what the stage wrote is still there (a deleted output makes the stage run again)."""
+    ssl, dqn = plan.models / "ssl", plan.models / "dqn"
+    if stage == "data":
+        return (ssl / "data.parquet").is_file()
+    if stage == "fit":
+        return all((ssl / f"{k}.joblib").is_file() for k in ("pca_lda", "pca_lr"))
+    if stage == "dqn":
+        return (dqn / "dqn.pt").is_file()
+    if stage == "bench":
+        return plan.bench.is_dir() and any(plan.bench.glob("part-*.parquet"))
+    if stage == "table2":
+        return (plan.bench / "trials.parquet").is_file()
+    return True
 
 
 def _stored_learned_rows(folder: Path) -> int:
@@ -190,41 +237,69 @@ def _stored_learned_rows(folder: Path) -> int:
     return int(df["policy"].isin(LEARNED).sum()) if len(df) else 0
 
 
+def _finished(stage: str, plan: Plan, state: dict) -> bool:
+    """Recorded as finished with the same parameters, the same inputs (file hashes), and its outputs present."""
+    done = state["stages"].get(stage)
+    return (stage != "report" and isinstance(done, dict) and done.get("params") == plan.params(stage)
+            and done.get("inputs") == _fingerprints(stage, plan) and _outputs_present(stage, plan))
+
+
+def plan_stages(plan: Plan, stages: tuple[str, ...], state: dict) -> list[str]:
+    """The stages of `stages` that will run: those not finished (`_finished`) and every requested stage that
+    reads one of them."""
+    todo = [s for s in STAGES if s in stages]
+    run = {s for s in todo if not _finished(s, plan, state)}
+    for s in list(run):
+        run |= _dependents(s) & set(todo)
+    return [s for s in todo if s in run]
+
+
 def reproduce(plan: Plan, stages: tuple[str, ...] = STAGES, progress: bool = True,
               log: Callable[[str], None] = print) -> dict:
-    """Run the stages of `plan` in order, skipping those recorded as finished with the same parameters whose
-    inputs did not re-run. Returns the record ({"stages": {name: {"params", "summary", "seconds", "finished"}}}).
+    """Run the stages of `plan` in order, skipping those finished before (same parameters, same input files by
+    sha256, outputs present) unless a stage they read runs now. Returns the record ({"stages": {name: {"params",
+    "inputs", "summary", "seconds", "finished"}}}).
 
-    A benchmark store that already holds learned-policy rows is never mixed with rows of newly trained models:
-    when fit or dqn re-ran, the bench stage stops with a ReproduceError that says to move the store aside."""
+    A benchmark store that holds learned-policy rows is never mixed with rows of other models: when the data,
+    the fitting or the DQN would run again before the benchmark, nothing runs and a ReproduceError says to move
+    the store aside (or to use --out DIR for a fresh run)."""
     unknown = [s for s in stages if s not in STAGES]
     if unknown:
         raise ValueError(f"unknown stage(s) {', '.join(unknown)}; stages are {', '.join(STAGES)}")
     state = _load_state(plan.state)
-    plan.state.parent.mkdir(parents=True, exist_ok=True)
     todo = [s for s in STAGES if s in stages]
-    ran: set[str] = set()
+    will = plan_stages(plan, stages, state)
+    retrain = [s for s in will if s in ("data", "fit", "dqn")]
+    rec = state["stages"].get("bench")
+    swapped = rec is not None and rec.get("inputs") != _fingerprints("bench", plan)  # models replaced since
+    if "bench" in will and (retrain or swapped) and _stored_learned_rows(plan.bench):
+        why = f"this run would train them again ({', '.join(retrain)})" if retrain else \
+            "the model files changed since the benchmark ran"
+        raise ReproduceError(
+            f"{plan.bench} holds learned-policy rows of the models trained before, and {why}: move {plan.bench} "
+            "aside and rerun, use --out DIR for a fresh run, or --stages bench,table2,report to keep the models")
+    plan.state.parent.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
+
+    def save() -> None:
+        atomic_write(plan.state, lambda fh: fh.write(json.dumps(state, indent=2).encode()))
+
     for i, stage in enumerate(todo):
         head = f"[{i + 1}/{len(todo)}] {stage}"
-        done = state["stages"].get(stage)
-        fresh = not (set(DEPENDS[stage]) & ran)
-        if stage != "report" and fresh and done and done.get("params") == plan.params(stage):
-            log(f"{head}: finished before ({done.get('seconds', 0):.0f} s), skipped")
+        if stage not in will:
+            log(f"{head}: finished before ({state['stages'][stage].get('seconds', 0):.0f} s), skipped")
             continue
-        if stage == "bench" and ran & {"fit", "dqn"} and _stored_learned_rows(plan.bench):
-            raise ReproduceError(
-                f"{plan.bench} holds learned-policy rows made with the models trained before; the models were "
-                f"retrained now ({', '.join(sorted(ran & {'fit', 'dqn'}))}): move {plan.bench} aside and rerun "
-                "(or use --out DIR for a fresh run)")
+        for later in _dependents(stage) | {stage}:  # their records no longer hold, even if this run stops here
+            state["stages"].pop(later, None)
+        save()
         log(f"{head}: running")
         t0 = time.perf_counter()
+        inputs = _fingerprints(stage, plan)
         summary = run_stage(stage, plan, progress)
         secs = time.perf_counter() - t0
-        ran.add(stage)
-        state["stages"][stage] = {"params": plan.params(stage), "summary": summary, "seconds": round(secs, 1),
-                                  "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-        atomic_write(plan.state, lambda fh: fh.write(json.dumps(state, indent=2).encode()))
+        state["stages"][stage] = {"params": plan.params(stage), "inputs": inputs, "summary": summary,
+                                  "seconds": round(secs, 1), "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        save()
         log(f"{head}: done in {secs:.0f} s")
     state["seconds_this_run"] = round(time.perf_counter() - t_all, 1)
     return state

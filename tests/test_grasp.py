@@ -267,8 +267,10 @@ def test_every_no_grasp_names_the_stage_that_removed_the_last_candidate():
     # a cube buried in unexplored space (as before any view): every candidate collides
     buried = lattice_block([CENTRE[0] - 0.1, CENTRE[1] - 0.1, TABLE_Z], [CENTRE[0] + 0.1, CENTRE[1] + 0.1, TABLE_Z + 0.15])
     st, info = stage(cube_cloud(0.06, buried))
-    assert st in ("axis_boxes", "gripper_boxes") and info["n_candidates"] > 0
-    assert info["n_axis_blocked"] + info["n_gripper_blocked"] == info["n_frame_ok"]
+    assert info["n_candidates"] > 0 and info["n_axis_blocked"] + info["n_gripper_blocked"] == info["n_frame_ok"]
+    # every candidate's axis-check boxes (25 mm cubes beside the contacts) lie in the unexplored block: each one is
+    # removed there, in the documented order, whatever the faster pre-tests saw first
+    assert st == "axis_boxes" and info["n_axis_blocked"] == info["n_frame_ok"]
     st, info = stage(cube_cloud(0.06), accept=lambda g: False)
     assert st == "accept" and info["n_rejected"] > 0
 

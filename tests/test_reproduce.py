@@ -51,17 +51,40 @@ def test_a_rerun_skips_finished_stages_and_adds_no_rows(smoke_run):
     text = "\n".join(lines)
     for s in STAGES[:-1]:
         assert f"{s}: finished before" in text, text
+    record = json.loads(plan.state.read_text())["stages"]
+    assert record["bench"]["inputs"]["dqn.pt"] == record["table2"]["inputs"]["dqn.pt"] is not None
     assert "report: running" in text
     assert len(load_results(plan.bench)) == len(before)
 
 
 def test_retrained_models_never_mix_with_stored_benchmark_rows(smoke_run):
+    from avlib.files import file_sha256
+
     plan, _, _ = smoke_run
+    model = plan.models / "ssl" / "pca_lda.joblib"
+    before = file_sha256(model)
     more = dataclasses.replace(plan, ssl_poses=plan.ssl_poses + 1)  # new data -> refit -> other models
     lines: list[str] = []
     with pytest.raises(ReproduceError, match="move .* aside"):
         reproduce(more, progress=False, log=lines.append)
-    assert "data: running" in "\n".join(lines) and "fit: running" in "\n".join(lines)
+    assert not any("running" in x for x in lines) and file_sha256(model) == before  # refused before any work
+    # new data alone is allowed; the stages that read it are then stale, so a later full run refuses too
+    reproduce(more, ("data",), progress=False, log=lines.append)
+    record = json.loads(plan.state.read_text())["stages"]
+    assert "data" in record and not {"fit", "bench", "report"} & set(record)
+    with pytest.raises(ReproduceError, match="would train them again \\(fit\\)"):
+        reproduce(more, progress=False, log=lines.append)
+
+
+def test_a_deleted_output_runs_its_stage_and_what_reads_it_again(smoke_run):
+    plan, _, _ = smoke_run
+    more = dataclasses.replace(plan, ssl_poses=plan.ssl_poses + 1)  # the record of the previous test
+    (plan.bench / "trials.parquet").unlink()
+    lines: list[str] = []
+    reproduce(more, ("dqn", "table2", "report"), progress=False, log=lines.append)
+    text = "\n".join(lines)
+    assert "dqn: finished before" in text and "table2: running" in text and "report: running" in text
+    assert (plan.bench / "trials.parquet").is_file()
 
 
 def test_reproduce_command_line_errors(tmp_path, capsys):

@@ -288,7 +288,8 @@ def test_known_steps_hold_the_label_and_every_one_step_grasp():
         assert rows
         for r in rows:
             known = r["known_steps"]
-            assert len(known) == 8 and all(0 <= k <= 5 for k in known)
+            # a child home pose's solution (<= 5 moves) is one move more from its parent: at most 6
+            assert len(known) == 8 and all(0 <= k <= 6 for k in known)
             assert known[r["label"]] == r["steps"] and min(k for k in known if k) == r["steps"]
             home = home_viewpoints(r["home_path"])
             state = cache.start_state(home[0])

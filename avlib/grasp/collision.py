@@ -204,6 +204,10 @@ class GripperChecker:
         # beside the contacts, and candidates whose every pitch collides with the gripper model
         self.n_axis_blocked = 0
         self.n_gripper_blocked = 0
+        # candidates the pre-tests rejected at every pitch before their exact axis-box test: classified (axis or
+        # gripper) once the search ends without a grasp, if `classify` is set (costs exact tests; off in episodes)
+        self.classify = False
+        self._deferred: list[tuple[np.ndarray, np.ndarray, float]] = []
         self.max_witnesses = max_witnesses
         self._wit = np.zeros((0, 3))
         self._box_order = [0, 1, 2, 3]  # camera, right finger, left finger, hand (the original's order)
@@ -303,7 +307,10 @@ class GripperChecker:
                 m_free[:, :, j][sel] = free
             for i, k in enumerate(ks):
                 if bad[i].all():
-                    self.n_gripper_blocked += 1
+                    if b_free[i].all():
+                        self.n_gripper_blocked += 1
+                    else:  # its exact axis test never ran: which stage removed it is decided at the end
+                        self._deferred.append((Rb[i], c[i], float(w[i])))
                     continue
                 wk = float(w[i])
                 self.n_exact += 1
@@ -333,3 +340,18 @@ class GripperChecker:
                         yield int(k), self.pitches[a_i], T
                 if not any_free:
                     self.n_gripper_blocked += 1
+        self._classify_deferred()
+
+    def _classify_deferred(self) -> None:
+        """Count the deferred candidates as axis- or gripper-blocked (exact axis-box test; `classify` only)."""
+        for Rb, c, w in self._deferred:
+            if not self.classify:
+                self.n_gripper_blocked += 1
+                continue
+            T0 = hand_pose(Rb, c, 0.0, self.standoff)
+            basic = basic_finger_boxes(w, self.standoff)
+            if any(self.cloud.box_collides(T0, b) for b in basic):
+                self.n_axis_blocked += 1
+            else:
+                self.n_gripper_blocked += 1
+        self._deferred = []

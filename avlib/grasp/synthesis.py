@@ -290,12 +290,15 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
     pose, or None. `accept(grasp)` (e.g. a reachability check) is consulted for each collision-free
     (candidate, pitch) before it is accepted; False moves on to the next pitch, then the next candidate.
     `info`, if given, is filled with counts and stage timings (s), and `info["stage"]`: "chosen" when a grasp is
-    returned, else the stage that removed the last candidates (FUNNEL_STAGES, in test order)."""
+    returned, else the stage that removed the last candidates (FUNNEL_STAGES, in test order). With `info` a
+    failed search also runs the exact axis-box test of the candidates the pre-tests rejected at every pitch, so
+    that each is counted where the documented test order removes it (the grasp is the same either way)."""
     cfg = config or GraspConfig()
     if cfg.check_reachability and accept is None:
         raise ValueError("GraspConfig.check_reachability is set but grasp synthesis does no reachability "
                          "check itself: pass accept=<callable(Grasp) -> bool> (e.g. a Panda IK test)")
     t0 = time.perf_counter()
+    funnel = info is not None  # the caller reads the funnel: classify every blocked candidate exactly
     info = info if info is not None else {}
     P = np.asarray(state.object_points, float).reshape(-1, 3)
     U = np.asarray(state.unexplored_points, float).reshape(-1, 3)
@@ -338,7 +341,7 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
         return None
 
     # 3.6-3.7
-    grasp = _first_collision_free(P, U, p1s, p2s, ws, qs, cfg, accept, info, th)
+    grasp = _first_collision_free(P, U, p1s, p2s, ws, qs, cfg, accept, info, th, funnel)
     t5 = time.perf_counter()
     info.update(t_collision=t5 - t4, t_total=t5 - t0)
     return grasp
@@ -430,7 +433,7 @@ def _append_thin_candidates(p1s: np.ndarray, p2s: np.ndarray, ws: np.ndarray, qs
 
 
 def _first_collision_free(P, U, p1s, p2s, ws, qs, cfg: GraspConfig, accept, info: dict,
-                          low_z: float) -> Grasp | None:
+                          low_z: float, classify: bool = False) -> Grasp | None:
     n_cand = len(qs)
     centres = 0.5 * (p1s + p2s)
     sz, fz = cfg.standoff, cfg.finger_z_offset
@@ -440,6 +443,7 @@ def _first_collision_free(P, U, p1s, p2s, ws, qs, cfg: GraspConfig, accept, info
     lo, hi = centres.min(axis=0) - reach, centres.max(axis=0) + reach
     cloud = cloud[np.all((cloud >= lo) & (cloud <= hi), axis=1)]
     checker = GripperChecker(cloud, sz, fz, cfg.finger_allowance, cfg.approach_pitches_deg, low_z)
+    checker.classify = classify
     R_all, valid = base_frames(p1s, p2s)
     n_rejected = 0
 
