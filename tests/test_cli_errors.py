@@ -144,10 +144,10 @@ def test_ctrl_c_during_bench_saves_rows_and_says_how_many(tmp_path, workers):
     args = ["bench", "--objects", "prism_6x6x6", "--poses", "8", "--policies", "random,brick", "--workers", workers,
             "--out", str(out)]
     p = subprocess.Popen([sys.executable, "-c", _SLOW_BENCH, *args], cwd=ROOT, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env={**os.environ, "AVLIB_FAKE_SLEEP": "0.4"})
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "AVLIB_FAKE_SLEEP": "1.0"})
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not list(out.glob("part-*.parquet")):
-        time.sleep(0.1)  # the first rows are saved (every 5 s or 8 rows)
+        time.sleep(0.1)  # the first rows are saved (every 5 s or 8 rows); 1 s per episode leaves ~10 s to stop it
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err

@@ -263,7 +263,7 @@ def test_repeated_greedy_decisions_are_the_argmax(tmp_path):
 
 
 def test_cli_rejects_bad_arguments(capsys):
-    with pytest.raises(SystemExit):
-        main(["train", "dqn", "--episodes", "0"])
+    assert main(["train", "dqn", "--episodes", "0"]) == 2
+    assert "--episodes must be >= 1" in capsys.readouterr().err
     assert main(["train", "dqn", "--objects", "no_such_object", "--episodes", "1"]) == 2
     assert "no_such_object" in capsys.readouterr().err
