@@ -56,6 +56,15 @@ def view_sets() -> dict[str, list[Viewpoint]]:
             "all-around": [START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)] + [Viewpoint(0.0, 0.0)]}
 
 
+def open_scene(obj: str, yaw: float) -> Scene | None:
+    """The scene, or None (after saying why) when the object does not settle (a novel object's listed pose)."""
+    try:
+        return Scene(obj, yaw_deg=yaw)
+    except SettleError as exc:
+        print(f"  {obj} yaw {yaw:.0f}: scene failed: {exc}")
+        return None
+
+
 def all_around() -> list[Viewpoint]:
     """The start view, 8 views at polar 45, 8 at polar 70 and the top: the object is fully seen."""
     return ([START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)] + [Viewpoint(a, 70.0) for a in range(0, 360, 45)]
@@ -74,13 +83,12 @@ def funnel(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0)) -> None:
     ends: dict[str, Counter] = {}
     for obj in objects:
         for yaw in yaws:
-            try:
-                with Scene(obj, yaw_deg=yaw) as scene:
-                    state = capture(scene, all_around()).state
-            except SettleError as exc:  # a novel object whose listed pose is not stable: say so, go on
-                print(f"{obj:26s} {yaw:4.0f} scene failed: {exc}")
+            scene = open_scene(obj, yaw)
+            if scene is None:
                 ends.setdefault(obj, Counter())["no scene"] += 1
                 continue
+            with scene:
+                state = capture(scene, all_around()).state
             info: dict = {}
             synthesize(state, GraspConfig(), info=info)
             ends.setdefault(obj, Counter())[info["stage"]] += 1
@@ -126,10 +134,8 @@ def normals_report(objects: list[str], ks=(10, 20), yaw: float = 30.0) -> None:
     print(f"{'object':26s} {'points':>6s} {'dist mm':>7s} " + " ".join(f"{'k=' + str(k) + ' deg':>9s}" for k in ks)
           + f" {'curv<=2m':>8s} {'GQ rep':>7s} {'GQ true':>7s}")
     for obj in objects:
-        try:
-            scene = Scene(obj, yaw_deg=yaw)
-        except SettleError as exc:
-            print(f"{obj:26s} scene failed: {exc}")
+        scene = open_scene(obj, yaw)
+        if scene is None:
             continue
         with scene:
             state = capture(scene, all_around()).state
@@ -175,10 +181,8 @@ def truth_report(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0), n_samples: 
     print(f"true-surface samples deeper than {1e3 * tol:.1f} mm inside a gripper box ({n_samples} samples per mesh)")
     for obj in objects:
         for yaw in yaws:
-            try:
-                scene = Scene(obj, yaw_deg=yaw)
-            except SettleError as exc:
-                print(f"  {obj:26s} yaw {yaw:4.0f}: scene failed: {exc}")
+            scene = open_scene(obj, yaw)
+            if scene is None:
                 continue
             with scene:
                 T = np.asarray(scene.object_pose, float)
