@@ -262,6 +262,21 @@ def test_merge_killed_before_cleanup_cannot_duplicate(tmp_path, monkeypatch):
     assert len(_parts(tmp_path)) == 1 and len(load_results(tmp_path)) == len(tasks)
 
 
+def test_compaction_keeps_every_file_under_the_size_limit(tmp_path):
+    tasks = _tasks(6)
+    run_benchmark(tasks, tmp_path, episode_fn=fe.fake_episode, progress=False, chunk_size=2, compact_at_end=False)
+    chunks = _parts(tmp_path)
+    limit = 2 * max(p.stat().st_size for p in chunks) + 1  # room for two chunks per merged file
+    store.compact(tmp_path, max_bytes=limit)
+    merged = _parts(tmp_path)
+    assert 1 < len(merged) < len(chunks)
+    assert all(p.stat().st_size <= limit for p in merged)
+    df = load_results(tmp_path)
+    assert len(df) == len(tasks) and df.key.is_unique
+    store.compact(tmp_path)  # the default limit: one file again
+    assert len(_parts(tmp_path)) == 1 and len(load_results(tmp_path)) == len(tasks)
+
+
 def test_manifest_and_refusal_to_mix(tmp_path):
     tasks = _tasks(3)
     run_benchmark(tasks, tmp_path, episode_fn=fe.fake_episode, progress=False)

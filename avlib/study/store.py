@@ -306,21 +306,38 @@ def compare_results(a: str | Path, b: str | Path, ignore: Sequence[str] = TIMING
     return pd.DataFrame(out, columns=["key", "column", "a", "b"])
 
 
-def compact(out_dir: str | Path) -> Path | None:
-    """Merge all chunks into one; kill-safe (the merged file lists the chunks it replaces). Hold the lock."""
+MAX_PART_BYTES = 4_000_000  # a merged chunk stays below this, so committed result folders keep files under 5 MB
+
+
+def compact(out_dir: str | Path, max_bytes: int = MAX_PART_BYTES) -> list[Path]:
+    """Merge the chunks into as few files as fit `max_bytes` each (consecutive chunks whose files add up to at
+    most that; a larger chunk stays as it is); kill-safe (each merged file lists exactly the chunks it replaces).
+    Hold the lock. Returns the merged files written."""
     out_dir = Path(out_dir)
     live, _ = _live_parts(out_dir)
-    tables = [_read_part(p) for p in live]
-    if len(tables) < 2:
-        return None
-    table, _ = _concat(tables)
-    if table is None:
-        return None
-    meta = {_META_JSON: json.dumps(sorted({c for t in tables for c in _meta(t.schema, _META_JSON)})),
-            _META_REPLACES: json.dumps([p.name for p in live])}
-    path = _write_table(out_dir, table.replace_schema_metadata(meta))
-    _cleanup(out_dir)
-    return path
+    batches: list[list[Path]] = []
+    size = 0
+    for p in live:
+        n = p.stat().st_size
+        if not batches or size + n > max_bytes:
+            batches.append([])
+            size = 0
+        batches[-1].append(p)
+        size += n
+    written = []
+    for batch in batches:
+        if len(batch) < 2:
+            continue
+        tables = [_read_part(p) for p in batch]
+        table, _ = _concat(tables)
+        if table is None:
+            continue
+        meta = {_META_JSON: json.dumps(sorted({c for t in tables for c in _meta(t.schema, _META_JSON)})),
+                _META_REPLACES: json.dumps([p.name for p in batch])}
+        written.append(_write_table(out_dir, table.replace_schema_metadata(meta)))
+    if written:
+        _cleanup(out_dir)
+    return written
 
 
 def _cleanup(out_dir: Path) -> None:
