@@ -143,8 +143,11 @@ def test_ctrl_c_during_bench_saves_rows_and_says_how_many(tmp_path, workers):
     out = tmp_path / "b"
     args = ["bench", "--objects", "prism_6x6x6", "--poses", "8", "--policies", "random,brick", "--workers", workers,
             "--out", str(out)]
+    # a shell runs background jobs with SIGINT ignored, and Python then never raises KeyboardInterrupt: give the
+    # child the default disposition, as a terminal would
     p = subprocess.Popen([sys.executable, "-c", _SLOW_BENCH, *args], cwd=ROOT, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env={**os.environ, "AVLIB_FAKE_SLEEP": "1.0"})
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "AVLIB_FAKE_SLEEP": "1.0"},
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not list(out.glob("part-*.parquet")):
         time.sleep(0.1)  # the first rows are saved (every 5 s or 8 rows); 1 s per episode leaves ~10 s to stop it
