@@ -340,12 +340,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if bad:
         print(f"error: unknown stage(s) {', '.join(bad)} (choose from {','.join(STAGES)})", file=sys.stderr)
         return 2
-    if args.workers < 1:
-        print(f"error: --workers must be >= 1, got {args.workers} (use 1 or 2 on a 2-core machine)", file=sys.stderr)
-        return 2
+    workers = _cap_workers(args.workers)
     if args.out:
         check_out_dir(args.out, "--out")
-    plan = make_plan(args.smoke, args.out, workers=min(args.workers, os.cpu_count() or 1))
+    plan = make_plan(args.smoke, args.out, workers=workers)
     print(f"reproduce ({'smoke' if plan.smoke else 'full size'}): stages {','.join(stages)}; record {plan.state}")
     try:
         state = reproduce(plan, stages, progress=not args.no_progress)

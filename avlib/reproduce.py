@@ -16,7 +16,6 @@ ones (results/models/{ssl,dqn}, results/paper12, figures/paper12); at smoke size
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import time
@@ -25,7 +24,7 @@ from pathlib import Path
 from typing import Callable
 
 from avlib.files import atomic_write
-from avlib.paths import FIGURES_DIR, MODELS_ENV, RESULTS_DIR, models_dir, models_root
+from avlib.paths import FIGURES_DIR, MODELS_ENV, RESULTS_DIR, models_root
 
 STAGES: tuple[str, ...] = ("data", "fit", "dqn", "bench", "table2", "report")
 STATE_FILE = "reproduce.json"
@@ -233,7 +232,7 @@ def _stored_learned_rows(folder: Path) -> int:
 
     if not folder.is_dir() or not any(folder.glob("part-*.parquet")):
         return 0
-    df = load_results(folder)
+    df = load_results(folder, decode=False)  # the policy column is all it needs: JSON cells stay undecoded
     return int(df["policy"].isin(LEARNED).sum()) if len(df) else 0
 
 
@@ -317,9 +316,4 @@ def where(plan: Plan) -> list[str]:
             f"trained models: {plan.models / 'ssl'}, {plan.models / 'dqn'}"]
 
 
-def plan_summary(plan: Plan) -> str:
-    d = dataclasses.asdict(plan)
-    return ", ".join(f"{k}={v}" for k, v in d.items() if k not in ("state",))
-
-
-__all__ = ["STAGES", "Plan", "ReproduceError", "make_plan", "reproduce", "run_stage", "where", "models_dir"]
+__all__ = ["STAGES", "Plan", "ReproduceError", "make_plan", "reproduce", "run_stage", "where"]

@@ -104,14 +104,12 @@ def good_directions(df, max_moves: int = MAX_MOVES) -> np.ndarray:
 def expand_multilabel(df) -> "pd.DataFrame":
     """The training rows of the multi-label variants: one copy of a row per direction known to work within the
     remaining moves (good_directions), labelled with it; a row with none keeps its own label."""
-    import pandas as pd
-
     good = good_directions(df)
     good[np.arange(len(df)), df["label"].to_numpy(int)] |= ~good.any(axis=1)
     r, d = np.nonzero(good)
     out = df.iloc[r].copy()
     out["label"] = d
-    return pd.DataFrame(out).reset_index(drop=True)
+    return out.reset_index(drop=True)
 
 
 def direction_metrics(pred: np.ndarray, df) -> dict[str, float]:
@@ -141,15 +139,14 @@ def train(df: pd.DataFrame, kind: str, n_components: int | float = 26, seed: int
     groups = _groups(df)
     multi = kind in SSL_MULTI_KINDS
 
-    def fit_rows(rows) -> Pipeline:
-        part = expand_multilabel(rows) if multi else rows
-        return fit(kind, *_xy(part), n_components, seed)
+    def rows_for(part):  # the rows a kind is fitted on
+        return expand_multilabel(part) if multi else part
 
     m: dict[str, Any] = {}
     if held_out > 0 and len(np.unique(groups)) >= 5:
         tr, te = next(GroupShuffleSplit(n_splits=1, test_size=held_out, random_state=seed).split(X, y, groups))
         if len(np.unique(y[tr])) >= 2:
-            part = fit_rows(df.iloc[tr])
+            part = fit(kind, *_xy(rows_for(df.iloc[tr])), n_components, seed)
             pred = part.predict(X[te])
             m.update(held_out_accuracy=float((pred == y[te]).mean()),
                      held_out_train_accuracy=float((part.predict(X[tr]) == y[tr]).mean()),
@@ -159,9 +156,10 @@ def train(df: pd.DataFrame, kind: str, n_components: int | float = 26, seed: int
             maj = np.full(len(te), np.bincount(y[tr]).argmax())
             if "held_out_good_rate" in m:
                 m["held_out_majority_good_rate"] = direction_metrics(maj, df.iloc[te])["good_rate"]
-    model = fit_rows(df) if multi else fit(kind, X, y, n_components, seed)
+    full = rows_for(df)
+    model = fit(kind, *_xy(full), n_components, seed)
     if multi:
-        m["multi_label_rows"] = int(len(expand_multilabel(df)))
+        m["multi_label_rows"] = int(len(full))
     pca = model.named_steps["pca"]
     m.update(train_accuracy=float((model.predict(X) == y).mean()), n_components_fitted=int(pca.n_components_),
              explained_variance=float(pca.explained_variance_ratio_.sum()))
