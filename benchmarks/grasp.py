@@ -38,6 +38,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from avlib.geometry import Viewpoint, move
+from avlib.grasp import truth
 from avlib.grasp.synthesis import GraspConfig, synthesize
 from avlib.perception.capture import capture
 from avlib.sim.objects import PAPER12, ycb_ids
@@ -104,24 +105,12 @@ def funnel(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0)) -> None:
 
 def true_normals(scene: Scene, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(unit face normals, distances) of the true mesh (world frame) at the surface points nearest `points`."""
-    import open3d as o3d
-
-    T = np.asarray(scene.object_pose, float)
-    V = np.asarray(scene.mesh.vertices, float) @ T[:3, :3].T + T[:3, 3]
-    rs = o3d.t.geometry.RaycastingScene()
-    rs.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(np.asarray(scene.mesh.faces, np.uint32)))
-    q = rs.compute_closest_points(o3d.core.Tensor(np.asarray(points, np.float32)))
-    n = q["primitive_normals"].numpy().astype(float)
-    d = np.linalg.norm(q["points"].numpy() - points, axis=1)
-    return n / np.linalg.norm(n, axis=1, keepdims=True), d
+    return truth.true_normals(scene.mesh.vertices, scene.mesh.faces, scene.object_pose, points)
 
 
 def true_quality(scene: Scene, contacts: np.ndarray) -> float:
     """180 - (A + B) with the true mesh normals at the two contacts (deg, sign ignored as in synthesis)."""
-    n, _ = true_normals(scene, contacts)
-    axis = (contacts[0] - contacts[1]) / np.linalg.norm(contacts[0] - contacts[1])
-    a, b = (np.degrees(np.arccos(min(1.0, abs(float(axis @ v))))) for v in n)
-    return 180.0 - (a + b)
+    return truth.true_quality(scene.mesh.vertices, scene.mesh.faces, scene.object_pose, contacts)
 
 
 def normals_report(objects: list[str], ks=(10, 20), yaw: float = 30.0) -> None:
@@ -155,26 +144,11 @@ def normals_report(objects: list[str], ks=(10, 20), yaw: float = 30.0) -> None:
               + f" {ang_flat:8.1f} {rep:7.1f} {tru:7.1f}")
 
 
-def truth_violations(scene: Scene, grasp, samples: np.ndarray, tol: float) -> dict[str, int]:
-    """True-surface samples (world) deeper than `tol` inside each gripper box of the grasp (camera, fingers,
-    hand; the two axis-check boxes at pitch 0 too)."""
-    from avlib.grasp.synthesis import gripper_boxes
-
-    out = {}
-    for name, T, lo, hi in gripper_boxes(grasp, include_basic=True):
-        local = (samples - T[:3, 3]) @ T[:3, :3]
-        inside = np.all((local >= np.asarray(lo) + tol) & (local <= np.asarray(hi) - tol), axis=1)
-        out[name] = int(inside.sum())
-    return out
-
-
 def truth_report(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0), n_samples: int = 20000) -> None:
     """Per object, yaw and view set (start only, start + NE, a ring at polar 45 + start, views all around): does the
     chosen grasp's finger, palm or camera box hold true-surface samples deeper than a voxel's half diagonal?"""
-    import trimesh
-
     cfg = GraspConfig()
-    tol = cfg.voxel * np.sqrt(3) / 2
+    tol = truth.default_tolerance(cfg)
     sets = {"start": [START], "start+NE": [START, move(START, "NE")],
             "ring45": [START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)], "all-around": all_around()}
     n_grasps = n_bad = 0
@@ -185,15 +159,13 @@ def truth_report(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0), n_samples: 
             if scene is None:
                 continue
             with scene:
-                T = np.asarray(scene.object_pose, float)
-                pts, _ = trimesh.sample.sample_surface(scene.mesh, n_samples, seed=0)
-                samples = np.asarray(pts) @ T[:3, :3].T + T[:3, 3]
+                samples = truth.surface_samples(scene.mesh.vertices, scene.mesh.faces, scene.object_pose, n_samples)
                 for name, views in sets.items():
                     g = synthesize(capture(scene, views).state, cfg)
                     if g is None:
                         continue
                     n_grasps += 1
-                    v = {k: c for k, c in truth_violations(scene, g, samples, tol).items() if c}
+                    v = {k: c for k, c in truth.box_intrusions(g, samples, tol, cfg).items() if c}
                     if v:
                         n_bad += 1
                         print(f"  {obj:26s} yaw {yaw:4.0f} {name:10s}: " + ", ".join(f"{k} {c}" for k, c in v.items()))

@@ -103,6 +103,33 @@ def table2(smoke: bool) -> Table2:
     return Table2(None, ("heuristic3d", "dqn"), 3)
 
 
+@dataclass(frozen=True)
+class NoiseStudy:
+    """The depth-noise study (avlib.study.robustness): `study` run once per Gaussian level in `levels_mm` (with the
+    Dex-Net-style and grazing-angle models on) and once noise-free."""
+
+    study: Study
+    levels_mm: tuple[float, ...]
+
+
+NOISE_OBJECTS: tuple[str, ...] = ("003_cracker_box", "006_mustard_bottle", "021_bleach_cleanser", "035_power_drill")
+"""Two hard and two medium benchmark objects (paper classes); the easy ones are solved in one move by every
+policy, and the toy airplane's BFS alone would cost more than the other four together."""
+NOISE_LEARNED = "dqn"
+"""The learned policy of the noise study: the one with the fewest average steps in the committed results/paper12
+(tested)."""
+
+
+def noise_study(smoke: bool) -> NoiseStudy:
+    """BFS, brick, the 3D heuristic and the best learned policy on `NOISE_OBJECTS` x 25 poses at 0, 1, 2, 3 and
+    5 mm (smoke: the procedural Lego stack x 1 pose, three policies, 0 and 3 mm)."""
+    from avlib.study.robustness import NOISE_LEVELS_MM
+    if smoke:
+        return NoiseStudy(Study((SMOKE_OBJECT,), 1, ("bfs", "brick", "heuristic3d"), workers=1), (0.0, 3.0))
+    return NoiseStudy(Study(NOISE_OBJECTS, 25, ("bfs", "brick", "heuristic3d", NOISE_LEARNED), workers=2),
+                      NOISE_LEVELS_MM)
+
+
 def demo(poses: int = 5, workers: int = 2) -> Study:
     """`make demo`'s study: one easy, one medium and one hard YCB object (or three procedural objects without
     a YCB root) x `poses` poses x the nine policies."""
@@ -155,6 +182,12 @@ def ssl_dir(smoke: bool) -> Path:
     models folder (results/models/ssl, or $AVLIB_MODELS/ssl) at full size, where the pca_lda/pca_lr policies
     read them."""
     return notebook_dirs()[0] / "ssl" if smoke else models_dir("ssl")
+
+
+def noise_dir(smoke: bool) -> Path:
+    """The result stores of `noise_study(smoke)` (one sub-folder per level): <notebook results>/noise_smoke at
+    smoke size, results/noise at full size."""
+    return notebook_dirs()[0] / "noise_smoke" if smoke else committed("noise")
 
 
 def table2_dir(smoke: bool) -> Path:
