@@ -315,16 +315,13 @@ def _cmd_train_dqn(args: argparse.Namespace) -> int:
         except InvalidViewpointError as exc:
             raise UsageError(f"--start {args.start}: {exc}") from None
         start = (az, pol)
-    env = ActiveVisionEnv(objects, start=start)
     if args.double and args.target_sync <= 0:
-        print("error: --double needs a target network (add --target-sync K, e.g. --target-sync 100)", file=sys.stderr)
-        return 2
+        raise UsageError("--double needs a target network (add --target-sync K, e.g. --target-sync 100)")
     settings = DQNSettings(target_sync=args.target_sync, loss="huber" if args.huber else "mse", double=args.double)
-    desc = {"env": "avlib/ActiveVision-v0", "objects": objects,
-            "start": [env.start.azimuth, env.start.polar], "max_moves": env.max_moves}
+    env = ActiveVisionEnv(objects, start=start)
     try:
         _, rows = train_dqn(env, episodes=args.episodes, seed=args.seed, out_dir=Path(args.out), settings=settings,
-                            resume=not args.no_resume, env_description=desc)
+                            resume=not args.no_resume)
     finally:
         env.close()
     print(json.dumps({"model": str(Path(args.out) / DQN_MODEL_FILE), "episodes": len(rows),

@@ -144,11 +144,9 @@ def run_stage(stage: str, plan: Plan, progress: bool = True) -> dict:
         from avlib.learning.gym_env import ActiveVisionEnv
 
         env = ActiveVisionEnv(list(plan.dqn_objects), max_moves=plan.dqn_max_moves)
-        desc = {"env": "avlib/ActiveVision-v0", "objects": list(plan.dqn_objects),
-                "start": [env.start.azimuth, env.start.polar], "max_moves": env.max_moves}
         try:
             _, rows = train_dqn(env, episodes=plan.dqn_episodes, seed=plan.seed, out_dir=plan.models / "dqn",
-                                env_description=desc, log=print if progress else None)
+                                log=print if progress else None)
         finally:
             env.close()
         return {"episodes": len(rows), "last_100": curve_summary(rows[-100:])}

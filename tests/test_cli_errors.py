@@ -64,6 +64,7 @@ CASES = [
     (["train", "ssl", "--poses", "1", "--objects", "nope", "--out", "{w}/ssl"], 2, "unknown object 'nope'"),
     (["train", "dqn", "--start", "10,95", "--episodes", "1", "--out", "{w}/dqn"], 2, "polar angle must be <= 85"),
     (["train", "dqn", "--start", "10", "--episodes", "1", "--out", "{w}/dqn"], 2, "--start must be AZ,POLAR"),
+    (["train", "dqn", "--double", "--episodes", "1", "--out", "{w}/dqn"], 2, "--double needs a target network"),
     # names
     (["bench", "--objects", "nope", "--poses", "1", "--policies", "random", "--out", "{w}/b0"], 2,
      "unknown object 'nope'"),

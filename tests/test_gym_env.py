@@ -218,3 +218,11 @@ def test_real_scene_episode():
     assert np.array_equal(obs2, expect)  # the observation is the HAF vector of the fused state
     env.close()
     assert env.scene is None
+
+
+def test_description_names_the_objects_start_and_move_limit():
+    env = ActiveVisionEnv(["prism_6x6x6", "prism_10x8x4"], start=(90.0, 40.0), max_moves=3)
+    assert env.description() == {"env": "avlib/ActiveVision-v0", "objects": ["prism_6x6x6", "prism_10x8x4"],
+                                 "start": [90.0, 40.0], "max_moves": 3}
+    assert gym.spec(env.description()["env"]) is not None
+    env.close()

@@ -323,7 +323,9 @@ def train_dqn(env, episodes: int = 1300, seed: int = 0, out_dir: str | Path = Pa
         wall_before = float(ck["wall_s"])
         if log:
             log(f"resuming from {ck_path} after episode {len(rows)}")
-    desc = env_description or {"env": type(getattr(env, "unwrapped", env)).__name__}
+    base = getattr(env, "unwrapped", env)
+    desc = env_description or (base.description() if hasattr(base, "description")
+                               else {"env": type(base).__name__})
     t_start = time.perf_counter()
 
     def wall() -> float:

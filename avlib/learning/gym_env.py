@@ -237,6 +237,12 @@ class ActiveVisionEnv(gym.Env):
     def render(self):
         return None
 
+    def description(self) -> dict[str, Any]:
+        """What a trained model records about its environment: the gymnasium id, the object ids, the start
+        viewpoint (azimuth, polar in deg) and the move limit."""
+        return {"env": "avlib/ActiveVision-v0", "objects": [getattr(o, "id", o) for o in self.objects],
+                "start": [self.start.azimuth, self.start.polar], "max_moves": self.max_moves}
+
     def close(self):
         self._close_scene()
         self._done = True

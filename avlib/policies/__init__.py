@@ -33,19 +33,22 @@ def _builtins() -> dict[str, Callable[..., Policy]]:
 
     reg.update(heuristic2d=Heuristic2D, heuristic3d=Heuristic3D, infogain=InfoGain)
 
-    def learned(kind: str) -> Callable[..., Policy]:
-        def build(config: AvConfig | None = None, **kwargs) -> Policy:
-            if kind == "dqn":
-                from avlib.policies.dqn_policy import DQNPolicy
-
-                return DQNPolicy(config, **kwargs)
-            from avlib.policies.learned import PCAPolicy
-
-            return PCAPolicy(kind, config, **kwargs)
-        return build
-
-    reg.update(pca_lda=learned("pca_lda"), pca_lr=learned("pca_lr"), dqn=learned("dqn"))
+    reg.update(pca_lda=_learned("pca_lda"), pca_lr=_learned("pca_lr"), dqn=_learned("dqn"))
     return reg
+
+
+def _learned(kind: str) -> Callable[..., Policy]:
+    """The factory of a learned policy: the DQN, or a self-supervised pipeline of `kind` (models load lazily)."""
+    def build(config: AvConfig | None = None, **kwargs) -> Policy:
+        if kind == "dqn":
+            from avlib.policies.dqn_policy import DQNPolicy
+
+            return DQNPolicy(config, **kwargs)
+        from avlib.policies.learned import PCAPolicy
+
+        return PCAPolicy(kind, config, **kwargs)
+    build.__qualname__ = f"learned_{kind}"  # module-level name: re-registering after a reload is recognised
+    return build
 
 
 def _ref(factory: Callable) -> str:
@@ -137,18 +140,9 @@ def make_policy(name: str, config: AvConfig | None = None, **kwargs) -> Policy:
     return policy
 
 
-def _multi(kind: str) -> Callable[..., Policy]:
-    def build(config: AvConfig | None = None, **kwargs) -> Policy:
-        from avlib.policies.learned import PCAPolicy
-
-        return PCAPolicy(kind, config, **kwargs)
-    build.__qualname__ = f"multi_label_{kind}"
-    return build
-
-
 # beyond the paper's nine: the self-supervised policies trained on every direction that works (avlib.learning.fitting)
 for _kind in ("pca_lda_multi", "pca_lr_multi"):
-    register_policy(_kind, _multi(_kind))
+    register_policy(_kind, _learned(_kind))
 
 
 __all__ = ["Policy", "Decision", "PolicyError", "RandomPolicy", "BrickPolicy", "make_policy", "POLICY_NAMES",
