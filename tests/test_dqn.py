@@ -267,3 +267,11 @@ def test_cli_rejects_bad_arguments(capsys):
     assert "--episodes must be >= 1" in capsys.readouterr().err
     assert main(["train", "dqn", "--objects", "no_such_object", "--episodes", "1"]) == 2
     assert "no_such_object" in capsys.readouterr().err
+
+
+def test_the_double_dqn_variant_says_how_to_train_its_missing_model(tmp_path, monkeypatch):
+    from avlib.policies import PolicyError, make_policy
+
+    monkeypatch.setenv("AVLIB_MODELS", str(tmp_path))
+    with pytest.raises(PolicyError, match="train dqn --episodes 1300 --target-sync 100 --double --huber --out"):
+        make_policy("dqn_double")

@@ -140,9 +140,32 @@ def make_policy(name: str, config: AvConfig | None = None, **kwargs) -> Policy:
     return policy
 
 
+DQN_VARIANTS: dict[str, str] = {"dqn_double": "--target-sync 100 --double --huber"}
+"""Q-network variants beyond the paper: policy name -> the `train dqn` options of its model, which lives in
+models_dir(<name>)/dqn.pt (results/models/<name>)."""
+
+
+def _dqn_variant(name: str) -> Callable[..., Policy]:
+    def build(config: AvConfig | None = None, model=None, **kwargs) -> Policy:
+        from avlib.paths import models_dir
+        from avlib.policies.dqn_policy import DQNPolicy
+
+        if model is None:
+            model = models_dir(name)
+            if not (model / "dqn.pt").is_file():
+                raise PolicyError(f"no trained model for {name} at {model / 'dqn.pt'}: train it with `python -m avlib "
+                                  f"train dqn --episodes 1300 {DQN_VARIANTS[name]} --out {model}`")
+        return DQNPolicy(config, model=model, **kwargs)
+    build.__qualname__ = f"dqn_variant_{name}"
+    return build
+
+
 # beyond the paper's nine: the self-supervised policies trained on every direction that works (avlib.learning.fitting)
+# and a Q-network trained with a target network, double DQN and the Huber loss
 for _kind in ("pca_lda_multi", "pca_lr_multi"):
     register_policy(_kind, _learned(_kind))
+for _name in DQN_VARIANTS:
+    register_policy(_name, _dqn_variant(_name))
 
 
 __all__ = ["Policy", "Decision", "PolicyError", "RandomPolicy", "BrickPolicy", "make_policy", "POLICY_NAMES",
