@@ -61,6 +61,7 @@ print(f"{len(df)} episodes: {df['noise'].nunique()} levels x {df['policy'].nuniq
 
 # %%
 df = check_against_truth(df, progress=not SMOKE)
+df[["noise", "key", "success", "steps", "grasp_collides"]].to_parquet(NOISE_DIR / "truth.parquet", index=False)
 print(f"{int(df['grasp_collides'].sum())} of {int(df['grasp_collides'].notna().sum())} found grasps cut the true "
       "surface")
 
@@ -68,10 +69,13 @@ print(f"{int(df['grasp_collides'].sum())} of {int(df['grasp_collides'].notna().s
 # ## Step 3: average steps and success per level
 #
 # Average steps count a failure (no grasp within 5 moves) as 6, as in Figure 10; the cell is
-# "average steps (success %, share of the found grasps that cut the true surface)".
+# "average steps (success %, share of the found grasps that cut the true surface)"; also written to
+# `NOISE_DIR/summary.csv` and `summary.md` (the per-episode truth check: `NOISE_DIR/truth.parquet`).
 
 # %%
 summary = noise_summary(df)
+summary.to_csv(NOISE_DIR / "summary.csv", index=False)
+(NOISE_DIR / "summary.md").write_text(noise_markdown(summary))
 display(Markdown(noise_markdown(summary)))
 
 # %% [markdown]

@@ -28,7 +28,8 @@ EXPECTED = {
                   "results/notebooks/table2_smoke/trials.parquet", "results/notebooks/bench_smoke/manifest.json"],
     "07_rerun_inspection": ["figures/notebooks/07_episode_views.png", "results/notebooks/07_episode.rrd"],
     "08_noise_robustness": ["figures/notebooks/08_noise.png", "results/notebooks/noise_smoke/none/manifest.json",
-                            "results/notebooks/noise_smoke/sigma_3mm/manifest.json"],
+                            "results/notebooks/noise_smoke/sigma_3mm/manifest.json",
+                            "results/notebooks/noise_smoke/summary.csv", "results/notebooks/noise_smoke/truth.parquet"],
 }
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 VIEWER_TAG = "rerun-viewer"  # the cell of notebook 07 that shows the recording inline
