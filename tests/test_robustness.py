@@ -14,7 +14,7 @@ from avlib.metrics.robustness import breaking_points, noise_markdown, noise_summ
 from avlib.perception.capture import capture
 from avlib.sim.noise import apply_noise
 from avlib.sim.scene import Scene
-from avlib.study.robustness import CLEAN, level_config, level_dir, run_robustness
+from avlib.study.robustness import CLEAN, check_against_truth, level_config, level_dir, run_robustness
 from avlib.study.store import load_results
 
 START = Viewpoint(180.0, 180.0 / 7.0)
@@ -63,6 +63,18 @@ def test_the_reference_level_is_the_paper_simulation_and_reruns_add_nothing(tmp_
     again = run_robustness(*grid, tmp_path / "noise", levels=(2.0,), progress=False)
     assert len(again) == 4 and len(load_results(level_dir(tmp_path / "noise", 2.0))) == 2
     assert again.sort_values(["noise", "key"])["steps"].tolist() == df.sort_values(["noise", "key"])["steps"].tolist()
+    with pytest.raises(ValueError, match="sigma_mm"):  # a bad level is refused before any level is run
+        run_robustness(*grid, tmp_path / "bad", levels=(1.0, -1.0), progress=False)
+    with pytest.raises(ValueError, match="repeat"):
+        run_robustness(*grid, tmp_path / "bad", levels=(2.0, 2.0000001), progress=False)
+    assert not (tmp_path / "bad").exists()
+    # the truth check: a nullable flag on exactly the episodes with a grasp, by position (repeated index labels)
+    twice = pd.concat([df, df])
+    checked = check_against_truth(twice, progress=False)
+    assert str(checked["grasp_collides"].dtype) == "boolean" and checked.index.equals(twice.index)
+    found = (checked["success"].astype(bool) & checked["grasp"].notna()).to_numpy()
+    assert found.any() and (checked["grasp_collides"].notna().to_numpy() == found).all()
+    assert not checked["grasp_collides"][found].any()  # brick on a 6 cm cube, clean or at 2 mm: clear
 
 
 def test_a_grasp_found_from_all_around_is_clear_of_the_true_surface_and_one_pushed_in_is_not():
@@ -87,17 +99,34 @@ def _table(rows):
 
 def test_breaking_points_name_the_first_level_that_costs_steps():
     rows = []
-    for lv, mm, s_bfs, s_h in [(CLEAN, np.nan, 1, 1), ("0 mm", 0.0, 1, 1), ("2 mm", 2.0, 1, 2), ("5 mm", 5.0, 2, 6)]:
+    # rows in neither label nor numeric order: "10 mm" sorts before "2 mm" as text
+    for lv, mm, s_bfs, s_h in [("10 mm", 10.0, 2, 6), ("0 mm", 0.0, 1, 1), (CLEAN, np.nan, 1, 1), ("2 mm", 2.0, 1, 2)]:
         for _ in range(4):
             rows.append(("o", "bfs", lv, mm, True, s_bfs))
             rows.append(("o", "heuristic3d", lv, mm, s_h < 6, s_h))
     summary = noise_summary(_table(rows))
-    assert list(dict.fromkeys(summary["noise"])) == [CLEAN, "0 mm", "2 mm", "5 mm"]
+    assert list(dict.fromkeys(summary["noise"])) == [CLEAN, "0 mm", "2 mm", "10 mm"]
     bp = breaking_points(summary).set_index("policy")
-    assert bp.loc["bfs", "breaks_at_mm"] == 5.0 and bp.loc["heuristic3d", "breaks_at_mm"] == 2.0
+    assert bp.loc["bfs", "breaks_at_mm"] == 10.0 and bp.loc["heuristic3d", "breaks_at_mm"] == 2.0
     assert bp.loc["heuristic3d", "steps_there"] == 2.0
     md = noise_markdown(summary)
     assert "| heuristic3d | 1.00 (100 %) | 1.00 (100 %) | 2.00 (100 %) | 6.00 (0 %) |" in md
+    with pytest.raises(ValueError, match="pooled summary"):
+        breaking_points(noise_summary(_table(rows), by_object=True))
+    with pytest.raises(ValueError, match="noise-free reference"):
+        breaking_points(summary[summary["noise"] != CLEAN])
+    with pytest.raises(ValueError, match="no rows"):
+        noise_summary(_table([]))
+
+
+def test_the_share_of_colliding_grasps_ignores_episodes_without_a_grasp():
+    rows = [("o", "bfs", lv, mm, ok, 1 if ok else 6) for lv, mm in [(CLEAN, np.nan), ("1 mm", 1.0)]
+            for ok in (True, True, False)]
+    flags = [False, False, None, True, False, None]
+    for col in (pd.array(flags, dtype="boolean"), pd.Series([pd.NA if f is None else f for f in flags], dtype=object)):
+        summary = noise_summary(_table(rows).assign(grasp_collides=col))
+        assert summary["colliding"].tolist() == [0.0, 0.5]
+    assert "| bfs | 2.67 (67 %, 0 % cut) | 2.67 (67 %, 50 % cut) |" in noise_markdown(summary)
 
 
 def test_the_figure_is_written(tmp_path):

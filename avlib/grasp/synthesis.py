@@ -491,11 +491,13 @@ def gripper_boxes(grasp: Grasp, config: GraspConfig | None = None, include_basic
 
 
 def points_in_gripper(grasp: Grasp, points: np.ndarray, config: GraspConfig | None = None,
-                      include_basic: bool = False) -> dict[str, int]:
-    """Number of `points` (world) inside each collision box of the grasp."""
+                      include_basic: bool = False, shrink: float = 0.0) -> dict[str, int]:
+    """Number of `points` (world, m) inside each collision box of the grasp, every box shrunk by `shrink` (m) on
+    each side (a point must lie deeper than `shrink` inside a box to count)."""
     pts = np.asarray(points, float).reshape(-1, 3)
     out = {}
     for name, T, lo, hi in gripper_boxes(grasp, config, include_basic):
         local = (pts - T[:3, 3]) @ T[:3, :3]
-        out[name] = int(np.count_nonzero(Box(name, tuple(lo), tuple(hi)).contains(local)))
+        box = Box(name, tuple(np.asarray(lo) + shrink), tuple(np.asarray(hi) - shrink))
+        out[name] = int(np.count_nonzero(box.contains(local)))
     return out

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from avlib.grasp.synthesis import Grasp, GraspConfig, gripper_boxes
+from avlib.grasp.synthesis import Grasp, GraspConfig, points_in_gripper
 
 
 def grasp_from_json(d: dict) -> Grasp:
@@ -45,16 +45,10 @@ def default_tolerance(config: GraspConfig | None = None) -> float:
 
 def box_intrusions(grasp: Grasp, samples: np.ndarray, tol: float | None = None,
                    config: GraspConfig | None = None) -> dict[str, int]:
-    """Surface samples (world, m) deeper than `tol` inside each gripper box (fingers, palm, camera and the two
+    """Surface samples (world, m) deeper than `tol` (m) inside each gripper box (fingers, palm, camera and the two
     axis-check boxes): {box name: count}."""
     tol = default_tolerance(config) if tol is None else float(tol)
-    pts = np.asarray(samples, float).reshape(-1, 3)
-    out = {}
-    for name, T, lo, hi in gripper_boxes(grasp, config, include_basic=True):
-        local = (pts - T[:3, 3]) @ T[:3, :3]
-        out[name] = int(np.count_nonzero(np.all((local >= np.asarray(lo) + tol) & (local <= np.asarray(hi) - tol),
-                                                axis=1)))
-    return out
+    return points_in_gripper(grasp, samples, config, include_basic=True, shrink=tol)
 
 
 def collides_with_truth(grasp: Grasp, samples: np.ndarray, tol: float | None = None,

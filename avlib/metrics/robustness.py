@@ -13,12 +13,18 @@ import pandas as pd
 from avlib.config import MAX_MOVES
 from avlib.metrics.figures import POLICY_MARKERS, _new_figure, _save, policy_colour
 from avlib.metrics.tables import average_steps, check_episode_table, ordered_policies, success_curves
-
-CLEAN = "none"  # the label of the noise-free level (avlib.study.robustness.CLEAN)
+from avlib.study.robustness import CLEAN  # the label of the noise-free level
 
 
 def _check(df: pd.DataFrame) -> None:
     check_episode_table(df, ("object", "policy", "success", "steps", "noise", "noise_mm"), "noise-study table")
+    if df.empty:
+        raise ValueError("the noise-study table has no rows; expected the episode rows of run_robustness")
+
+
+def _check_summary(summary: pd.DataFrame, what: str) -> None:
+    if "object" in summary.columns:
+        raise ValueError(f"{what} needs the pooled summary (noise_summary(df)), not the per-object one")
 
 
 def _levels(df: pd.DataFrame) -> list[str]:
@@ -37,7 +43,7 @@ def noise_summary(df: pd.DataFrame, by_object: bool = False) -> pd.DataFrame:
     by = ["noise", "object", "policy"] if by_object else ["noise", "policy"]
     s = average_steps(df, by=by, measure="moves").drop(columns="unit")
     if "grasp_collides" in df:
-        c = df.assign(_c=df["grasp_collides"].astype("float")).groupby(by)["_c"].mean()
+        c = df.assign(_c=pd.to_numeric(df["grasp_collides"]).astype(float)).groupby(by)["_c"].mean()  # NA -> NaN
         s["colliding"] = s.set_index(by).index.map(c).to_numpy(float)
     mm = df.groupby("noise")["noise_mm"].first()
     s.insert(1, "noise_mm", s["noise"].map(mm))
@@ -50,6 +56,7 @@ def breaking_points(summary: pd.DataFrame, steps_tol: float = 0.25, success_tol:
     """Per policy: the lowest noise level (mm) at which the average steps exceed the noise-free reference's by
     more than `steps_tol` or the success rate falls by more than `success_tol` (NaN: never, at the levels run).
     Columns [policy, clean_steps, clean_success, breaks_at_mm, steps_there, success_there]."""
+    _check_summary(summary, "breaking_points")
     rows = []
     for pol in ordered_policies(summary["policy"].unique()):
         s = summary[summary["policy"] == pol]
@@ -70,6 +77,7 @@ def breaking_points(summary: pd.DataFrame, steps_tol: float = 0.25, success_tol:
 def noise_markdown(summary: pd.DataFrame) -> str:
     """A markdown table: one row per policy, one column per level, cells 'average steps (success %)', plus
     ', c % cut' (the share of found grasps that cut the true surface) when the summary has `colliding`."""
+    _check_summary(summary, "noise_markdown")
     levels = list(dict.fromkeys(summary["noise"]))
     head = "| policy | " + " | ".join(levels) + " |\n|---|" + "---|" * len(levels) + "\n"
     body = ""
@@ -144,7 +152,7 @@ def robustness_figure(df: pd.DataFrame, path: str | Path | None = None, title: s
     for j in range(n, nrows * ncols):
         fig.delaxes(axes[j // ncols][j % ncols])
     objs = ", ".join(sorted(df["object"].unique()))
-    fig.suptitle(title or f"Depth-noise robustness ({objs}); every level adds Dex-Net-style and grazing-angle "
-                 "noise at their defaults", fontsize=9.5)
+    fig.suptitle(title or f"Depth-noise robustness ({objs}); every level but 'none' adds Dex-Net-style and "
+                 "grazing-angle noise at their defaults", fontsize=9.5)
     fig.tight_layout()
     return _save(fig, path)

@@ -146,6 +146,7 @@ models_dir(<name>)/dqn.pt (results/models/<name>)."""
 
 
 def _dqn_variant(name: str) -> Callable[..., Policy]:
+    """The factory of a DQN_VARIANTS policy: DQNPolicy on models_dir(name) unless `model=` is given."""
     def build(config: AvConfig | None = None, model=None, **kwargs) -> Policy:
         from avlib.paths import models_dir
         from avlib.policies.dqn_policy import DQNPolicy

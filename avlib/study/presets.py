@@ -117,7 +117,7 @@ NOISE_OBJECTS: tuple[str, ...] = ("003_cracker_box", "006_mustard_bottle", "021_
 policy, and the toy airplane's BFS alone would cost more than the other four together."""
 NOISE_LEARNED = "dqn"
 """The learned policy of the noise study: the one with the fewest average steps in the committed results/paper12
-(tested)."""
+(run with the results/models/dqn of before its retraining; not checked by a test)."""
 
 
 def noise_study(smoke: bool) -> NoiseStudy:

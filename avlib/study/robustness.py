@@ -32,7 +32,7 @@ CLEAN = "none"
 
 def level_label(sigma_mm: float | None) -> str:
     """'none' for the noise-free reference (None), else e.g. '2 mm'."""
-    return CLEAN if sigma_mm is None else f"{float(sigma_mm):g} mm"
+    return CLEAN if sigma_mm is None else f"{float(sigma_mm) + 0.0:g} mm"  # + 0.0: -0.0 is 0
 
 
 def level_config(sigma_mm: float | None, base: AvConfig | None = None,
@@ -52,7 +52,7 @@ def level_config(sigma_mm: float | None, base: AvConfig | None = None,
 
 def level_dir(out: str | Path, sigma_mm: float | None) -> Path:
     """The result store of one level: out/none or out/sigma_<s>mm (a '.' in s becomes 'p')."""
-    name = CLEAN if sigma_mm is None else f"sigma_{float(sigma_mm):g}mm".replace(".", "p")
+    name = CLEAN if sigma_mm is None else f"sigma_{float(sigma_mm) + 0.0:g}mm".replace(".", "p")
     return Path(out) / name
 
 
@@ -71,10 +71,14 @@ def run_robustness(objects: Sequence[str], poses: int, policies: Sequence[str], 
     todo: list[float | None] = ([None] if clean else []) + [float(s) for s in levels]
     if not todo:
         raise ValueError("no noise level to run: give levels or clean=True")
+    cfgs = [level_config(s, base) for s in todo]  # every level checked before any is run
+    names = [level_dir(out, s).name for s in todo]
+    if len(set(names)) < len(names) or len({level_label(s) for s in todo}) < len(todo):
+        raise ValueError(f"noise levels {list(levels)} repeat or share a label/folder ({names}); give distinct "
+                         "levels (labels and folder names keep 6 significant digits)")
     tasks = make_tasks(list(objects), poses, list(policies), seed=seed)
     frames = []
-    for s in todo:
-        cfg = level_config(s, base)
+    for s, cfg in zip(todo, cfgs):
         if progress:
             print(f"noise level {level_label(s)}: {len(tasks)} episodes -> {level_dir(out, s)}", flush=True)
         df = run_benchmark(tasks, level_dir(out, s), config=cfg, executor="serial" if workers <= 1 else "process",
@@ -86,22 +90,31 @@ def run_robustness(objects: Sequence[str], poses: int, policies: Sequence[str], 
 
 
 def check_against_truth(df: "pd.DataFrame", n_samples: int = 20000, tol: float | None = None,
-                        progress: bool = True) -> "pd.DataFrame":
-    """`df` plus `grasp_collides`: True when the episode's grasp has a gripper box cutting the true object surface
-    (avlib.grasp.truth.collides_with_truth, `n_samples` surface samples per scene, tolerance half a voxel's
-    diagonal), False when it does not, <NA> for episodes without a grasp. One scene per (object, pose, yaw)."""
+                        progress: bool = True, config: AvConfig | None = None) -> "pd.DataFrame":
+    """`df` plus `grasp_collides` (nullable boolean): True when the episode's grasp has a gripper box holding
+    true-surface samples (world frame) deeper than `tol` (m; default half a voxel's diagonal, 6.5 mm;
+    avlib.grasp.truth.collides_with_truth, `n_samples` surface samples per scene), False when it holds none, <NA>
+    for episodes without a grasp. One scene per (object, pose_index, yaw_deg), built with `config` (default: the
+    paper preset; give the `base` of run_robustness if it was another: the settled object pose depends on it).
+    Only the surface is sampled: a box wholly inside the object is not seen."""
+    import numpy as np
     import pandas as pd
     from tqdm.auto import tqdm
 
     from avlib.grasp.truth import collides_with_truth, grasp_from_json, surface_samples
     from avlib.sim.scene import Scene
 
-    out = pd.Series(pd.NA, index=df.index, dtype="boolean")
-    has = df["success"].astype(bool) & df["grasp"].notna()
-    groups = df[has].groupby(["object", "pose_index", "yaw_deg"]).groups
-    for (obj, pose_index, yaw), idx in tqdm(groups.items(), desc="truth check", disable=not progress):
-        with Scene(obj, yaw_deg=float(yaw), pose_index=int(pose_index)) as scene:
+    missing = [c for c in ("object", "pose_index", "yaw_deg", "success", "grasp") if c not in df.columns]
+    if missing:
+        raise ValueError(f"check_against_truth needs episode rows (run_robustness, load_results); missing {missing}")
+    flags = np.full(len(df), None, dtype=object)  # by position: the index of `df` may repeat labels
+    has = (df["success"].fillna(False).astype(bool) & df["grasp"].notna()).to_numpy()
+    sub = df[has].reset_index(drop=True)
+    rows = np.flatnonzero(has)
+    groups = sub.groupby(["object", "pose_index", "yaw_deg"]).indices
+    for (obj, pose_index, yaw), pos in tqdm(groups.items(), desc="truth check", disable=not progress):
+        with Scene(obj, yaw_deg=float(yaw), pose_index=int(pose_index), config=config) as scene:
             samples = surface_samples(scene.mesh.vertices, scene.mesh.faces, scene.object_pose, n_samples)
-        for i in idx:
-            out[i] = collides_with_truth(grasp_from_json(df.at[i, "grasp"]), samples, tol)
-    return df.assign(grasp_collides=out)
+        for j in pos:
+            flags[rows[j]] = collides_with_truth(grasp_from_json(sub.at[j, "grasp"]), samples, tol)
+    return df.assign(grasp_collides=pd.Series(pd.array(flags, dtype="boolean"), index=df.index))
