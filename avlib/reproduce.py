@@ -178,7 +178,9 @@ def run_stage(stage: str, plan: Plan, progress: bool = True) -> dict:
 # what each stage reads from the stages before it (a stage is stale when one of them changes)
 DEPENDS: dict[str, tuple[str, ...]] = {"data": (), "fit": ("data",), "dqn": (), "bench": ("fit", "dqn"),
                                        "table2": ("dqn",), "report": ("bench", "table2")}
-LEARNED = ("pca_lda", "pca_lr", "dqn")
+LEARNED = ("pca_lda", "pca_lr", "dqn", "pca_lda_multi", "pca_lr_multi", "dqn_double")
+"""Policies whose rows depend on trained models (the paper's three and the registered variants; a store holding
+rows of any of them is not mixed with rows of retrained models)."""
 
 
 def _dependents(stage: str) -> set[str]:
