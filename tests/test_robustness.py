@@ -133,3 +133,17 @@ def test_the_figure_is_written(tmp_path):
     rows = [("o", p, lv, mm, True, 1) for p in ("bfs", "brick") for lv, mm in [(CLEAN, np.nan), ("1 mm", 1.0)]]
     robustness_figure(_table(rows), tmp_path / "f.png")
     assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_noise_study_runs_the_best_learned_policy_of_the_committed_study():
+    """presets.NOISE_LEARNED is the learned policy (the paper's three and the registered variants) with the fewest
+    average steps (failures = 6) over every episode of results/paper12."""
+    from avlib.metrics.tables import average_steps
+    from avlib.reproduce import LEARNED
+    from avlib.study import presets
+
+    df = load_results(presets.committed("paper12"))
+    avg = average_steps(df[df["policy"].isin(LEARNED)], by=("policy",), measure="moves").set_index("policy")
+    assert len(avg) >= 3
+    assert avg["average_steps"].idxmin() == presets.NOISE_LEARNED, avg["average_steps"].to_dict()
+    assert presets.NOISE_LEARNED in presets.noise_study(False).study.policies
