@@ -23,8 +23,9 @@ def models_root() -> Path:
 
 
 def models_dir(kind: str) -> Path:
-    """The folder of one kind of trained model ("ssl", "dqn", or a variant such as "dqn_double"): models_root() / kind; for "ssl", $AVLIB_SSL_DIR
-    when it is set (the variable of avlib 0.1.0, kept so that existing scripts keep working)."""
+    """The folder of one kind of trained model ("ssl", "dqn", or a variant such as "dqn_double"): models_root() /
+    kind; for "ssl", $AVLIB_SSL_DIR when it is set (the variable of avlib 0.1.0, kept so that existing scripts keep
+    working)."""
     if kind == "ssl" and os.environ.get(SSL_DIR_ENV):
         return Path(os.environ[SSL_DIR_ENV])
     return models_root() / kind

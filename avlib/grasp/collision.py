@@ -207,7 +207,7 @@ class GripperChecker:
         # candidates the pre-tests rejected at every pitch before their exact axis-box test: classified (axis or
         # gripper) once the search ends without a grasp, if `classify` is set (costs exact tests; off in episodes)
         self.classify = False
-        self._deferred: list[tuple[np.ndarray, np.ndarray, float]] = []
+        self._deferred: list[tuple[np.ndarray, np.ndarray, float, np.ndarray]] = []
         self.max_witnesses = max_witnesses
         self._wit = np.zeros((0, 3))
         self._box_order = [0, 1, 2, 3]  # camera, right finger, left finger, hand (the original's order)
@@ -310,16 +310,13 @@ class GripperChecker:
                     if b_free[i].all():
                         self.n_gripper_blocked += 1
                     else:  # its exact axis test never ran: which stage removed it is decided at the end
-                        self._deferred.append((Rb[i], c[i], float(w[i])))
+                        self._deferred.append((Rb[i], c[i], float(w[i]), b_free[i]))
                     continue
                 wk = float(w[i])
                 self.n_exact += 1
-                if not b_free[i].all():
-                    T0 = hand_pose(Rb[i], c[i], 0.0, sz)
-                    basic = basic_finger_boxes(wk, sz)
-                    if any(not b_free[i, j] and cc.box_collides(T0, basic[j]) for j in range(2)):
-                        self.n_axis_blocked += 1
-                        continue
+                if self._axis_collides(Rb[i], c[i], wk, b_free[i]):
+                    self.n_axis_blocked += 1
+                    continue
                 boxes = gripper_model_boxes(wk, fz, self.allowance)
                 any_free = False
                 for a_i in np.flatnonzero(~bad[i]):
@@ -344,14 +341,18 @@ class GripperChecker:
 
     def _classify_deferred(self) -> None:
         """Count the deferred candidates as axis- or gripper-blocked (exact axis-box test; `classify` only)."""
-        for Rb, c, w in self._deferred:
-            if not self.classify:
-                self.n_gripper_blocked += 1
-                continue
-            T0 = hand_pose(Rb, c, 0.0, self.standoff)
-            basic = basic_finger_boxes(w, self.standoff)
-            if any(self.cloud.box_collides(T0, b) for b in basic):
+        for Rb, c, w, known_free in self._deferred:
+            if self.classify and self._axis_collides(Rb, c, w, known_free):
                 self.n_axis_blocked += 1
             else:
                 self.n_gripper_blocked += 1
         self._deferred = []
+
+    def _axis_collides(self, Rb: np.ndarray, c: np.ndarray, w: float, known_free: np.ndarray) -> bool:
+        """The exact test of the two axis-check boxes at alpha = 0 (base frame Rb, grasp centre c, width w in m),
+        skipping the boxes the ball bounds already showed free (`known_free`, 2 bools)."""
+        if known_free.all():
+            return False
+        T0 = hand_pose(Rb, c, 0.0, self.standoff)
+        basic = basic_finger_boxes(w, self.standoff)
+        return any(not known_free[j] and self.cloud.box_collides(T0, basic[j]) for j in range(2))

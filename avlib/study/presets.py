@@ -116,8 +116,8 @@ NOISE_OBJECTS: tuple[str, ...] = ("003_cracker_box", "006_mustard_bottle", "021_
 """Two hard and two medium benchmark objects (paper classes); the easy ones are solved in one move by every
 policy, and the toy airplane's BFS alone would cost more than the other four together."""
 NOISE_LEARNED = "pca_lr_multi"
-"""The learned policy of the noise study: the one with the fewest average steps in the committed results/paper12
-(run with the results/models/dqn of before its retraining; not checked by a test)."""
+"""The learned policy of the noise study: the one (of avlib.reproduce.LEARNED) with the fewest average steps in the
+committed results/paper12 (tested)."""
 
 
 def noise_study(smoke: bool) -> NoiseStudy:

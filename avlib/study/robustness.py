@@ -77,13 +77,13 @@ def run_robustness(objects: Sequence[str], poses: int, policies: Sequence[str], 
         raise ValueError(f"noise levels {list(levels)} repeat or share a label/folder ({names}); give distinct "
                          "levels (labels and folder names keep 6 significant digits)")
     tasks = make_tasks(list(objects), poses, list(policies), seed=seed)
+    keys = {t.key for t in tasks}
     frames = []
     for s, cfg in zip(todo, cfgs):
         if progress:
             print(f"noise level {level_label(s)}: {len(tasks)} episodes -> {level_dir(out, s)}", flush=True)
         df = run_benchmark(tasks, level_dir(out, s), config=cfg, executor="serial" if workers <= 1 else "process",
                            workers=workers, progress=progress)
-        keys = {t.key for t in tasks}
         df = df[df["key"].isin(keys)]  # a store may hold more than this grid (another run into the same folder)
         frames.append(df.assign(noise=level_label(s), noise_mm=np.nan if s is None else s))
     return pd.concat(frames, ignore_index=True)
