@@ -147,3 +147,23 @@ def test_the_noise_study_runs_the_best_learned_policy_of_the_committed_study():
     assert len(avg) >= 3
     assert avg["average_steps"].idxmin() == presets.NOISE_LEARNED, avg["average_steps"].to_dict()
     assert presets.NOISE_LEARNED in presets.noise_study(False).study.policies
+
+
+def test_true_normals_and_quality_measure_the_mesh():
+    """On the 10x8x4 cm prism: a point 1 cm above the top face is 1 cm from the mesh with a vertical normal there,
+    and two contacts on opposite side faces, straight across, have the ideal quality of 180 deg."""
+    from avlib.grasp.truth import true_normals, true_quality
+
+    with Scene("prism_10x8x4", yaw_deg=0.0) as scene:
+        V, F, T = scene.mesh.vertices, scene.mesh.faces, scene.object_pose
+        S = surface_samples(V, F, T, 2000)
+    top, centre = S[:, 2].max(), S.mean(axis=0)
+    n, d = true_normals(V, F, T, np.array([[centre[0], centre[1], top + 0.01]]))
+    assert d[0] == pytest.approx(0.01, abs=1e-4) and abs(n[0, 2]) == pytest.approx(1.0, abs=1e-6)
+    lo, hi = S.min(axis=0), S.max(axis=0)
+    across = np.array([[lo[0], centre[1], centre[2]], [hi[0], centre[1], centre[2]]])
+    assert true_quality(V, F, T, across) == pytest.approx(180.0, abs=0.5)
+    tilted = across + np.array([[0.0, -0.02, 0.0], [0.0, 0.02, 0.0]])  # the axis 22 deg off both normals
+    assert true_quality(V, F, T, tilted) < 140.0
+    with pytest.raises(ValueError, match="not a stored grasp"):
+        grasp_from_json({"width": 0.05})
