@@ -102,6 +102,9 @@ class PerceptionConfig:
     # not become free space (else thin "grasps" appear inside it). None = the original rule.
     first_view_column_margin: float | None = 0.015
     first_view_column_height: float = 0.03
+    # ... and that footprint swept this far (m) away from the first camera (horizontally): the object's hidden far
+    # side (a box seen from its front) lies there and its top projects outside a low start image. None = no sweep.
+    first_view_column_depth: float | None = 0.10
     # pass-through crop relative to the table-top centre (m): x, y half widths; z absolute offsets
     crop_half_xy: tuple[float, float] = (0.25, 0.25)
     crop_z: tuple[float, float] = (-0.145, 0.475)

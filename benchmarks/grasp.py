@@ -20,7 +20,8 @@ reported quality against its quality with the true normals.
 `--truth`: per object, yaw (0, 90, 180, 270) and view set (start; start + NE; start + a ring at polar 45; views all
 around), the chosen grasp's boxes (fingers, palm, camera, the two axis-check boxes) against 20 000 samples of the
 true mesh: samples deeper inside a box than a voxel's half diagonal (6.5 mm) are violations; prints each and the
-count.
+count. `--allowance N` sets the points a finger box may hold (the paper's 5). Measured over all 21 shared objects
+(22_windex_bottle does not stand): 0 of 121 grasps cut the true surface; with --allowance 0: see docs/choices.md.
 
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp.py [--objects a,b|paper12|all] [--repeats N] [--stages]
        [--funnel | --normals | --truth]
@@ -144,10 +145,12 @@ def normals_report(objects: list[str], ks=(10, 20), yaw: float = 30.0) -> None:
               + f" {ang_flat:8.1f} {rep:7.1f} {tru:7.1f}")
 
 
-def truth_report(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0), n_samples: int = 20000) -> None:
+def truth_report(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0), n_samples: int = 20000,
+                 allowance: int | None = None) -> None:
     """Per object, yaw and view set (start only, start + NE, a ring at polar 45 + start, views all around): does the
-    chosen grasp's finger, palm or camera box hold true-surface samples deeper than a voxel's half diagonal?"""
-    cfg = GraspConfig()
+    chosen grasp's finger, palm or camera box hold true-surface samples deeper than a voxel's half diagonal?
+    `allowance` overrides the finger boxes' point allowance (GraspConfig.finger_allowance, 5)."""
+    cfg = GraspConfig() if allowance is None else GraspConfig(finger_allowance=allowance)
     tol = truth.default_tolerance(cfg)
     sets = {"start": [START], "start+NE": [START, move(START, "NE")],
             "ring45": [START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)], "all-around": all_around()}
@@ -169,7 +172,8 @@ def truth_report(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0), n_samples: 
                     if v:
                         n_bad += 1
                         print(f"  {obj:26s} yaw {yaw:4.0f} {name:10s}: " + ", ".join(f"{k} {c}" for k, c in v.items()))
-    print(f"{n_bad} of {n_grasps} grasps have true-surface samples inside a box")
+    print(f"{n_bad} of {n_grasps} grasps have true-surface samples inside a box (finger allowance "
+          f"{cfg.finger_allowance} points)")
 
 
 def main() -> None:
@@ -181,6 +185,7 @@ def main() -> None:
     ap.add_argument("--funnel", action="store_true", help="the grasp funnel instead of timings (module docstring)")
     ap.add_argument("--normals", action="store_true", help="estimated vs true normals per object (module docstring)")
     ap.add_argument("--truth", action="store_true", help="gripper boxes against the true mesh (module docstring)")
+    ap.add_argument("--allowance", type=int, default=None, help="--truth: points a finger box may hold (default 5)")
     args = ap.parse_args()
 
     ycb = ycb_ids()
@@ -188,7 +193,10 @@ def main() -> None:
         objs = (ycb or PROCEDURAL) if args.objects in ("", "all") else (
             [o for o in PAPER12 if o in ycb] if args.objects == "paper12" else
             [o.strip() for o in args.objects.split(",") if o.strip()])
-        (funnel if args.funnel else normals_report if args.normals else truth_report)(list(objs))
+        if args.truth:
+            truth_report(list(objs), allowance=args.allowance)
+        else:
+            (funnel if args.funnel else normals_report)(list(objs))
         return
     if args.objects == "paper12":
         objects = [o for o in PAPER12 if o in ycb]

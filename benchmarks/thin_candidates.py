@@ -4,8 +4,10 @@ For the first --poses poses of each object's 100 study poses (pose numbers 0, 1,
 benchmark start: with the paper's synthesiser and with `GraspConfig(thin_candidates=False)`. Each found grasp is
 checked against the true mesh (avlib.grasp.truth: 20 000 surface samples, 6.5 mm tolerance). Prints, per object
 and setting, the poses solved, BFS's average steps (failures = 6) and the grasps that cut the true surface.
-Measured (--poses 20, 2 workers, 3 min): paper 1.838 average steps and 4 cutting grasps (all thin), without
-thin candidates 1.888 and none; every pose solved either way.
+Measured (--poses 20, 2 workers, 3 min): before the swept first-view column (docs/choices.md C3) paper 1.838
+average steps and 4 cutting grasps (all thin), without thin candidates 1.888 and none; with it, 1.888 and no cutting
+grasp either way (no thin candidate is chosen on these objects: their solid insides stay unexplored). Every pose
+solved in all four runs.
 
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/thin_candidates.py [--objects 003_cracker_box,...]
        [--poses 10] [--workers 2]

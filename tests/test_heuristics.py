@@ -322,8 +322,10 @@ def test_2d_heuristic_moves_towards_the_occluded_side(prism):
     assert tr.valid[d] and tr.raw[d] == tr.raw.max() and tr.raw[d] > 2 * tr.raw[opposite]
     obj, U = prism.state.object_points, prism.state.unexplored_points
     band = U[(U[:, 2] >= obj[:, 2].min()) & (U[:, 2] <= obj[:, 2].max() + 0.05)]
+    # (measured 564 vs 296 points; the first view's swept column, docs/choices.md C3, holds points behind the
+    # prism that the opposite view also frees: 335 vs 62 before it)
     assert _revealed(prism.scene, prism.state, band, move(START, d)) > \
-        2 * _revealed(prism.scene, prism.state, band, move(START, opposite))
+        1.5 * _revealed(prism.scene, prism.state, band, move(START, opposite))
 
 
 def test_infogain_jumps_to_a_view_that_sees_more_than_home(prism):

@@ -20,7 +20,7 @@ from avlib.perception.cloud import (
     voxel_downsample,
     voxel_sums,
 )
-from avlib.perception.state import EnvironmentState, keep_mask
+from avlib.perception.state import EnvironmentState, image_pixels, keep_mask
 from avlib.sim.scene import Open3DRenderer, Scene
 
 START = Viewpoint(180.0, 180.0 / 7.0)
@@ -100,10 +100,16 @@ def test_seen_free_space_is_removed(prism_capture):
     # the start view looks down on the object: nothing above its top (beyond the kept column of 3 cm over
     # the footprint, see first_view_column_height) can be hidden from it
     assert not np.any(st0.unexplored_points[:, 2] > top + scene.config.perception.first_view_column_height + 0.01)
-    # after views all around, no unexplored point lies 2 cm away from the prism and 2 cm above the table
+    # after views all around, no unexplored point that some view had inside its image lies 2 cm away from the
+    # prism and 2 cm above the table (points no image holds stay: a view says nothing about them; the first
+    # view's column keeps a few above the 20 cm prism's back, outside every image of this set)
     st = cap.state
-    d = box_sdf(transform_points(invert(scene.object_pose), st.unexplored_points), size)
-    assert not np.any((d > 0.02) & (st.unexplored_points[:, 2] > st.table_height + 0.02))
+    U = st.unexplored_points
+    seen = np.zeros(len(U), bool)
+    for v in st.views:
+        seen |= image_pixels(U, v.camera_pose, st.config.camera)[3]
+    d = box_sdf(transform_points(invert(scene.object_pose), U), size)
+    assert not np.any(seen & (d > 0.02) & (U[:, 2] > st.table_height + 0.02))
     # the layers below the table top are never removed
     lat = st.lattice
     below = lat.all_points()
@@ -220,3 +226,42 @@ def test_view_filled_by_a_large_object_uses_the_start_views_table():
         st = cache.add(base, vp)
         assert st.views[0].plane.n_inliers == 0 or st.views[1].plane.n_inliers == 0
         assert len(st.object_points) > len(base.object_points)
+
+
+def test_column_mask_sweeps_the_footprint_away_from_the_camera():
+    """A 2 x 2 cm footprint at the origin seen from x = -1 m, swept 10 cm: points behind it (up to 10 cm) are in
+    the column, points in front of it, beside it or beyond the sweep are not; no sweep = the footprint alone."""
+    from avlib.perception.state import column_mask
+
+    lo, hi, cam = np.array([-0.01, -0.01]), np.array([0.01, 0.01]), np.array([-1.0, 0.0])
+    xy = np.array([[0.0, 0.0], [0.05, 0.0], [0.109, 0.009], [0.12, 0.0], [-0.02, 0.0], [0.05, 0.02]])  # m
+    assert column_mask(xy, lo, hi, cam, 0.10).tolist() == [True, True, True, False, False, False]
+    assert column_mask(xy, lo, hi, cam, 0.0).tolist() == [True, False, False, False, False, False]
+    # a diagonal camera sweeps diagonally
+    diag = column_mask(np.array([[0.05, 0.05], [0.05, -0.05]]), lo, hi, np.array([-1.0, -1.0]), 0.10)
+    assert diag.tolist() == [True, False]
+
+
+def test_first_view_keeps_the_hidden_back_of_a_deep_box(ycb_root, monkeypatch):
+    """003_cracker_box at yaw 90 shows the start view its 6 cm face; its 16 cm depth runs away from the camera
+    and the back of its top leaves the start image. With the column swept 10 cm no lattice point deeper than 6 mm
+    inside the box is declared free; with the footprint column alone (the previous rule) hundreds are."""
+    import open3d as o3d
+
+    monkeypatch.setenv("AVLIB_YCB_ROOT", str(ycb_root))
+    lost = {}
+    for depth in (0.10, None):
+        cfg = paper()
+        cfg = cfg.with_(perception=replace(cfg.perception, first_view_column_depth=depth))
+        with Scene("003_cracker_box", yaw_deg=90.0, config=cfg) as scene:
+            st = capture(scene, [START], config=cfg).state
+            T = scene.object_pose
+            V = np.asarray(scene.mesh.vertices, float) @ T[:3, :3].T + T[:3, 3]
+        rs = o3d.t.geometry.RaycastingScene()
+        rs.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(np.asarray(scene.mesh.faces, np.uint32)))
+        pts = st.lattice.all_points()
+        inside = pts[rs.compute_signed_distance(o3d.core.Tensor(pts.astype(np.float32))).numpy() < -0.006]
+        unexp = {tuple(p) for p in np.round(st.unexplored_points, 6)}
+        lost[depth] = sum(tuple(p) not in unexp for p in np.round(inside, 6))
+    assert lost[0.10] == 0
+    assert lost[None] > 100

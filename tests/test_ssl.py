@@ -100,8 +100,10 @@ def test_generated_rows_and_training(generated, tmp_path):
         pol = PCAPolicy(kind, model=out)
         pred = pol.model.predict(X)
         assert set(pred) <= set(range(8))
-        if len(set(df["label"])) >= 3:  # the folded affine form predicts exactly like the pipeline
-            assert pol._affine is not None and np.array_equal(pol.predict(X), pred)
+        assert np.array_equal(pol.predict(X), pred)  # the policy predicts exactly like the pipeline ...
+        coef = getattr(pol.model.steps[-1][1], "coef_", None)
+        if len(set(df["label"])) >= 3 and coef is not None and np.abs(coef).max() <= 1e8:
+            assert pol._affine is not None  # ... through the folded affine form when the fit is not degenerate
 
 
 def home_viewpoints(home_path) -> list[Viewpoint]:

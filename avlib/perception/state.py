@@ -146,6 +146,27 @@ def keep_mask(points: np.ndarray, view: View, table_z: float, cam: CameraConfig,
     return keep
 
 
+def column_mask(xy: np.ndarray, lo: np.ndarray, hi: np.ndarray, camera_xy: np.ndarray, depth: float) -> np.ndarray:
+    """True for the horizontal positions xy (N,2; world m) in the rectangle [lo, hi] swept `depth` (m) along the
+    horizontal direction from camera_xy to the rectangle's centre: a point x is inside iff x - s d lies in the
+    rectangle for some s in [0, depth]."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    d = 0.5 * (lo + hi) - np.asarray(camera_xy, float)
+    n = float(np.hypot(*d))
+    d = d / n if n > 1e-9 and depth > 0 else np.zeros(2)
+    s_lo, s_hi = np.zeros(len(xy)), np.full(len(xy), max(depth, 0.0))
+    for i in range(2):
+        if abs(d[i]) < 1e-12:  # no motion along this axis: the coordinate itself must be in range
+            out = (xy[:, i] < lo[i]) | (xy[:, i] > hi[i])
+            s_hi[out] = -1.0
+            continue
+        a, b = (xy[:, i] - hi[i]) / d[i], (xy[:, i] - lo[i]) / d[i]  # s range putting x_i - s d_i in [lo, hi]
+        s_lo = np.maximum(s_lo, np.minimum(a, b))
+        s_hi = np.minimum(s_hi, np.maximum(a, b))
+    return s_lo <= s_hi
+
+
 def make_lattice(reference: View, config: AvConfig | None = None) -> Lattice:
     """Build the unexplored lattice from the reference (first) view's object bbox; needs object points."""
     cfg = config or paper()
@@ -166,8 +187,8 @@ def make_lattice(reference: View, config: AvConfig | None = None) -> Lattice:
         # unexplored, so the interior is never declared free
         m = pc.first_view_column_margin
         omin, omax = obj.min(0), obj.max(0)
-        keep_outside = ((pts[:, 0] >= omin[0] - m) & (pts[:, 0] <= omax[0] + m)
-                        & (pts[:, 1] >= omin[1] - m) & (pts[:, 1] <= omax[1] + m)
+        keep_outside = (column_mask(pts[:, :2], omin[:2] - m, omax[:2] + m, reference.camera_pose[:2, 3],
+                                    pc.first_view_column_depth or 0.0)
                         & (pts[:, 2] <= omax[2] + pc.first_view_column_height))
     keep = keep_mask(pts, reference, lat.table_z, cfg.camera, pc.occlusion_factor, keep_outside=keep_outside)
     if pc.drop_unseeable:

@@ -56,7 +56,8 @@ class PCAPolicy:
 def affine_form(model) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """(W, b, classes) with predict(X) = classes[argmax(X W + b)] for a fitted StandardScaler -> PCA (no
     whitening) -> LDA / one-vs-rest LR pipeline with >= 3 classes (every step is affine and both classifiers
-    predict the argmax of their decision function); None for anything else. Saves the per-step input checks:
+    predict the argmax of their decision function); None for anything else, and for a degenerate fit whose
+    coefficients exceed 1e8 (rounding would change the argmax). Saves the per-step input checks:
     one decision costs a 52 x 8 product instead of ~1-2 ms."""
     from sklearn.decomposition import PCA
     from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
@@ -81,6 +82,8 @@ def affine_form(model) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         return None
     if len(classes) < 3 or coef.shape[0] != len(classes):
         return None
+    if not np.all(np.isfinite(coef)) or np.abs(coef).max() > 1e8:  # a degenerate fit (collinear features, tiny
+        return None  # data: |coef| ~ 1e31 seen): the folded sums would lose the argmax to rounding
     # z = ((x - mean) / scale - pca.mean_) @ C.T;  s = z @ coef.T + icpt
     A = (pca.components_ / scale).T @ coef.T  # (features, classes)
     b = icpt - ((mean / scale + pca.mean_) @ pca.components_.T) @ coef.T
