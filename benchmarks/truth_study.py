@@ -4,6 +4,9 @@ Every episode of a results folder that found a grasp is checked against the true
 (avlib.study.robustness.check_against_truth: 20 000 surface samples, a gripper box holding samples deeper than
 half a voxel's diagonal, 6.5 mm, cuts the object). Prints the share of cutting grasps per object, per policy and
 how many of them are single-point ("thin") candidates; the object groups are split over --workers processes.
+Measured on results/paper12 (35 s, 2 workers): at 8c5e75b (footprint-only first-view column) 315 of 12 925 grasps
+(2.4 %) cut the true surface, 314 of them single-point candidates, all on 003 and 072-a; at 791197c (the column
+swept 10 cm away from the camera, docs/choices.md C3) 0 of 12 498.
 
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/truth_study.py [results/paper12] [--workers 2]
 """
