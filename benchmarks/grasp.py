@@ -17,6 +17,11 @@ cloud (k = 10 as synthesis uses, and k = 20) and the true mesh normals at the ne
 and the points the curvature filter keeps), the cloud's median distance to the surface, and the chosen grasp's
 reported quality against its quality with the true normals.
 
+`--quality`: per object (4 yaws x 2 view sets, start + NE and a ring at polar 45) the chosen grasp's reported
+quality against its quality with the true mesh normals, for the paper's synthesiser and with the one-sided
+neighbourhood test (GraspConfig.max_neighbour_offset 3 and 2 mm): the median and largest gap and how many exceed
+10 deg.
+
 `--truth`: per object, yaw (0, 90, 180, 270) and view set (start; start + NE; start + a ring at polar 45; views all
 around), the chosen grasp's boxes (fingers, palm, camera, the two axis-check boxes) against 20 000 samples of the
 true mesh: samples deeper inside a box than a voxel's half diagonal (6.5 mm) are violations; prints each and the
@@ -145,6 +150,49 @@ def normals_report(objects: list[str], ks=(10, 20), yaw: float = 30.0) -> None:
               + f" {ang_flat:8.1f} {rep:7.1f} {tru:7.1f}")
 
 
+def quality_report(objects: list[str], offsets=(None, 0.003, 0.002)) -> None:
+    """Reported vs true antipodal quality (deg) of the chosen grasp, per object over 4 yaws (0, 22, 45, 66, inside
+    the object's yaw range) x 2 view sets (start + NE; a ring at polar 45 + start), for the paper's synthesiser
+    and with GraspConfig.max_neighbour_offset (m): grasps found, median and largest gap (reported - true) and
+    how many gaps exceed 10 deg."""
+    from avlib.sim.objects import get_object
+
+    sets = {"start+NE": [START, move(START, "NE")],
+            "ring45": [START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)]}
+    cfgs = {off: GraspConfig(max_neighbour_offset=off) for off in offsets}
+    label = {off: "paper" if off is None else f"offset<={1e3 * off:.0f}mm" for off in offsets}
+    print(f"{'object':26s} {'setting':13s} {'grasps':>6s} {'med gap':>7s} {'max gap':>7s} {'>10 deg':>7s}")
+    tot = {off: [0, 0, 0] for off in offsets}
+    for obj in objects:
+        hi = get_object(obj).poses[0].yaw_max
+        gaps = {off: [] for off in offsets}
+        n_states = 0
+        for yaw in (0.0, 22.0, 45.0, 66.0):
+            if yaw > hi:
+                continue
+            scene = open_scene(obj, yaw)
+            if scene is None:
+                continue
+            with scene:
+                for views in sets.values():
+                    st = capture(scene, views).state
+                    n_states += 1
+                    for off, cfg in cfgs.items():
+                        g = synthesize(st, cfg)
+                        if g is not None:
+                            gaps[off].append(g.quality - true_quality(scene, g.contacts))
+        for off in offsets:
+            a = np.asarray(gaps[off])
+            tot[off][0] += len(a)
+            tot[off][1] += int((a > 10).sum())
+            tot[off][2] += n_states
+            print(f"{obj:26s} {label[off]:13s} {len(a):6d} {np.median(a) if len(a) else float('nan'):7.1f} "
+                  f"{a.max() if len(a) else float('nan'):7.1f} {int((a > 10).sum()):7d}")
+    for off in offsets:
+        g, b, n = tot[off]
+        print(f"all: {label[off]:13s} {g} grasps in {n} states, {b} with a quality gap > 10 deg")
+
+
 def truth_report(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0), n_samples: int = 20000,
                  allowance: int | None = None) -> None:
     """Per object, yaw and view set (start only, start + NE, a ring at polar 45 + start, views all around): does the
@@ -185,16 +233,19 @@ def main() -> None:
     ap.add_argument("--funnel", action="store_true", help="the grasp funnel instead of timings (module docstring)")
     ap.add_argument("--normals", action="store_true", help="estimated vs true normals per object (module docstring)")
     ap.add_argument("--truth", action="store_true", help="gripper boxes against the true mesh (module docstring)")
+    ap.add_argument("--quality", action="store_true", help="reported vs true grasp quality (module docstring)")
     ap.add_argument("--allowance", type=int, default=None, help="--truth: points a finger box may hold (default 5)")
     args = ap.parse_args()
 
     ycb = ycb_ids()
-    if args.funnel or args.normals or args.truth:
+    if args.funnel or args.normals or args.truth or args.quality:
         objs = (ycb or PROCEDURAL) if args.objects in ("", "all") else (
             [o for o in PAPER12 if o in ycb] if args.objects == "paper12" else
             [o.strip() for o in args.objects.split(",") if o.strip()])
         if args.truth:
             truth_report(list(objs), allowance=args.allowance)
+        elif args.quality:
+            quality_report(list(objs))
         else:
             (funnel if args.funnel else normals_report)(list(objs))
         return

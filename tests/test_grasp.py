@@ -710,3 +710,16 @@ def test_every_benchmark_object_is_graspable_from_views_all_around(ycb_root):
                     assert depth.max(initial=0.0) <= V * math.sqrt(3) / 2, (oid, name)
     missing = [k for k, g in found.items() if g is None]
     assert not missing, f"no grasp for {missing}"
+
+
+def test_neighbour_offset_is_zero_inside_a_plane_and_large_at_its_edge():
+    """A 7.5 mm grid on z = 0: a point in the middle has its 10 nearest neighbours around it (offset 1.5 mm: the 10th is one of four ties); a
+    corner point has them all on one side (11 mm); max_neighbour_offset removes the edge, not the middle."""
+    from avlib.grasp.synthesis import neighbour_offset
+
+    g = np.arange(9) * 0.0075
+    P = np.array([(x, y, 0.0) for x in g for y in g])
+    N = np.tile([0.0, 0.0, 1.0], (len(P), 1))
+    mid, corner = 4 * 9 + 4, 0
+    off = neighbour_offset(P, N, np.array([mid, corner]), 10)
+    assert off[0] <= 0.0016 and off[1] > 0.01

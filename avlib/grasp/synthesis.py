@@ -92,6 +92,10 @@ class GraspConfig:
     patch_disc_radius: float = 0.018  # m, int(13 sqrt 2) px at 1 mm/px
     patch_min_radius: float = 0.026 / 1.9  # m, inscribed circle needed (26 mm pad): 13.68 mm
     min_height: float = 0.01  # m above the object's lowest point
+    # not in the paper: reject contacts whose k_normals nearest neighbours have their centroid farther than this
+    # (m) from the point in its tangent plane; such one-sided neighbourhoods (the edge of the seen part of a
+    # curved surface) tilt the normal by 10-20 deg (docs/method.md M3.3). None = off (the paper).
+    max_neighbour_offset: float | None = None
     finger_z_offset: float = 0.0584  # m, hand origin -> finger base along the approach
     centre_beyond_finger_base: float = 0.0447  # m, finger base -> grasp centre (9.2 mm short of the tips)
     thin_candidates: bool = True
@@ -359,6 +363,9 @@ def _usable_contacts(P: np.ndarray, normals: np.ndarray, curv: np.ndarray, cfg: 
     ok = P[:, 2] >= P[:, 2].min() + cfg.min_height
     if cfg.curvature_filter:
         ok &= curv <= cfg.curvature_factor * curv.mean()
+    if cfg.max_neighbour_offset is not None and ok.any():
+        idx = np.flatnonzero(ok)
+        ok[idx] = neighbour_offset(P, normals, idx, cfg.k_normals) <= cfg.max_neighbour_offset
     info["n_curvature_height_ok"] = int(ok.sum())
     if cfg.patch_filter and ok.any():
         pp = cfg.patch
@@ -366,6 +373,16 @@ def _usable_contacts(P: np.ndarray, normals: np.ndarray, curv: np.ndarray, cfg: 
         idx = np.flatnonzero(ok)
         ok[idx] = patch_ok(P, normals, idx, pp, pairs=kdtree(P).query_pairs(r, output_type="ndarray"))
     return np.flatnonzero(ok)
+
+
+def neighbour_offset(P: np.ndarray, normals: np.ndarray, idx: np.ndarray, k: int) -> np.ndarray:
+    """For the points P[idx] (world m): the distance (m), in the tangent plane of each point's normal, from the
+    point to the centroid of its k nearest neighbours in P (the point included, as in the normal estimate)."""
+    _, nb = kdtree(P).query(P[idx], k=min(k, len(P)))
+    off = P[np.atleast_2d(nb)].mean(axis=1) - P[idx]
+    n = normals[idx]
+    off -= np.einsum("ij,ij->i", off, n)[:, None] * n
+    return np.linalg.norm(off, axis=1)
 
 
 def _antipodal_pairs(P: np.ndarray, normals: np.ndarray, usable: np.ndarray, cfg: GraspConfig) -> CandidateArrays:
