@@ -20,7 +20,8 @@ reported quality against its quality with the true normals.
 `--quality`: per object (4 yaws x 2 view sets, start + NE and a ring at polar 45) the chosen grasp's reported
 quality against its quality with the true mesh normals, for the paper's synthesiser and with the one-sided
 neighbourhood test (GraspConfig.max_neighbour_offset 3 and 2 mm): the median and largest gap and how many exceed
-10 deg.
+10 deg. Measured (all objects, 3 min): 4 of 72 grasps above 10 deg with the paper's synthesiser (mustard 18.9 at
+the shoulder, bowl, mug x 2), 4 of 71 with 3 mm (the mustard's gone, 003 12.2 new), 7 of 70 with 2 mm.
 
 `--truth`: per object, yaw (0, 90, 180, 270) and view set (start; start + NE; start + a ring at polar 45; views all
 around), the chosen grasp's boxes (fingers, palm, camera, the two axis-check boxes) against 20 000 samples of the
