@@ -65,12 +65,17 @@ def view_sets() -> dict[str, list[Viewpoint]]:
 
 
 def open_scene(obj: str, yaw: float) -> Scene | None:
-    """The scene, or None (after saying why) when the object does not settle (a novel object's listed pose)."""
-    try:
-        return Scene(obj, yaw_deg=yaw)
-    except SettleError as exc:
-        print(f"  {obj} yaw {yaw:.0f}: scene failed: {exc}")
-        return None
+    """The scene in the first listed pose that settles (a novel object's scanned pose may fall over: the next
+    ones are its resting poses, avlib.sim.objects.novel_poses), or None after saying why."""
+    from avlib.sim.objects import get_object
+
+    n = len(get_object(obj).poses)
+    for k in range(n):
+        try:
+            return Scene(obj, yaw_deg=yaw, pose_index=k)
+        except SettleError as exc:
+            print(f"  {obj} yaw {yaw:.0f}: pose {k} of {n} does not settle: {exc}")
+    return None
 
 
 def all_around() -> list[Viewpoint]:

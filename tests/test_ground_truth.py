@@ -11,7 +11,7 @@ from avlib.geometry import Viewpoint, move
 from avlib.grasp import truth
 from avlib.grasp.synthesis import GraspConfig, synthesize
 from avlib.perception.capture import capture
-from avlib.sim.objects import ycb_ids
+from avlib.sim.objects import get_object, ycb_ids
 from avlib.sim.scene import Scene, SettleError
 
 START = Viewpoint(180.0, 180.0 / 7.0)
@@ -53,10 +53,15 @@ def ground_truth(ycb_root):
     try:
         for obj in _objects():
             for yaw in YAWS:
-                try:
-                    scene = Scene(obj, yaw_deg=yaw)
-                except SettleError as exc:
-                    out[obj, yaw] = str(exc)
+                scene, errors = None, []
+                for k in range(len(get_object(obj).poses)):  # the first listed pose that stands
+                    try:
+                        scene = Scene(obj, yaw_deg=yaw, pose_index=k)
+                        break
+                    except SettleError as exc:
+                        errors.append(str(exc))
+                if scene is None:
+                    out[obj, yaw] = "; ".join(errors)
                     continue
                 with scene:
                     samples = truth.surface_samples(scene.mesh.vertices, scene.mesh.faces, scene.object_pose)
@@ -105,7 +110,8 @@ def test_interior_of_every_object_stays_unexplored(ground_truth):
 
 
 def test_every_shared_object_is_covered(ground_truth):
-    """Every object of the YCB root took part, or its listed pose does not stand (reported by name)."""
+    """Every object of the YCB root took part at both yaws in a pose that stands (022_windex_bottle falls over
+    as scanned, upright, and is checked lying down: avlib.sim.objects.novel_poses)."""
     failed = sorted({o for (o, _), rec in ground_truth.items() if isinstance(rec, str)})
     assert len({o for o, _ in ground_truth}) == len(_objects())
-    assert set(failed) <= {"022_windex_bottle"}, f"objects whose pose does not settle: {failed}"
+    assert not failed, f"objects with no pose that settles: {failed}"

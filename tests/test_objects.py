@@ -62,10 +62,16 @@ def test_other_ycb_objects_stand_as_their_mesh_frame(tmp_path):
     import trimesh
 
     _write_obj(tmp_path / "999_widget" / "google_16k" / "textured.obj", trimesh.creation.box((0.05, 0.04, 0.03)))
+    from avlib.geometry import euler_zyx
+
     spec = get_object("999_widget", tmp_path)
-    assert spec.source == "ycb" and len(spec.poses) == 1
+    assert spec.source == "ycb" and len(spec.poses) == 4  # as scanned, then three more faces of the box
     p = spec.poses[0]
     assert (p.roll, p.pitch, p.yaw_min, p.yaw_max) == (0, 0, 0, 359)
+    ups = [euler_zyx(0.0, q.pitch, q.roll).T @ np.array([0.0, 0.0, 1.0]) for q in spec.poses]
+    for up in ups:  # each rests on a face: its up direction is a box axis
+        assert np.isclose(np.abs(up).max(), 1.0, atol=1e-6)
+    assert len({tuple(np.round(u, 3)) for u in ups}) == 4
     assert "999_widget" in available_objects(tmp_path)
 
 
@@ -144,3 +150,28 @@ def test_bench_notes_a_mesh_with_holes_before_it_runs(ycb_root, tmp_path, monkey
                  str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err
     assert "note: the mesh of 025_mug" in err and "is not closed" in err and "unknown policy 'nope'" in err
+
+
+def test_a_novel_object_that_falls_over_as_scanned_gets_resting_poses(ycb_root, monkeypatch):
+    """022_windex_bottle (not in the paper's list) falls over as scanned (upright, on a 2-3 cm wide base); its
+    listed poses are the scanned one, then its hull's resting poses: each one's up direction is the hull's, at
+    least one of them stands, and the scanned pose still fails with a SettleError that names it."""
+    import trimesh
+
+    from avlib.geometry import euler_zyx
+    from avlib.sim.objects import centre_of_mass, get_object, load_mesh
+    from avlib.sim.scene import Scene, SettleError
+
+    monkeypatch.setenv("AVLIB_YCB_ROOT", str(ycb_root))
+    spec = get_object("022_windex_bottle")
+    assert len(spec.poses) >= 2 and spec.poses[0].roll == 0 and spec.poses[0].pitch == 0
+    mesh = load_mesh(spec)
+    T, _ = trimesh.poses.compute_stable_poses(mesh, center_mass=centre_of_mass(spec, mesh), n_samples=1)
+    hull_ups = [np.asarray(t)[2, :3] for t in T]
+    for p in spec.poses[1:]:
+        up = euler_zyx(0.3, p.pitch, p.roll).T @ np.array([0.0, 0.0, 1.0])  # mesh-frame up, any yaw
+        assert max(float(up @ u) for u in hull_ups) > 0.9999
+    with pytest.raises(SettleError, match="pose 0"):
+        Scene("022_windex_bottle", yaw_deg=0.0, pose_index=0)
+    with Scene("022_windex_bottle", yaw_deg=0.0, pose_index=1) as scene:
+        assert scene.object_vertices_world()[:, 2].min() > scene.table_centre[2] - 0.005

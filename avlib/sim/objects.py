@@ -159,8 +159,8 @@ def get_object(object_id: str, root: str | Path | None = None) -> ObjectSpec:
             poses, mass, com, desc = YCB_OBJECTS[object_id]
             role = "test" if object_id in PAPER12 else ""
         else:
-            poses, mass, com, desc, role = ((StablePose(0.0, 0, 0, 0, 359),), _DEFAULT_OTHER_YCB_MASS, None, object_id,
-                                            "")
+            poses, mass, com, desc, role = (novel_poses(ycb_mesh_path(r, object_id), object_id),
+                                            _DEFAULT_OTHER_YCB_MASS, None, object_id, "")
         return ObjectSpec(object_id, "ycb", ycb_mesh_path(r, object_id), poses, mass, com, desc, role)
     available = available_objects(root)
     if r is None and (object_id in YCB_OBJECTS or object_id[:3].isdigit()):
@@ -189,6 +189,49 @@ def resolve_objects(spec: str, root: str | Path | None = None) -> list[str]:
 
 _MESH_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # (path, mtime_ns, size) -> (vertices, faces)
 _MESH_CACHE_MAX = 32
+
+
+_NOVEL_POSES: dict[tuple, tuple[StablePose, ...]] = {}
+
+
+def novel_poses(mesh_path: Path, object_id: str = "", min_probability: float = 0.05, max_poses: int = 4
+                ) -> tuple[StablePose, ...]:
+    """Resting poses of a YCB object without listed ones: as scanned first (pose 0, as before), then the resting
+    poses of the mesh's convex hull about the COM `centre_of_mass` uses (trimesh.poses.compute_stable_poses),
+    most probable first, with probability >= min_probability, up to max_poses in all; a pose whose up direction
+    (in the mesh frame) is within 10 deg of an earlier one is left out. Yaw is free (0-359). Cached per process by
+    the file's path, modification time and size."""
+    import trimesh
+
+    scanned = StablePose(0.0, 0, 0, 0, 359)
+    path = Path(mesh_path)
+    try:
+        st = path.stat()
+    except OSError:
+        return (scanned,)
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size, min_probability, max_poses)
+    if key in _NOVEL_POSES:
+        return _NOVEL_POSES[key]
+    spec = ObjectSpec(object_id or path.parent.parent.name, "ycb", path, (scanned,), _DEFAULT_OTHER_YCB_MASS, None,
+                      "", "")
+    poses, ups = [scanned], [np.array([0.0, 0.0, 1.0])]
+    try:
+        mesh = load_mesh(spec)
+        transforms, probs = trimesh.poses.compute_stable_poses(mesh, center_mass=centre_of_mass(spec, mesh),
+                                                               n_samples=1)
+    except Exception:  # a mesh whose hull trimesh cannot analyse keeps the scanned pose only
+        transforms, probs = [], []
+    for T, prob in zip(transforms, probs):
+        if prob < min_probability or len(poses) >= max_poses:
+            break
+        up = np.asarray(T, float)[2, :3]  # the mesh-frame direction that points up when resting
+        if any(float(up @ u) > np.cos(np.radians(10.0)) for u in ups):
+            continue
+        roll, pitch = float(np.arctan2(up[1], up[2])), float(-np.arcsin(np.clip(up[0], -1.0, 1.0)))
+        poses.append(StablePose(0.0, roll, pitch, 0, 359))
+        ups.append(up)
+    _NOVEL_POSES[key] = tuple(poses)
+    return _NOVEL_POSES[key]
 
 
 def load_mesh(spec: ObjectSpec) -> trimesh.Trimesh:
