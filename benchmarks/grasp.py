@@ -26,8 +26,9 @@ the shoulder, bowl, mug x 2), 4 of 71 with 3 mm (the mustard's gone, 003 12.2 ne
 `--truth`: per object, yaw (0, 90, 180, 270) and view set (start; start + NE; start + a ring at polar 45; views all
 around), the chosen grasp's boxes (fingers, palm, camera, the two axis-check boxes) against 20 000 samples of the
 true mesh: samples deeper inside a box than a voxel's half diagonal (6.5 mm) are violations; prints each and the
-count. `--allowance N` sets the points a finger box may hold (the paper's 5). Measured over all 21 shared objects
-(22_windex_bottle does not stand): 0 of 121 grasps cut the true surface; with --allowance 0: see docs/choices.md.
+count. `--allowance N` sets the points a finger box may hold (the paper's 5). Measured over all 21 shared objects (336
+states; 022_windex_bottle lying down, its first pose that settles): 0 of 129 grasps cut the true surface; with
+--allowance 0, 0 of 123 (docs/choices.md C26).
 
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp.py [--objects a,b|paper12|all] [--repeats N] [--stages]
        [--funnel | --normals | --truth]
