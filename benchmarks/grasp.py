@@ -31,7 +31,7 @@ states; 022_windex_bottle lying down, its first pose that settles): 0 of 129 gra
 --allowance 0, 0 of 123 (docs/choices.md C26).
 
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp.py [--objects a,b|paper12|all] [--repeats N] [--stages]
-       [--funnel | --normals | --truth]
+       [--funnel | --normals | --truth [--allowance N] | --quality]
 """
 from __future__ import annotations
 
@@ -68,15 +68,13 @@ def view_sets() -> dict[str, list[Viewpoint]]:
 def open_scene(obj: str, yaw: float) -> Scene | None:
     """The scene in the first listed pose that settles (a novel object's scanned pose may fall over: the next
     ones are its resting poses, avlib.sim.objects.novel_poses), or None after saying why."""
-    from avlib.sim.objects import get_object
+    from avlib.sim.scene import first_settled_scene
 
-    n = len(get_object(obj).poses)
-    for k in range(n):
-        try:
-            return Scene(obj, yaw_deg=yaw, pose_index=k)
-        except SettleError as exc:
-            print(f"  {obj} yaw {yaw:.0f}: pose {k} of {n} does not settle: {exc}")
-    return None
+    try:
+        return first_settled_scene(obj, yaw)
+    except SettleError as exc:
+        print(f"  {obj} yaw {yaw:.0f}: {exc}")
+        return None
 
 
 def all_around() -> list[Viewpoint]:

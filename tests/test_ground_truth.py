@@ -11,8 +11,8 @@ from avlib.geometry import Viewpoint, move
 from avlib.grasp import truth
 from avlib.grasp.synthesis import GraspConfig, synthesize
 from avlib.perception.capture import capture
-from avlib.sim.objects import get_object, ycb_ids
-from avlib.sim.scene import Scene, SettleError
+from avlib.sim.objects import ycb_ids
+from avlib.sim.scene import Scene, SettleError, first_settled_scene
 
 START = Viewpoint(180.0, 180.0 / 7.0)
 VIEW_SETS = {
@@ -53,15 +53,10 @@ def ground_truth(ycb_root):
     try:
         for obj in _objects():
             for yaw in YAWS:
-                scene, errors = None, []
-                for k in range(len(get_object(obj).poses)):  # the first listed pose that stands
-                    try:
-                        scene = Scene(obj, yaw_deg=yaw, pose_index=k)
-                        break
-                    except SettleError as exc:
-                        errors.append(str(exc))
-                if scene is None:
-                    out[obj, yaw] = "; ".join(errors)
+                try:
+                    scene = first_settled_scene(obj, yaw)  # the first listed pose that stands
+                except SettleError as exc:
+                    out[obj, yaw] = str(exc)
                     continue
                 with scene:
                     samples = truth.surface_samples(scene.mesh.vertices, scene.mesh.faces, scene.object_pose)
@@ -90,8 +85,8 @@ def ground_truth(ycb_root):
 @pytest.mark.slow
 def test_no_chosen_grasp_cuts_the_true_surface(ground_truth):
     """Every shared object at two yaws from four view sets (start; start + NE; a ring at polar 45; all around):
-    no gripper box of the chosen grasp holds a true-surface sample deeper than 6.5 mm (measured before the swept
-    first-view column: 3 of 123 grasps did, on 003 at yaw 90 and 270 and 021 at yaw 0)."""
+    no gripper box of the chosen grasp holds a true-surface sample deeper than 6.5 mm (before the swept first-view
+    column, `benchmarks/grasp.py --truth` at 4 yaws found 3 such grasps: 003 at yaw 90 and 270, 021 at yaw 0)."""
     bad = {(o, y, v): b for (o, y), rec in ground_truth.items() if isinstance(rec, dict)
            for v, b in rec["grasps"].items() if b}
     n = sum(len(rec["grasps"]) for rec in ground_truth.values() if isinstance(rec, dict))
@@ -109,6 +104,7 @@ def test_interior_of_every_object_stays_unexplored(ground_truth):
     assert not lost, f"interior lattice points declared free: {lost}"
 
 
+@pytest.mark.slow
 def test_every_shared_object_is_covered(ground_truth):
     """Every object of the YCB root took part at both yaws in a pose that stands (022_windex_bottle falls over
     as scanned, upright, and is checked lying down: avlib.sim.objects.novel_poses)."""

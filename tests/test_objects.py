@@ -58,7 +58,7 @@ def _write_obj(path: Path, mesh) -> None:
     mesh.export(path)
 
 
-def test_other_ycb_objects_stand_as_their_mesh_frame(tmp_path):
+def test_other_ycb_objects_rest_as_scanned_then_on_their_hull_faces(tmp_path):
     import trimesh
 
     _write_obj(tmp_path / "999_widget" / "google_16k" / "textured.obj", trimesh.creation.box((0.05, 0.04, 0.03)))
@@ -160,7 +160,7 @@ def test_a_novel_object_that_falls_over_as_scanned_gets_resting_poses(ycb_root, 
 
     from avlib.geometry import euler_zyx
     from avlib.sim.objects import centre_of_mass, get_object, load_mesh
-    from avlib.sim.scene import Scene, SettleError
+    from avlib.sim.scene import Scene, SettleError, first_settled_scene
 
     monkeypatch.setenv("AVLIB_YCB_ROOT", str(ycb_root))
     spec = get_object("022_windex_bottle")
@@ -175,3 +175,15 @@ def test_a_novel_object_that_falls_over_as_scanned_gets_resting_poses(ycb_root, 
         Scene("022_windex_bottle", yaw_deg=0.0, pose_index=0)
     with Scene("022_windex_bottle", yaw_deg=0.0, pose_index=1) as scene:
         assert scene.object_vertices_world()[:, 2].min() > scene.table_centre[2] - 0.005
+    with first_settled_scene("022_windex_bottle", 0.0) as scene:  # skips the pose that falls
+        assert scene.pose_index == 1
+
+
+def test_a_corrupt_novel_mesh_gets_its_scanned_pose_and_a_clear_error_on_load(tmp_path):
+    f = tmp_path / "999_widget" / "google_16k" / "textured.obj"
+    f.parent.mkdir(parents=True)
+    f.write_bytes(b"this is not a mesh\n\x00\x01garbage")
+    spec = get_object("999_widget", tmp_path)
+    assert len(spec.poses) == 1 and (spec.poses[0].roll, spec.poses[0].pitch) == (0, 0)
+    with pytest.raises(ObjectError, match="999_widget"):
+        load_mesh(spec)

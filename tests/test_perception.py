@@ -109,6 +109,7 @@ def test_seen_free_space_is_removed(prism_capture):
     for v in st.views:
         seen |= image_pixels(U, v.camera_pose, st.config.camera)[3]
     d = box_sdf(transform_points(invert(scene.object_pose), U), size)
+    assert seen.sum() > 0.9 * len(U)  # nearly every point left was inside some image: the check has teeth
     assert not np.any(seen & (d > 0.02) & (U[:, 2] > st.table_height + 0.02))
     # the layers below the table top are never removed
     lat = st.lattice
@@ -240,6 +241,11 @@ def test_column_mask_sweeps_the_footprint_away_from_the_camera():
     # a diagonal camera sweeps diagonally
     diag = column_mask(np.array([[0.05, 0.05], [0.05, -0.05]]), lo, hi, np.array([-1.0, -1.0]), 0.10)
     assert diag.tolist() == [True, False]
+    # a camera on the other side sweeps the other way; the boundary is inclusive
+    assert column_mask(np.array([[-0.05, 0.0], [0.05, 0.0], [-0.11, 0.01]]), lo, hi, np.array([1.0, 0.0]),
+                       0.10).tolist() == [True, False, True]
+    # a camera above the footprint's centre (here 0.5 mm off it) has no direction and sweeps nowhere
+    assert column_mask(xy, lo, hi, np.array([5e-4, 0.0]), 0.10).tolist() == [True, False, False, False, False, False]
 
 
 def test_first_view_keeps_the_hidden_back_of_a_deep_box(ycb_root, monkeypatch):

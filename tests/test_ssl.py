@@ -101,8 +101,10 @@ def test_generated_rows_and_training(generated, tmp_path):
         pred = pol.model.predict(X)
         assert set(pred) <= set(range(8))
         assert np.array_equal(pol.predict(X), pred)  # the policy predicts exactly like the pipeline ...
-        coef = getattr(pol.model.steps[-1][1], "coef_", None)
-        if len(set(df["label"])) >= 3 and coef is not None and np.abs(coef).max() <= 1e8:
+        clf = pol.model.steps[-1][1]
+        coef = (np.vstack([e.coef_.reshape(1, -1) for e in clf.estimators_]) if hasattr(clf, "estimators_")
+                else clf.coef_)  # as affine_form reads LDA and one-vs-rest LR
+        if len(set(df["label"])) >= 3 and np.abs(coef).max() <= 1e8:
             assert pol._affine is not None  # ... through the folded affine form when the fit is not degenerate
 
 

@@ -379,7 +379,7 @@ def neighbour_offset(P: np.ndarray, normals: np.ndarray, idx: np.ndarray, k: int
     """For the points P[idx] (world m): the distance (m), in the tangent plane of each point's normal, from the
     point to the centroid of its k nearest neighbours in P (the point included, as in the normal estimate)."""
     _, nb = kdtree(P).query(P[idx], k=min(k, len(P)))
-    off = P[np.atleast_2d(nb)].mean(axis=1) - P[idx]
+    off = P[np.asarray(nb).reshape(len(idx), -1)].mean(axis=1) - P[idx]
     n = normals[idx]
     off -= np.einsum("ij,ij->i", off, n)[:, None] * n
     return np.linalg.norm(off, axis=1)

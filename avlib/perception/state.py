@@ -149,12 +149,14 @@ def keep_mask(points: np.ndarray, view: View, table_z: float, cam: CameraConfig,
 def column_mask(xy: np.ndarray, lo: np.ndarray, hi: np.ndarray, camera_xy: np.ndarray, depth: float) -> np.ndarray:
     """True for the horizontal positions xy (N,2; world m) in the rectangle [lo, hi] swept `depth` (m) along the
     horizontal direction from camera_xy to the rectangle's centre: a point x is inside iff x - s d lies in the
-    rectangle for some s in [0, depth]."""
+    rectangle for some s in [0, depth]. A camera above the rectangle's centre (within 1 mm) has no direction: the
+    rectangle alone."""
     xy = np.asarray(xy, float).reshape(-1, 2)
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    d = 0.5 * (lo + hi) - np.asarray(camera_xy, float)
+    cam = np.asarray(camera_xy, float)
+    d = 0.5 * (lo + hi) - cam
     n = float(np.hypot(*d))
-    d = d / n if n > 1e-9 and depth > 0 else np.zeros(2)
+    d = d / n if n > 1e-3 and depth > 0 else np.zeros(2)
     s_lo, s_hi = np.zeros(len(xy)), np.full(len(xy), max(depth, 0.0))
     for i in range(2):
         if abs(d[i]) < 1e-12:  # no motion along this axis: the coordinate itself must be in range
@@ -187,8 +189,12 @@ def make_lattice(reference: View, config: AvConfig | None = None) -> Lattice:
         # unexplored, so the interior is never declared free
         m = pc.first_view_column_margin
         omin, omax = obj.min(0), obj.max(0)
-        keep_outside = (column_mask(pts[:, :2], omin[:2] - m, omax[:2] + m, reference.camera_pose[:2, 3],
-                                    pc.first_view_column_depth or 0.0)
+        cam = reference.camera_pose[:2, 3]
+        # a first camera above the seen footprint looks down on the object: nothing hides behind it, no sweep
+        # (the study's start camera stays >= 1.5 cm outside every benchmark object's footprint)
+        above = bool(np.all((cam >= omin[:2]) & (cam <= omax[:2])))
+        keep_outside = (column_mask(pts[:, :2], omin[:2] - m, omax[:2] + m, cam,
+                                    0.0 if above else (pc.first_view_column_depth or 0.0))
                         & (pts[:, 2] <= omax[2] + pc.first_view_column_height))
     keep = keep_mask(pts, reference, lat.table_z, cfg.camera, pc.occlusion_factor, keep_outside=keep_outside)
     if pc.drop_unseeable:

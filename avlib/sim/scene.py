@@ -450,3 +450,18 @@ def _quat_from_matrix(R: np.ndarray) -> list[float]:
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_matrix(R).as_quat().tolist()
+
+
+def first_settled_scene(obj: ObjectSpec | str, yaw_deg: float = 0.0, config: AvConfig | None = None,
+                        ycb_root: str | Path | None = None) -> Scene:
+    """The Scene of `obj` at `yaw_deg` in the first of its listed poses that settles (a novel object's scanned
+    pose may fall over; its next poses are resting poses, avlib.sim.objects.novel_poses). Raises SettleError
+    naming every pose tried when none settles."""
+    spec = get_object(obj, ycb_root) if isinstance(obj, str) else obj
+    errors = []
+    for k in range(len(spec.poses)):
+        try:
+            return Scene(spec, yaw_deg=yaw_deg, pose_index=k, config=config)
+        except SettleError as exc:
+            errors.append(str(exc))
+    raise SettleError(f"no listed pose of {spec.id} settles at yaw {yaw_deg}: " + "; ".join(errors))
