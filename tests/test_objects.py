@@ -187,3 +187,13 @@ def test_a_corrupt_novel_mesh_gets_its_scanned_pose_and_a_clear_error_on_load(tm
     assert len(spec.poses) == 1 and (spec.poses[0].roll, spec.poses[0].pitch) == (0, 0)
     with pytest.raises(ObjectError, match="999_widget"):
         load_mesh(spec)
+
+
+def test_a_novel_mesh_whose_com_lies_outside_its_hull_keeps_the_scanned_pose_only(tmp_path):
+    """An open tetrahedron (not watertight: the COM is its bbox centre, outside the solid) rests nowhere; trimesh's
+    resting-pose search would not end on it, so only the scanned pose is listed."""
+    f = tmp_path / "999_tetra" / "google_16k" / "textured.obj"
+    f.parent.mkdir(parents=True)
+    f.write_bytes(b"v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nv 0 0 0.05\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+    spec = get_object("999_tetra", tmp_path)
+    assert len(spec.poses) == 1

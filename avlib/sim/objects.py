@@ -199,8 +199,9 @@ def novel_poses(mesh_path: Path, object_id: str = "", min_probability: float = 0
     """Resting poses of a YCB object without listed ones: as scanned first (pose 0, as before), then the resting
     poses of the mesh's convex hull about the COM `centre_of_mass` uses (trimesh.poses.compute_stable_poses),
     most probable first, with probability >= min_probability, up to max_poses in all; a pose whose up direction
-    (in the mesh frame) is within 10 deg of an earlier one is left out. Yaw is free (0-359). Cached per process by
-    the file's path, modification time and size."""
+    (in the mesh frame) is within 10 deg of an earlier one is left out. A COM that is not strictly inside the hull
+    gives the scanned pose only. Yaw is free (0-359). Cached per process by the file's path, modification time and
+    size."""
     import trimesh
 
     scanned = StablePose(0.0, 0, 0, 0, 359)
@@ -215,10 +216,15 @@ def novel_poses(mesh_path: Path, object_id: str = "", min_probability: float = 0
     spec = ObjectSpec(object_id or path.parent.parent.name, "ycb", path, (scanned,), _DEFAULT_OTHER_YCB_MASS, None,
                       "", "")
     poses, ups = [scanned], [np.array([0.0, 0.0, 1.0])]
+    transforms, probs = [], []
     try:
         mesh = load_mesh(spec)
-        transforms, probs = trimesh.poses.compute_stable_poses(mesh, center_mass=centre_of_mass(spec, mesh),
-                                                               n_samples=1)
+        com = centre_of_mass(spec, mesh)
+        hull = mesh.convex_hull
+        # a COM outside the hull (e.g. the bbox centre of an open or thin-shelled scan) rests nowhere, and trimesh's
+        # search does not end on it: keep the scanned pose only
+        if np.all(np.einsum("ij,ij->i", hull.face_normals, com - hull.triangles[:, 0]) < -1e-6):
+            transforms, probs = trimesh.poses.compute_stable_poses(mesh, center_mass=com, n_samples=1)
     except Exception:  # a mesh whose hull trimesh cannot analyse keeps the scanned pose only
         transforms, probs = [], []
     for T, prob in zip(transforms, probs):
