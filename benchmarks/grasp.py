@@ -83,6 +83,13 @@ def all_around() -> list[Viewpoint]:
             + [Viewpoint(0.0, 0.0)])
 
 
+def truth_view_sets() -> dict[str, list[Viewpoint]]:
+    """The view sets of --truth (and, without the first and last, --quality): start only; start + NE; start + a
+    ring at polar 45; views all around."""
+    return {"start": [START], "start+NE": [START, move(START, "NE")],
+            "ring45": [START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)], "all-around": all_around()}
+
+
 def funnel(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0)) -> None:
     """Print the grasp funnel of every (object, yaw) from views all around (module docstring)."""
     from collections import Counter
@@ -162,8 +169,7 @@ def quality_report(objects: list[str], offsets=(None, 0.003, 0.002)) -> None:
     how many gaps exceed 10 deg."""
     from avlib.sim.objects import get_object
 
-    sets = {"start+NE": [START, move(START, "NE")],
-            "ring45": [START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)]}
+    sets = {k: v for k, v in truth_view_sets().items() if k in ("start+NE", "ring45")}
     cfgs = {off: GraspConfig(max_neighbour_offset=off) for off in offsets}
     label = {off: "paper" if off is None else f"offset<={1e3 * off:.0f}mm" for off in offsets}
     print(f"{'object':26s} {'setting':13s} {'grasps':>6s} {'med gap':>7s} {'max gap':>7s} {'>10 deg':>7s}")
@@ -205,8 +211,7 @@ def truth_report(objects: list[str], yaws=(0.0, 90.0, 180.0, 270.0), n_samples: 
     `allowance` overrides the finger boxes' point allowance (GraspConfig.finger_allowance, 5)."""
     cfg = GraspConfig() if allowance is None else GraspConfig(finger_allowance=allowance)
     tol = truth.default_tolerance(cfg)
-    sets = {"start": [START], "start+NE": [START, move(START, "NE")],
-            "ring45": [START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)], "all-around": all_around()}
+    sets = truth_view_sets()
     n_grasps = n_bad = 0
     print(f"true-surface samples deeper than {1e3 * tol:.1f} mm inside a gripper box ({n_samples} samples per mesh)")
     for obj in objects:

@@ -35,15 +35,15 @@ SETTINGS = {
 
 
 def _object(obj: str) -> list[dict]:
-    from avlib.geometry import Viewpoint
+    from grasp import all_around  # benchmarks/grasp.py: the start view, 8 at polar 45, 8 at polar 70, the top
+
     from avlib.grasp import truth
     from avlib.grasp.synthesis import GraspConfig, synthesize
     from avlib.perception.capture import capture
     from avlib.sim.scene import SettleError, first_settled_scene
     from avlib.sim.trial import try_grasp
 
-    views = ([Viewpoint(180.0, 180.0 / 7.0)] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)]
-             + [Viewpoint(a, 70.0) for a in range(0, 360, 45)] + [Viewpoint(0.0, 0.0)])
+    views = all_around()
     rows = []
     for yaw in YAWS:
         try:

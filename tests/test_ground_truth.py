@@ -12,7 +12,7 @@ from avlib.grasp import truth
 from avlib.grasp.synthesis import GraspConfig, synthesize
 from avlib.perception.capture import capture
 from avlib.sim.objects import ycb_ids
-from avlib.sim.scene import Scene, SettleError, first_settled_scene
+from avlib.sim.scene import SettleError, first_settled_scene
 
 START = Viewpoint(180.0, 180.0 / 7.0)
 VIEW_SETS = {
@@ -24,17 +24,6 @@ VIEW_SETS = {
 }
 YAWS = (0.0, 90.0)
 DEPTH = 0.006  # m: deeper than the 1 % depth tolerance of the occlusion update at the viewsphere's 0.4 m
-
-
-def _signed_distance(scene: Scene, points: np.ndarray) -> np.ndarray:
-    """Signed distance (m, negative inside) of world points to the scene's true mesh."""
-    import open3d as o3d
-
-    T = scene.object_pose
-    V = np.asarray(scene.mesh.vertices, float) @ T[:3, :3].T + T[:3, 3]
-    rs = o3d.t.geometry.RaycastingScene()
-    rs.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(np.asarray(scene.mesh.faces, np.uint32)))
-    return rs.compute_signed_distance(o3d.core.Tensor(np.asarray(points, np.float32))).numpy().astype(float)
 
 
 def _objects() -> list[str]:
@@ -66,7 +55,8 @@ def ground_truth(ycb_root):
                         st = cap.state
                         if name == "start":
                             pts = st.lattice.all_points()
-                            inside = pts[_signed_distance(scene, pts) < -DEPTH]
+                            inside = pts[truth.signed_distance(scene.mesh.vertices, scene.mesh.faces, scene.object_pose,
+                                                                pts) < -DEPTH]
                             rec["n_inside"] = len(inside)
                         unexp = {tuple(p) for p in np.round(st.unexplored_points, 6)}
                         rec["lost"][name] = sum(tuple(p) not in unexp for p in np.round(inside, 6))

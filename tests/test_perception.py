@@ -252,7 +252,7 @@ def test_first_view_keeps_the_hidden_back_of_a_deep_box(ycb_root, monkeypatch):
     """003_cracker_box at yaw 90 shows the start view its 6 cm face; its 16 cm depth runs away from the camera
     and the back of its top leaves the start image. With the column swept 10 cm no lattice point deeper than 6 mm
     inside the box is declared free; with the footprint column alone (the previous rule) hundreds are."""
-    import open3d as o3d
+    from avlib.grasp.truth import signed_distance
 
     monkeypatch.setenv("AVLIB_YCB_ROOT", str(ycb_root))
     lost = {}
@@ -261,12 +261,8 @@ def test_first_view_keeps_the_hidden_back_of_a_deep_box(ycb_root, monkeypatch):
         cfg = cfg.with_(perception=replace(cfg.perception, first_view_column_depth=depth))
         with Scene("003_cracker_box", yaw_deg=90.0, config=cfg) as scene:
             st = capture(scene, [START], config=cfg).state
-            T = scene.object_pose
-            V = np.asarray(scene.mesh.vertices, float) @ T[:3, :3].T + T[:3, 3]
-        rs = o3d.t.geometry.RaycastingScene()
-        rs.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(np.asarray(scene.mesh.faces, np.uint32)))
-        pts = st.lattice.all_points()
-        inside = pts[rs.compute_signed_distance(o3d.core.Tensor(pts.astype(np.float32))).numpy() < -0.006]
+            pts = st.lattice.all_points()
+            inside = pts[signed_distance(scene.mesh.vertices, scene.mesh.faces, scene.object_pose, pts) < -0.006]
         unexp = {tuple(p) for p in np.round(st.unexplored_points, 6)}
         lost[depth] = sum(tuple(p) not in unexp for p in np.round(inside, 6))
     assert lost[0.10] == 0

@@ -167,3 +167,16 @@ def test_true_normals_and_quality_measure_the_mesh():
     assert true_quality(V, F, T, tilted) < 140.0
     with pytest.raises(ValueError, match="not a stored grasp"):
         grasp_from_json({"width": 0.05})
+
+
+def test_signed_distance_is_negative_inside_the_prism_and_the_gap_outside():
+    """The 10x8x4 cm prism lying flat: its centre is 2 cm inside (half the 4 cm height), a point 1 cm above its top
+    is 1 cm outside."""
+    from avlib.grasp.truth import signed_distance
+
+    with Scene("prism_10x8x4", yaw_deg=0.0) as scene:
+        V, F, T = scene.mesh.vertices, scene.mesh.faces, scene.object_pose
+        S = surface_samples(V, F, T, 2000)
+    c = 0.5 * (S.min(axis=0) + S.max(axis=0))
+    d = signed_distance(V, F, T, np.array([c, [c[0], c[1], S[:, 2].max() + 0.01]]))
+    assert d[0] == pytest.approx(-0.02, abs=5e-4) and d[1] == pytest.approx(0.01, abs=1e-4)

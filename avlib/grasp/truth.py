@@ -57,16 +57,34 @@ def collides_with_truth(grasp: Grasp, samples: np.ndarray, tol: float | None = N
     return any(box_intrusions(grasp, samples, tol, config).values())
 
 
-def true_normals(vertices: np.ndarray, faces: np.ndarray, world_from_object: np.ndarray, points: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """(unit face normals, distances in m) of the true mesh (world frame) at the surface points nearest `points`
-    (world, m)."""
+def _raycaster(vertices: np.ndarray, faces: np.ndarray, world_from_object: np.ndarray):
+    """An open3d RaycastingScene of the mesh placed in the world frame."""
     import open3d as o3d
 
     T = np.asarray(world_from_object, float)
     V = np.asarray(vertices, float) @ T[:3, :3].T + T[:3, 3]
     rs = o3d.t.geometry.RaycastingScene()
     rs.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(np.asarray(faces, np.uint32)))
+    return rs
+
+
+def signed_distance(vertices: np.ndarray, faces: np.ndarray, world_from_object: np.ndarray, points: np.ndarray
+                    ) -> np.ndarray:
+    """Signed distance (m, negative inside) of world points (N,3; m) to the true mesh placed in the world frame."""
+    import open3d as o3d
+
+    pts = np.asarray(points, np.float32).reshape(-1, 3)
+    rs = _raycaster(vertices, faces, world_from_object)
+    return rs.compute_signed_distance(o3d.core.Tensor(pts)).numpy().astype(float)
+
+
+def true_normals(vertices: np.ndarray, faces: np.ndarray, world_from_object: np.ndarray, points: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(unit face normals, distances in m) of the true mesh (world frame) at the surface points nearest `points`
+    (world, m)."""
+    import open3d as o3d
+
+    rs = _raycaster(vertices, faces, world_from_object)
     pts = np.asarray(points, float).reshape(-1, 3)
     q = rs.compute_closest_points(o3d.core.Tensor(pts.astype(np.float32)))
     n = q["primitive_normals"].numpy().astype(float)

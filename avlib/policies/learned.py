@@ -82,8 +82,9 @@ def affine_form(model) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         return None
     if len(classes) < 3 or coef.shape[0] != len(classes):
         return None
-    if not (np.all(np.isfinite(coef)) and np.all(np.isfinite(icpt))) or np.abs(coef).max() > 1e8:  # a degenerate fit (collinear features, tiny
-        return None  # data: |coef| ~ 1e31 seen): the folded sums would lose the argmax to rounding
+    # a degenerate fit (collinear features, tiny data: |coef| ~ 1e31 seen): the folded sums would lose the argmax
+    if not (np.all(np.isfinite(coef)) and np.all(np.isfinite(icpt))) or np.abs(coef).max() > 1e8:
+        return None
     # z = ((x - mean) / scale - pca.mean_) @ C.T;  s = z @ coef.T + icpt
     A = (pca.components_ / scale).T @ coef.T  # (features, classes)
     b = icpt - ((mean / scale + pca.mean_) @ pca.components_.T) @ coef.T
