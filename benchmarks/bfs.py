@@ -6,13 +6,14 @@ rendering (sim: ray casting), perception (observe: cloud, table plane, object vo
 rest (keep masks, fusion of states, the search itself). Prints per object the median and maximum BFS seconds,
 views and syntheses, and the shares of the four parts. Scene construction is not counted.
 
-Before/after: `--json FILE` saves every pose's numbers; run the script again on other code (e.g.
-`PYTHONPATH=/path/to/other/checkout python benchmarks/bfs.py --json after.json --against before.json`) and
-`--against` prints both side by side and checks that every pose gives the same steps and path. The machine may
-be shared, so times are indicative (one run per pose: BFS is deterministic).
+Before/after: `--json FILE` saves every pose's numbers; run the script again on other code or another order
+(e.g. `python benchmarks/bfs.py --order directions --json before.json`, then `--json after.json --against
+before.json`) and `--against` prints both side by side and checks that every pose gives the same steps (and
+counts the poses whose returned path differs: the order within a level picks which optimal path). The machine
+may be shared, so times are indicative (one run per pose: BFS is deterministic).
 
 Usage: python benchmarks/bfs.py [--objects 072-a_toy_airplane,035_power_drill,...] [--poses 5]
-       [--json FILE] [--against FILE]
+       [--order visibility|directions] [--first N] [--json FILE] [--against FILE]
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ import time
 DEFAULT_OBJECTS = "072-a_toy_airplane,035_power_drill,003_cracker_box,010_potted_meat_can"
 
 
-def run_pose(object_id: str, n_poses: int, pose_number: int) -> dict:
+def run_pose(object_id: str, n_poses: int, pose_number: int, order: str = "visibility") -> dict:
     from avlib.config import paper
     from avlib.episode.bfs import run_bfs_episode
     from avlib.episode.engine import ViewCache
@@ -45,14 +46,14 @@ def run_pose(object_id: str, n_poses: int, pose_number: int) -> dict:
     with Scene(object_id, yaw_deg=ps.yaw_deg, pose_index=ps.pose_index, config=paper()) as scene:
         cache = ViewCache(scene, scene.config, keep_depth=False)
         t0 = time.perf_counter()
-        rec = run_bfs_episode(scene, cache=cache, synthesizer=timed)
+        rec = run_bfs_episode(scene, cache=cache, synthesizer=timed, order=order)
         wall = time.perf_counter() - t0
     render = sum(cache.render_s.values())
     perceive = sum(v.time_s for v in cache.views.values())
     return {"object": object_id, "pose_number": pose_number, "yaw_deg": ps.yaw_deg, "wall_s": wall,
             "render_s": render, "perception_s": perceive, "synthesis_s": synth_s[0],
             "other_s": wall - render - perceive - synth_s[0], "steps": rec.steps, "success": rec.success,
-            "path": [list(v.key()) for v in rec.path], "views": rec.extra["bfs_views"],
+            "order": order, "path": [list(v.key()) for v in rec.path], "views": rec.extra["bfs_views"],
             "evaluations": rec.extra["bfs_evaluations"]}
 
 
@@ -73,13 +74,16 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--objects", default=DEFAULT_OBJECTS)
     p.add_argument("--poses", type=int, default=5, help="pose numbers 0..n-1 of the n-pose set of each object")
+    p.add_argument("--order", default="visibility", choices=("visibility", "directions"),
+                   help="BFS evaluation order within a level (avlib.episode.bfs)")
+    p.add_argument("--first", type=int, help="run only pose numbers 0..N-1 of the --poses set")
     p.add_argument("--json", help="write every pose's numbers here")
     p.add_argument("--against", help="a --json file of another run: print both and compare steps and paths")
     args = p.parse_args()
     rows = []
     for obj in [o.strip() for o in args.objects.split(",") if o.strip()]:
-        for k in range(args.poses):
-            rows.append(run_pose(obj, args.poses, k))
+        for k in range(min(args.poses, args.first or args.poses)):
+            rows.append(run_pose(obj, args.poses, k, args.order))
             r = rows[-1]
             print(f"  {obj} pose {k} (yaw {r['yaw_deg']:.0f}): {r['wall_s']:.2f} s, steps {r['steps']}, "
                   f"{r['views']} views, {r['evaluations']} syntheses", flush=True)
@@ -87,7 +91,7 @@ def main() -> None:
         with open(args.json, "w") as fh:
             json.dump(rows, fh)
     now = summary(rows)
-    print("BFS wall time per object (s), and its parts (share of the BFS seconds):")
+    print(f"BFS (order {args.order}) wall time per object (s), and its parts (share of the BFS seconds):")
     print(f"{'object':22s} {'n':>3s} {'median':>7s} {'max':>7s} {'views med/max':>13s} {'max syn':>7s} "
           f"{'render':>6s} {'percep':>6s} {'synth':>6s} {'other':>6s}")
     for obj, s in now.items():
@@ -105,9 +109,15 @@ def main() -> None:
                 print(f"  {obj:22s} median {o['median_s']:6.2f} -> {s['median_s']:6.2f}   max {o['max_s']:6.2f} -> "
                       f"{s['max_s']:6.2f}")
         key = {(r["object"], r["pose_number"]): (r["steps"], r["path"]) for r in before}
-        same = [key[(r["object"], r["pose_number"])] == (r["steps"], r["path"]) for r in rows
+        both = [(key[(r["object"], r["pose_number"])], (r["steps"], r["path"])) for r in rows
                 if (r["object"], r["pose_number"]) in key]
-        print(f"same steps and path on {sum(same)} of {len(same)} poses run by both")
+        print(f"same steps on {sum(a[0] == b[0] for a, b in both)} of {len(both)} poses run by both "
+              f"(same path on {sum(a == b for a, b in both)})")
+        if both:
+            ev = {(r["object"], r["pose_number"]): r["evaluations"] for r in before}
+            ratio = statistics.median(r["evaluations"] / ev[(r["object"], r["pose_number"])] for r in rows
+                                      if (r["object"], r["pose_number"]) in ev)
+            print(f"median ratio of view sets evaluated (now / before): {ratio:.2f}")
 
 
 if __name__ == "__main__":

@@ -105,7 +105,7 @@ def test_bfs_on_an_oracle_solvable_only_with_exactly_5_moves():
     orc = FarViewOracle(START, 85.0)
     # the oracle's minimum, independently of BFS: no sequence of <= 4 moves satisfies it
     assert some_path_within(START, 4, orc.satisfied_by) is None
-    res = bfs_search(ViewSetCache(), START, synthesizer=orc)
+    res = bfs_search(ViewSetCache(), START, synthesizer=orc, order="directions")
     assert MAX_MOVES == 5 and res.success and res.steps == 5 and not res.budget_exhausted
     assert len(res.nodes_per_level) == 5 + 1  # levels 0..5 explored
     assert len(res.path) == 6 and res.path[0] == START and orc.satisfied_by(res.path[-1:])
@@ -121,7 +121,7 @@ def test_bfs_on_an_unsolvable_oracle_explores_all_5_levels():
     the search is exact, so no evaluation budget."""
     start = Viewpoint(180.0, 85.0)
     orc = FarViewOracle(start, 105.0)
-    res = bfs_search(ViewSetCache(), start, synthesizer=orc, max_evaluations=None)
+    res = bfs_search(ViewSetCache(), start, synthesizer=orc, max_evaluations=None, order="directions")
     assert not res.success and res.steps is None and res.grasp is None and not res.budget_exhausted
     assert len(res.nodes_per_level) == MAX_MOVES + 1 == 6  # levels 0..5
     assert res.nodes_per_level[:2] == [1, 3]  # S, SE, SW, E, W all go below polar 85
@@ -344,7 +344,7 @@ def test_bfs_equals_the_plain_reference_search(orc):
     """bfs_search (counting what it needed, its memo from the cache when the cache has one) gives the reference
     search's steps, path, syntheses and views on view-set oracles."""
     ref = reference_bfs(ViewSetCache(), START, orc)
-    res = bfs_search(ViewSetCache(), START, synthesizer=orc)
+    res = bfs_search(ViewSetCache(), START, synthesizer=orc, order="directions")
     assert (res.steps, [v.key() for v in res.path], res.evaluations, res.views) == ref
 
 
@@ -358,5 +358,32 @@ def test_bfs_equals_the_plain_reference_search_real_grasps(obj, yaw):
         ref = reference_bfs(ViewCache(scene, keep_depth=False), START, synthesize)
         shared = ViewCache(scene, keep_depth=False, share_grasps=True)
         run_episode(scene, RandomPolicy(), seed=11, cache=shared)
-        res = bfs_search(shared, START, synthesizer=synthesize)
+        res = bfs_search(shared, START, synthesizer=synthesize, order="directions")
+        fast = bfs_search(ViewCache(scene, keep_depth=False), START, synthesizer=synthesize)
+        found = _view_set_grasp(ViewCache(scene, keep_depth=False), fast.path)
     assert (res.steps, [v.key() for v in res.path], res.evaluations, res.views) == ref
+    # the default order (by the 3-D heuristic's prediction) changes which optimal path is returned, never steps
+    assert fast.steps == ref[0]
+    assert_valid_move_path(fast.path) and found is not None
+
+
+def _view_set_grasp(cache, path):
+    """The real synthesiser's grasp on the view set of `path` (fused from a fresh cache), or None."""
+    from avlib.grasp.synthesis import synthesize
+
+    st = cache.start_state(path[0])
+    for v in {v.key(): v for v in path[1:]}.values():
+        st = cache.add(st, v)
+    return synthesize(st)
+
+
+def test_bfs_orders_give_the_same_steps_on_a_real_scene(cache):
+    """Evaluation order within a level changes the path returned, never the number of moves: on an oracle over a
+    real cache both orders give the brute-force optimum with a path that satisfies the oracle."""
+    res = {o: bfs_search(cache, START, max_moves=3, synthesizer=oracle, order=o) for o in ("visibility", "directions")}
+    assert res["visibility"].steps == res["directions"].steps >= 1
+    for r in res.values():
+        assert oracle(type("S", (), {"viewpoints": r.path})) is not None
+        assert_valid_move_path(r.path)
+    with pytest.raises(ValueError, match="unknown BFS order 'random'; use one of visibility, directions"):
+        bfs_search(cache, START, synthesizer=oracle, order="random")

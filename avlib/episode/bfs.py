@@ -4,14 +4,20 @@ Level by level from the start viewpoint: level k holds every node reachable with
 being (current viewpoint, set of viewpoints visited). The fused state depends only on that set, so grasp
 synthesis is memoised by the set and each (object, pose, viewpoint) is rendered once (ViewCache). The search
 stops at the first level where some node has a grasp and returns the minimal number of moves and the first
-such path in direction order N..NW. Invalid moves (polar > 85) are not expanded: every valid move is some
+such path in its evaluation order. Invalid moves (polar > 85) are not expanded: every valid move is some
 direction's direct move, so this covers every path a policy with the fallback rule can take.
+
+The order within a level decides only which optimal path is returned and how many view sets are evaluated
+before the first grasp, never the number of moves (every node of every earlier level has been evaluated and
+failed). `order="visibility"` (the default) evaluates a level's nodes by the 3-D heuristic's prediction from
+the parent's state: the number of useful unexplored points the move would free (M4.5), most first, ties in
+direction order. `order="directions"` evaluates them parent by parent in direction order N..NW (the order of earlier versions).
 """
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 from avlib.config import MAX_MOVES, AvConfig
 from avlib.episode.engine import (
@@ -44,17 +50,39 @@ class BfsResult:
     time_s: float = 0.0
 
 
+BFS_ORDERS = ("visibility", "directions")
+
+
+def _visibility_ranker(config: AvConfig) -> Callable[[EnvironmentState, list[Viewpoint]], list[float]]:
+    """scores(parent_state, moves): the 3-D heuristic's predicted count of useful unexplored points (sampled
+    count x stride) each viewpoint in `moves` would free, as seen from the parent's fused state."""
+    from avlib.policies.heuristics import Heuristic3D
+
+    h = Heuristic3D(config)
+
+    def scores(state: EnvironmentState, moves: list[Viewpoint]) -> list[float]:
+        uv = h.visibility(state)
+        return [float(uv.visible(v).sum()) * uv.stride for v in moves]
+
+    return scores
+
+
 def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES,
                grasp_config: GraspConfig | None = None, max_evaluations: int | None = 20000,
-               synthesizer: Synthesizer | None = None) -> BfsResult:
+               synthesizer: Synthesizer | None = None, order: str = "visibility") -> BfsResult:
     """Exact BFS (see module doc). `max_evaluations` caps the view sets evaluated; when it is hit the search
-    stops and reports a failure with budget_exhausted=True (not a proven optimum).
+    stops and reports a failure with budget_exhausted=True (not a proven optimum). `order` ("visibility" or
+    "directions", module doc) is the evaluation order within a level; a stand-in cache whose states carry no
+    cloud (a view-set oracle) needs "directions".
 
     `evaluations` and `views` count what the search itself needed, so they do not depend on what the cache
     held before (another episode of the same pose may have rendered views or, with
     ViewCache(share_grasps=True), synthesised view sets already)."""
+    if order not in BFS_ORDERS:
+        raise ValueError(f"unknown BFS order {order!r}; use one of {', '.join(BFS_ORDERS)}")
     t0 = time.perf_counter()
     synth = synthesizer or default_synthesizer(grasp_config)
+    rank = _visibility_ranker(cache.config) if order == "visibility" else None
     cfg = cache.config.viewsphere
     base = cache.start_state(start)
     memo = getattr(cache, "grasp_memo", GraspMemo)(synth)  # a stand-in cache (tests) may have no memo
@@ -85,9 +113,11 @@ def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES,
     seen = {(start.key(), root)}
     levels = [1]
     for level in range(1, max_moves + 1):
-        nxt_frontier = []
+        nodes: list[tuple[list[Viewpoint], frozenset]] = []  # this level's new nodes, parent by parent N..NW
+        score: list[float] = []
         for path, keys in frontier:
             cur = path[-1]
+            children = []
             for d in range(8):
                 nv = move(cur, d, cfg.step_deg)
                 if not is_valid(nv, cfg):
@@ -99,13 +129,23 @@ def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES,
                 if node in seen:
                     continue
                 seen.add(node)
-                npath = path + [nv]
-                if nkeys not in evaluated and max_evaluations is not None and len(evaluated) >= max_evaluations:
-                    return result(False, None, [start], None, levels + [len(nxt_frontier)], True)
-                g = grasp_for(nkeys)
-                if g is not None:
-                    return result(True, level, npath, g, levels + [len(nxt_frontier) + 1])
-                nxt_frontier.append((npath, nkeys))
+                children.append((path + [nv], nkeys))
+            nodes += children
+            if rank is not None and children:
+                todo = [i for i, (_, nk) in enumerate(children) if nk not in evaluated]
+                pred = rank(state_of(keys), [children[i][0][-1] for i in todo]) if todo else []
+                by = dict(zip(todo, pred))
+                score += [by.get(i, 0.0) for i in range(len(children))]
+        if rank is not None:  # most predicted points first; stable, so ties stay in direction order
+            nodes = [nodes[i] for i in sorted(range(len(nodes)), key=lambda i: -score[i])]
+        nxt_frontier = []
+        for npath, nkeys in nodes:
+            if nkeys not in evaluated and max_evaluations is not None and len(evaluated) >= max_evaluations:
+                return result(False, None, [start], None, levels + [len(nxt_frontier)], True)
+            g = grasp_for(nkeys)
+            if g is not None:
+                return result(True, level, npath, g, levels + [len(nxt_frontier) + 1])
+            nxt_frontier.append((npath, nkeys))
         levels.append(len(nxt_frontier))
         frontier = nxt_frontier
     return result(False, None, [start], None, levels)
@@ -115,12 +155,12 @@ def run_bfs_episode(scene: Scene, seed: int = 0, config: AvConfig | None = None,
                     max_moves: int = MAX_MOVES, grasp_config: GraspConfig | None = None,
                     renderer: str | None = None, max_evaluations: int | None = 20000,
                     synthesizer: Synthesizer | None = None,
-                    cache: ViewCache | None = None) -> EpisodeRecord:
+                    cache: ViewCache | None = None, order: str = "visibility") -> EpisodeRecord:
     """BFS as an episode record (policy "bfs"): steps = the optimum, path = one optimal path."""
     cfg = config or scene.config
     start = start or Viewpoint(*cfg.viewsphere.start)
     cache = cache or ViewCache(scene, cfg, renderer)
-    res = bfs_search(cache, start, max_moves, grasp_config, max_evaluations, synthesizer)
+    res = bfs_search(cache, start, max_moves, grasp_config, max_evaluations, synthesizer, order)
     rec = EpisodeRecord(scene.spec.id, scene.yaw_deg, scene.pose_index, "bfs", seed, res.success,
                         res.steps if res.success else max_moves, res.path, res.grasp,
                         object_pose=scene.object_pose.copy(), mesh_path=str(scene.spec.mesh_path))
