@@ -12,8 +12,12 @@ before.json`) and `--against` prints both side by side and checks that every pos
 counts the poses whose returned path differs: the order within a level picks which optimal path). The machine
 may be shared, so times are indicative (one run per pose: BFS is deterministic).
 
+`--study DIR` instead reads a result folder (e.g. results/paper12) and prints BFS's seconds (the rows' policy_s,
+measured inside the study with its workers) and view sets per object: median, maximum, sum, poses over 20 s.
+
 Usage: python benchmarks/bfs.py [--objects 072-a_toy_airplane,035_power_drill,...] [--poses 5]
        [--order visibility|directions] [--first N] [--json FILE] [--against FILE]
+       python benchmarks/bfs.py --study results/paper12
 """
 from __future__ import annotations
 
@@ -70,6 +74,22 @@ def summary(rows: list[dict]) -> dict[str, dict]:
     return out
 
 
+def study_report(folder: str) -> None:
+    """BFS's per-pose seconds and view sets in a result folder, per object and over all."""
+    import json as _json
+
+    from avlib.study.store import load_results
+
+    df = load_results(folder)
+    b = df[df["policy"] == "bfs"].copy()
+    b["s"] = [sum(_json.loads(x)) if isinstance(x, str) else float(sum(x)) for x in b["policy_s"]]
+    print(f"BFS in {folder} ({len(b)} poses; seconds = the rows' policy_s):")
+    print(f"{'object':22s} {'median':>7s} {'max':>7s} {'sum':>7s} {'>20 s':>5s} {'view sets':>9s}")
+    for obj, g in list(b.groupby("object")) + [("all objects", b)]:
+        print(f"{obj:22s} {g['s'].median():7.2f} {g['s'].max():7.2f} {g['s'].sum():7.0f} {int((g['s'] > 20).sum()):5d} "
+              f"{int(g['bfs_evaluations'].sum()):9d}")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--objects", default=DEFAULT_OBJECTS)
@@ -78,8 +98,12 @@ def main() -> None:
                    help="BFS evaluation order within a level (avlib.episode.bfs)")
     p.add_argument("--first", type=int, help="run only pose numbers 0..N-1 of the --poses set")
     p.add_argument("--json", help="write every pose's numbers here")
+    p.add_argument("--study", metavar="DIR", help="report BFS's times in a result folder instead of running")
     p.add_argument("--against", help="a --json file of another run: print both and compare steps and paths")
     args = p.parse_args()
+    if args.study:
+        study_report(args.study)
+        return
     rows = []
     for obj in [o.strip() for o in args.objects.split(",") if o.strip()]:
         for k in range(min(args.poses, args.first or args.poses)):
