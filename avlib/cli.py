@@ -74,7 +74,7 @@ def _cmd_episode(args: argparse.Namespace) -> int:
         check_out_file(args.rrd, "--rrd")
     _note_open_mesh(args.object)
     with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
-        rec = run_named_episode(scene, args.policy, seed=args.seed)
+        rec = run_named_episode(scene, args.policy, seed=args.seed, grasp_preset=args.grasp_preset)
         print(json.dumps(rec.to_json()), flush=True)  # first: the record is not lost if the recording fails
         if args.rrd:
             if args.policy == BFS:  # BFS keeps no views: replay its optimal path for the recording
@@ -88,17 +88,19 @@ def _cmd_episode(args: argparse.Namespace) -> int:
 def _cmd_grasp(args: argparse.Namespace) -> int:
     import time
 
+    from avlib.grasp.presets import grasp_preset
     from avlib.grasp.synthesis import synthesize
     from avlib.perception.capture import capture
     from avlib.sim.scene import Scene
 
     views = parse_views(args.views)
+    gcfg = grasp_preset(args.grasp_preset)
     _note_open_mesh(args.object)
     with Scene(args.object, yaw_deg=args.yaw, pose_index=args.pose) as scene:
         cap = capture(scene, views)
         t0 = time.perf_counter()
         info: dict = {}
-        g = synthesize(cap.state, info=info)
+        g = synthesize(cap.state, gcfg, info=info)
         out = {"grasp": None if g is None else g.to_json(), "object_pose": scene.object_pose.tolist(),
                "mesh_path": str(scene.spec.mesh_path), "grasp_s": time.perf_counter() - t0,
                # the grasp funnel: counts after each stage, and where it ended ("chosen", or the stage that
@@ -132,7 +134,7 @@ def _cap_workers(workers: int, flag: str = "--workers") -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from avlib.sim.objects import check_meshes, get_object, open_mesh_note, resolve_objects
-    from avlib.study.dispatch import check_episode_names
+    from avlib.study.dispatch import check_episode_names, episode_fn_for
     from avlib.study.runner import progress_summary, run_benchmark
     from avlib.study.tasks import make_tasks
 
@@ -151,7 +153,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     check_episode_names(policies)  # fail early, with the clear error, on unknown or unavailable policies
     tasks = make_tasks(objects, args.poses, policies, seed=args.seed)
     df = run_benchmark(tasks, args.out, executor=args.executor, workers=args.workers, force=args.force,
-                       retry_errors=not args.keep_errors)
+                       retry_errors=not args.keep_errors, episode_fn=episode_fn_for(args.grasp_preset))
     print(progress_summary(df, tasks).to_string())
     print(f"results: {args.out} ({len(df)} rows)")
     return 0
@@ -436,6 +438,10 @@ VIEWS_HELP = ('"AZIMUTH,POLAR;AZIMUTH,POLAR" in degrees, polar 0..85 (a negative
               '--views=-10,30 or --views -10,30)')
 
 
+# the names of avlib.grasp.presets.GRASP_PRESETS (not imported here: the parser stays light; a test checks them)
+GRASP_PRESET_CHOICES = ("paper", "robust")
+
+
 def _object_help() -> str:
     from avlib.sim.objects import PAPER12, procedural_ids
 
@@ -475,6 +481,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--trial", action="store_true", help="run the physics grasp trial (lift, rotate, shake)")
     s.add_argument("--seed", type=int, default=0, help="seed of the physics trial (default 0)")
     s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
+    s.add_argument("--grasp-preset", choices=GRASP_PRESET_CHOICES, default="paper",
+                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.9)")
     s.set_defaults(func=_cmd_grasp)
 
     s = sub.add_parser("episode", parents=[scene_args], help="run one active-vision episode and print its record")
@@ -482,11 +490,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="episode seed (default 0; random and dqn use it)")
     s.add_argument("--rrd", help="write a rerun recording of the episode")
     s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
+    s.add_argument("--grasp-preset", choices=GRASP_PRESET_CHOICES, default="paper",
+                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.9)")
     s.set_defaults(func=_cmd_episode)
 
     s = sub.add_parser("bench", help="run the benchmark grid (objects x poses x policies), resumable")
     s.add_argument("--objects", required=True, metavar="LIST",
-                   help="comma-separated ids, or paper12 / train / all. " + _object_help())
+                   help="comma-separated ids, or paper12 / devset / train / all. " + _object_help())
     s.add_argument("--poses", type=int, required=True, help="poses per object (>= 1)")
     s.add_argument("--policies", required=True, metavar="LIST", help="comma-separated names. " + _policy_help())
     s.add_argument("--workers", type=int, default=1, help="worker processes (default 1; at most the cores)")
@@ -497,6 +507,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help="allow mixing with results of another configuration")
     s.add_argument("--keep-errors", action="store_true",
                    help="keep the stored episodes that raised an error (default: a rerun runs them again)")
+    s.add_argument("--grasp-preset", choices=GRASP_PRESET_CHOICES, default="paper",
+                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.9)")
     s.set_defaults(func=_cmd_bench)
 
     _add_report_parser(sub)

@@ -1,20 +1,27 @@
-"""Where a grasp-synthesiser setting stands against issue 12's robust-preset target (no assertions).
+"""The grasp presets (avlib.grasp.presets) against issue 12's robust-preset target (no assertions).
 
 Target (issue 12 item 3): from views all around, every development-set and benchmark object has a collision-free
 grasp at >= 3 of 4 yaws, and the physics trial (lift, rotation, shaking; avlib.sim.trial) holds >= 80 % of them.
 For each shared object (first listed pose that settles) at yaws 0, 90, 180, 270 this fuses views all around (the
 start view, 8 at polar 45, 8 at polar 70, the top), synthesises with each setting, checks the grasp against the
 true mesh (avlib.grasp.truth) and runs the physics trial (seed 0). Prints per object and setting the yaws with a
-grasp, with a grasp the trial holds, and with a grasp that cuts the true surface; then the objects meeting the
-target per setting. Settings: `paper` (the default synthesiser) and `candidate` (the tweaks measured so far for
-novel shapes: a 3 mm height rule, a 7 mm contact pad, a 1 cm thick patch box and a 2.5 mm deeper grasp centre;
-not a shipped preset).
+grasp, with a grasp the trial holds, and with a grasp that cuts the true surface; then per setting the objects
+meeting the target, and the antipodal quality where the fingers really touch the true mesh (closing along the
+axis, avlib.grasp.truth.closing_quality) against the reported one. Settings: the presets `paper` and `robust`; with `--variants` also robust plus one change
+each (`max_neighbour_offset=0.003`, a centre 9.3 mm deeper, a 140 deg quality threshold).
 
-Measured (21 objects, 2 workers, 54 s): paper 15 of 21 objects with a grasp at >= 3 of 4 yaws, 60 grasps, 50 held
-(83 %); candidate 17 of 21, 69 grasps, 62 held (90 %); no grasp cuts the true surface. Short of the target: 007 (8.4 cm
-across, wider than the 8 cm opening), 033, 042 (no grasp), 050 (1 yaw); 022 lying down: 4 grasps, none held.
+Measured (21 objects, 2 workers, about 1 min; 1 min 40 s with --variants; docs/choices.md C27):
+- paper: 15 of 21 objects with a grasp at >= 3 of 4 yaws, 13 with a grasp the trial holds at >= 3 yaws; 60 grasps,
+  52 held (87 %); quality where the fingers touch >= 150 deg for 56 of 60;
+- robust: 18 of 21 with a grasp, 16 with a held grasp at >= 3 yaws; 75 grasps, 67 held (89 %); 6 outline pinches,
+  all held; quality where the fingers touch >= 150 deg for 62 of 75 (the two spatula pinches at yaws 0 and 90
+  measure 75 deg by that ray test);
+- no grasp of either cuts the true surface. Short with robust: 007 (8.4 cm across, wider than the 8 cm opening),
+  042 (2 yaws), 050 (1 yaw), 022 lying down (4 grasps, none held), 003 (4 grasps, 2 held; the paper preset's 4
+  are held).
 
-Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp_presets.py [--objects a,b] [--workers 2]
+Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp_presets.py [--objects a,b] [--workers 2] [--variants]
+       [--csv FILE]
 """
 from __future__ import annotations
 
@@ -27,14 +34,24 @@ import argparse  # noqa: E402
 from concurrent.futures import ProcessPoolExecutor  # noqa: E402
 
 YAWS = (0.0, 90.0, 180.0, 270.0)
-SETTINGS = {
-    "paper": {},
-    "candidate": {"min_height": 0.003, "patch_min_radius": 0.007, "patch_half_thickness": 0.01,
-                  "centre_beyond_finger_base": 0.0499},
-}
 
 
-def _object(obj: str) -> list[dict]:
+def settings(variants: bool) -> dict[str, dict]:
+    """name -> GraspConfig keyword arguments."""
+    from avlib.grasp.presets import GRASP_PRESETS
+
+    out = {name: dict(kw) for name, kw in GRASP_PRESETS.items()}
+    if variants:
+        r = GRASP_PRESETS["robust"]
+        out.update({"robust+offset3mm": {**r, "max_neighbour_offset": 0.003},
+                    "robust+deeper": {**r, "centre_beyond_finger_base": 0.0540},
+                    "robust+q140": {**r, "min_quality": 140.0},
+                    "robust-planar": {**r, "planar_candidates": False}})
+    return out
+
+
+def _object(job: tuple[str, dict[str, dict]]) -> list[dict]:
+    obj, SETTINGS = job
     from grasp import all_around  # benchmarks/grasp.py: the start view, 8 at polar 45, 8 at polar 70, the top
 
     from avlib.grasp import truth
@@ -49,8 +66,8 @@ def _object(obj: str) -> list[dict]:
         try:
             scene = first_settled_scene(obj, yaw)
         except SettleError:
-            rows += [{"object": obj, "yaw": yaw, "setting": s, "grasp": False, "held": False, "cut": False}
-                     for s in SETTINGS]
+            rows += [{"object": obj, "yaw": yaw, "setting": s, "grasp": False, "held": False, "cut": False,
+                      "planar": False, "quality": float("nan"), "closing_quality": float("nan")} for s in SETTINGS]
             continue
         with scene:
             state = capture(scene, views).state
@@ -59,12 +76,16 @@ def _object(obj: str) -> list[dict]:
                 cfg = GraspConfig(**kw)
                 g = synthesize(state, cfg)
                 held = cut = False
+                closing = float("nan")
                 if g is not None:
                     cut = truth.collides_with_truth(g, samples, config=cfg)
+                    closing = truth.closing_quality(scene.mesh.vertices, scene.mesh.faces, scene.object_pose,
+                                                    g.contacts)
                     r = try_grasp(scene, g, seed=0)
                     held = bool(r.lift and r.rotate and r.shake)
                 rows.append({"object": obj, "yaw": yaw, "setting": name, "grasp": g is not None, "held": held,
-                             "cut": cut})
+                             "cut": cut, "planar": bool(g is not None and g.axis_lift > 0),
+                             "quality": g.quality if g is not None else float("nan"), "closing_quality": closing})
     return rows
 
 
@@ -76,12 +97,17 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--objects", default="", help="comma-separated ids (default: every object of the YCB root)")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--variants", action="store_true", help="also robust plus one change each (docs/choices.md C27)")
+    p.add_argument("--csv", help="also write every (object, yaw, setting) row here")
     args = p.parse_args()
+    SETTINGS = settings(args.variants)
     objs = [o.strip() for o in args.objects.split(",") if o.strip()] or ycb_ids()
     if not objs:
         raise SystemExit("no objects: set AVLIB_YCB_ROOT=../shared/ycb or pass --objects")
     with ProcessPoolExecutor(max(1, args.workers)) as ex:
-        df = pd.DataFrame([r for rows in ex.map(_object, objs) for r in rows])
+        df = pd.DataFrame([r for rows in ex.map(_object, [(o, SETTINGS) for o in objs]) for r in rows])
+    if args.csv:
+        df.to_csv(args.csv, index=False)
     t = df.groupby(["object", "setting"]).agg(yaws_with_grasp=("grasp", "sum"), yaws_held=("held", "sum"),
                                              yaws_cutting=("cut", "sum"))
     print(t.to_string())
@@ -93,6 +119,15 @@ def main() -> None:
         ok = int((s["yaws_with_grasp"] >= 3).sum())
         print(f"{name:10s}: {ok} of {len(s)} objects with a grasp at >= 3 of 4 yaws; {found} grasps, {held} held "
               f"by the trial ({held / max(1, found):.0%}), {int(s['yaws_cutting'].sum())} cutting the true surface")
+        d = df[(df["setting"] == name) & df["grasp"]]
+        gap = d["quality"] - d["closing_quality"]
+        pl = d[d["planar"]]
+        print(f"{'':10s}  quality where the fingers touch (avlib.grasp.truth.closing_quality): >= 150 deg for "
+              f"{int((d['closing_quality'] >= 150).sum())} of {len(d)}; reported minus it: median {gap.median():.1f}, "
+              f"max {gap.max():.1f} deg; {len(pl)} outline pinches, {int(pl['held'].sum())} held")
+    print()
+    print("objects with a grasp at < 3 of 4 yaws:",
+          {name: sorted(t.xs(name, level="setting").query("yaws_with_grasp < 3").index) for name in SETTINGS})
 
 
 if __name__ == "__main__":

@@ -287,6 +287,7 @@ def test_manifest_and_refusal_to_mix(tmp_path):
     assert man["code_version"]["avlib"] and man["code_version"]["git"]
     assert set(man["packages"]) >= {"numpy", "pandas", "pyarrow", "pybullet", "open3d"}
     assert man["packages"]["numpy"] and man["host"]["cpu_count"] >= 1 and man["started"] <= man["finished"]
+    assert isinstance(man["host"]["cpu"], str) and man["host"]["cpu"]  # the processor (or "unknown")
     assert man["episode_fn"] == "_fake_episode:fake_episode" and man["runs"][0]["status"] == "complete"
     other = paper().with_(viewsphere=ViewsphereConfig(radius=0.5))
     with pytest.raises(IncompatibleResultsError, match="new --out folder"):

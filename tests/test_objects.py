@@ -110,6 +110,8 @@ def test_a_mesh_file_changed_after_loading_is_read_again(tmp_path):
 def test_resolve_object_lists(ycb_root):
     assert ob.resolve_objects("paper12", ycb_root) == list(ob.PAPER12)
     assert ob.resolve_objects("train", ycb_root)[0] == "prism_6x6x6"
+    assert ob.resolve_objects("devset", ycb_root) == list(ob.DEVSET) and len(ob.DEVSET) == 8
+    assert set(ob.DEVSET) <= set(ob.available_objects(ycb_root))  # the shared root holds every one
     with pytest.raises(ObjectError):
         ob.resolve_objects("025_mug,bogus", ycb_root)
 

@@ -268,9 +268,12 @@ class GripperChecker:
 
     # ---- main loop ----------------------------------------------------------------------------------------
     def iter_free(self, R_base: np.ndarray, centres: np.ndarray, widths: np.ndarray, order: np.ndarray,
-                  first_batch: int = 8, max_batch: int = 64):
+                  first_batch: int = 8, max_batch: int = 64, axis_lift: np.ndarray | None = None):
         """Yield (candidate index, pitch deg, world-from-hand 4x4) of the free (candidate, pitch) pairs, in the
-        order of `order` then of the pitches."""
+        order of `order` then of the pitches. `axis_lift` (m per candidate, default 0) raises a candidate's two
+        axis-check boxes along its base frame's x (up) above the contacts: a top-down pinch of a flat part
+        (avlib.grasp.planar) needs the space beside and above its contacts free, not the space below them, which
+        is the table."""
         cc, sz, fz = self.cloud, self.standoff, self.finger_z
         if cc.tree is None:  # nothing to collide with
             for k in order:
@@ -284,14 +287,15 @@ class GripperChecker:
             pos += nb
             nb = min(2 * nb, max_batch)
             Rb, c, w = R_base[ks], centres[ks], widths[ks]
+            ca = c if axis_lift is None else c + Rb[:, :, 0] * axis_lift[ks][:, None]  # axis boxes' centre
             # axis-check boxes at pitch 0 (25 mm cubes beside the contacts)
-            side = np.stack([c + Rb[:, :, 1] * (s_ * (w / 2 + 0.0125))[:, None] for s_ in (1.0, -1.0)], 1)
+            side = np.stack([ca + Rb[:, :, 1] * (s_ * (w / 2 + 0.0125))[:, None] for s_ in (1.0, -1.0)], 1)
             b_coll, b_free = self._ball_status(side, r_b_in, r_b_out, 0)
             live = np.flatnonzero(~b_coll.any(axis=1))
             self.n_axis_blocked += int(len(ks) - len(live))
             if len(live) == 0:
                 continue
-            ks, Rb, c, w, b_free = ks[live], Rb[live], c[live], w[live], b_free[live]
+            ks, Rb, c, ca, w, b_free = ks[live], Rb[live], c[live], ca[live], w[live], b_free[live]
             Rh = np.matmul(Rb[:, None], self.rot[None])  # (K,A,3,3) hand rotations
             o = c[:, None, :] - sz * Rh[:, :, :, 2]  # (K,A,3) hand origins
             ctr = self._c0[None] + w[:, None, None] * self._c1[None]  # (K,B,3) box centres, hand frame
@@ -310,11 +314,11 @@ class GripperChecker:
                     if b_free[i].all():
                         self.n_gripper_blocked += 1
                     else:  # its exact axis test never ran: which stage removed it is decided at the end
-                        self._deferred.append((Rb[i], c[i], float(w[i]), b_free[i]))
+                        self._deferred.append((Rb[i], ca[i], float(w[i]), b_free[i]))
                     continue
                 wk = float(w[i])
                 self.n_exact += 1
-                if self._axis_collides(Rb[i], c[i], wk, b_free[i]):
+                if self._axis_collides(Rb[i], ca[i], wk, b_free[i]):
                     self.n_axis_blocked += 1
                     continue
                 boxes = gripper_model_boxes(wk, fz, self.allowance)

@@ -58,6 +58,7 @@ FUNNEL_STAGES: tuple[str, ...] = ("points", "height_curvature", "contact_patch",
 
 # the paper's intended list (-90 first, then alternating tilts in 22.5 deg steps); the original code has
 # [-90, -68, -122, -45, -135, -22, -157] (typos: -68 for -67.5, -122 for -112.5, -22/-157 for -22.5/-157.5)
+PLANAR_AXIS_LIFT = 0.0125  # m: a planar pinch's 25 mm axis-check cubes start at the contact height
 PAPER_PITCHES_DEG: tuple[float, ...] = (-90.0, -67.5, -112.5, -45.0, -135.0, -22.5, -157.5)
 ORIGINAL_PITCHES_DEG: tuple[float, ...] = (-90.0, -68.0, -122.0, -45.0, -135.0, -22.0, -157.0)
 
@@ -99,6 +100,10 @@ class GraspConfig:
     finger_z_offset: float = 0.0584  # m, hand origin -> finger base along the approach
     centre_beyond_finger_base: float = 0.0447  # m, finger base -> grasp centre (9.2 mm short of the tips)
     thin_candidates: bool = True
+    # not in the paper (the robust preset): top-down pinches of the outline of the object's parts lower than
+    # planar_max_height (m) above its lowest point, after the pairs (avlib.grasp.planar; docs/method.md M3.12)
+    planar_candidates: bool = False
+    planar_max_height: float = 0.03
     approach_pitches_deg: tuple[float, ...] = PAPER_PITCHES_DEG
     finger_allowance: int = 5  # points a finger box may contain
     normal_orientation: Literal["outward", "centroid", "origin"] = "outward"
@@ -128,8 +133,9 @@ class Grasp:
     approach_pitch_deg: float  # alpha of 3.6
     hand_pose: np.ndarray  # (4,4) world-from-hand
     centre: np.ndarray  # (3,) (p1 + p2) / 2
-    n_candidates: int  # candidates in the sorted list (pairs + thin)
+    n_candidates: int  # candidates in the sorted list (pairs, planar pinches, thin)
     rank: int  # index of this candidate in that list
+    axis_lift: float = 0.0  # m: its axis-check boxes' centre above the grasp centre (planar pinches, M3.12)
 
     @property
     def approach(self) -> np.ndarray:
@@ -150,7 +156,8 @@ class Grasp:
         return {"contacts": np.asarray(self.contacts, float).tolist(), "width": float(self.width),
                 "quality": float(self.quality), "hand_pose": np.asarray(self.hand_pose, float).tolist(),
                 "approach_pitch_deg": float(self.approach_pitch_deg), "n_candidates": int(self.n_candidates),
-                "rank": int(self.rank), "centre": np.asarray(self.centre, float).tolist()}
+                "rank": int(self.rank), "centre": np.asarray(self.centre, float).tolist(),
+                **({"axis_lift": float(self.axis_lift)} if self.axis_lift else {})}
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -306,8 +313,8 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
     info = info if info is not None else {}
     P = np.asarray(state.object_points, float).reshape(-1, 3)
     U = np.asarray(state.unexplored_points, float).reshape(-1, 3)
-    info.update(n_points=len(P), n_curvature_height_ok=0, n_usable=0, n_pairs=0, n_thin=0, n_candidates=0,
-                n_frame_ok=0, n_axis_blocked=0, n_gripper_blocked=0, n_rejected=0, n_checked=0, rank=-1,
+    info.update(n_points=len(P), n_curvature_height_ok=0, n_usable=0, n_pairs=0, n_planar=0, n_thin=0,
+                n_candidates=0, n_frame_ok=0, n_axis_blocked=0, n_gripper_blocked=0, n_rejected=0, n_checked=0, rank=-1,
                 stage="points")
     if len(P) < max(3, cfg.k_normals // 2):
         info["t_total"] = time.perf_counter() - t0
@@ -331,10 +338,22 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
     t3 = time.perf_counter()
     # 3.5 sort, then the thin candidates
     p1s, p2s, ws, qs = _sorted_pairs(p1s, p2s, ws, qs, centroid, cfg)
+    n_planar = 0
+    if cfg.planar_candidates:
+        from avlib.grasp.planar import planar_pairs
+
+        pl = _sorted_pairs(*planar_pairs(P, cfg.voxel, cfg.max_width, cfg.min_quality, cfg.min_height,
+                                         cfg.planar_max_height), centroid, cfg)
+        n_planar = len(pl[3])
+        p1s, p2s, ws, qs = (np.concatenate([a, b]) for a, b in zip((p1s, p2s, ws, qs), pl))
     if cfg.thin_candidates and len(usable):
         p1s, p2s, ws, qs = _append_thin_candidates(p1s, p2s, ws, qs, P[usable], normals[usable], cfg.voxel)
     n_cand = len(qs)
-    info.update(n_pairs=n_pairs, n_thin=n_cand - n_pairs, n_candidates=n_cand)
+    info.update(n_pairs=n_pairs, n_planar=n_planar, n_thin=n_cand - n_pairs - n_planar, n_candidates=n_cand)
+    lift = None
+    if n_planar:  # the planar pinches' axis-check boxes sit beside and above their contacts
+        lift = np.zeros(n_cand)
+        lift[n_pairs:n_pairs + n_planar] = PLANAR_AXIS_LIFT
     t4 = time.perf_counter()
     info.update(t_normals=t1 - t0, t_patch=t2 - t1, t_pairs=t3 - t2, t_sort=t4 - t3)
     if n_cand == 0:
@@ -345,7 +364,7 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
         return None
 
     # 3.6-3.7
-    grasp = _first_collision_free(P, U, p1s, p2s, ws, qs, cfg, accept, info, th, funnel)
+    grasp = _first_collision_free(P, U, p1s, p2s, ws, qs, cfg, accept, info, th, funnel, lift)
     t5 = time.perf_counter()
     info.update(t_collision=t5 - t4, t_total=t5 - t0)
     return grasp
@@ -450,7 +469,7 @@ def _append_thin_candidates(p1s: np.ndarray, p2s: np.ndarray, ws: np.ndarray, qs
 
 
 def _first_collision_free(P, U, p1s, p2s, ws, qs, cfg: GraspConfig, accept, info: dict,
-                          low_z: float, classify: bool = False) -> Grasp | None:
+                          low_z: float, classify: bool = False, axis_lift: np.ndarray | None = None) -> Grasp | None:
     n_cand = len(qs)
     centres = 0.5 * (p1s + p2s)
     sz, fz = cfg.standoff, cfg.finger_z_offset
@@ -469,8 +488,9 @@ def _first_collision_free(P, U, p1s, p2s, ws, qs, cfg: GraspConfig, accept, info
                     n_gripper_blocked=checker.n_gripper_blocked, n_rejected=n_rejected, n_checked=checker.n_exact,
                     n_box_tests=checker.cloud.n_box_tests, stage=stage)
 
-    for k, alpha, T in checker.iter_free(R_all, centres, ws, np.flatnonzero(valid)):
-        g = Grasp(np.stack([p1s[k], p2s[k]]), float(ws[k]), float(qs[k]), alpha, T, centres[k].copy(), n_cand, k)
+    for k, alpha, T in checker.iter_free(R_all, centres, ws, np.flatnonzero(valid), axis_lift=axis_lift):
+        g = Grasp(np.stack([p1s[k], p2s[k]]), float(ws[k]), float(qs[k]), alpha, T, centres[k].copy(), n_cand, k,
+                  0.0 if axis_lift is None else float(axis_lift[k]))
         if accept is None or accept(g):
             funnel("chosen")
             info["rank"] = k
@@ -502,7 +522,7 @@ def gripper_boxes(grasp: Grasp, config: GraspConfig | None = None, include_basic
 
         sz = cfg.standoff
         Rb = T[:3, :3] @ rot_y(math.radians(grasp.approach_pitch_deg)).T
-        T0 = hand_pose(Rb, np.asarray(grasp.centre, float), 0.0, sz)
+        T0 = hand_pose(Rb, np.asarray(grasp.centre, float) + grasp.axis_lift * Rb[:, 0], 0.0, sz)
         out += [(b.name, T0, np.asarray(b.lo), np.asarray(b.hi)) for b in basic_finger_boxes(grasp.width, sz)]
     return out
 

@@ -20,7 +20,7 @@ def grasp_from_json(d: dict) -> Grasp:
         return Grasp(contacts=np.asarray(d["contacts"], float), width=float(d["width"]), quality=float(d["quality"]),
                      approach_pitch_deg=float(d["approach_pitch_deg"]), hand_pose=np.asarray(d["hand_pose"], float),
                      centre=np.asarray(d["centre"], float), n_candidates=int(d.get("n_candidates", 0)),
-                     rank=int(d.get("rank", 0)))
+                     rank=int(d.get("rank", 0)), axis_lift=float(d.get("axis_lift", 0.0)))
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"not a stored grasp ({exc}); expected the dict of Grasp.to_json()") from None
 
@@ -101,3 +101,26 @@ def true_quality(vertices: np.ndarray, faces: np.ndarray, world_from_object: np.
     axis = (c[0] - c[1]) / np.linalg.norm(c[0] - c[1])
     a, b = (np.degrees(np.arccos(min(1.0, abs(float(axis @ v))))) for v in n)
     return 180.0 - (a + b)
+
+
+def closing_quality(vertices: np.ndarray, faces: np.ndarray, world_from_object: np.ndarray, contacts: np.ndarray,
+                    reach: float = 0.02) -> float:
+    """The antipodal quality 180 - (A + B) (deg) where the fingers really touch: each finger closes along the
+    closing axis from `reach` (m) outside its contact (world, m) and the true face normal is taken where that line
+    first meets the mesh (normal sign ignored). NaN if a line misses the mesh before passing the other contact.
+    Unlike true_quality (nearest surface points) this is right for contacts inside a thin part's outline."""
+    import open3d as o3d
+
+    c = np.asarray(contacts, float).reshape(2, 3)
+    axis = (c[0] - c[1]) / np.linalg.norm(c[0] - c[1])
+    span = float(np.linalg.norm(c[0] - c[1])) + reach
+    rays = np.array([[*(c[0] + reach * axis), *(-axis)], [*(c[1] - reach * axis), *axis]], np.float32)
+    hit = _raycaster(vertices, faces, world_from_object).cast_rays(o3d.core.Tensor(rays))
+    t = hit["t_hit"].numpy()
+    if not np.all(t <= span):
+        return float("nan")
+    n = hit["primitive_normals"].numpy().astype(float)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    a, b = (np.degrees(np.arccos(min(1.0, abs(float(axis @ v))))) for v in n)
+    return 180.0 - (a + b)
+

@@ -80,6 +80,10 @@ YCB_OBJECTS: dict[str, tuple[tuple[StablePose, ...], float, tuple[float, float, 
     "057_racquetball": ((StablePose(0.03, 0, 0, 0, 359),), 0.041, None, "racquetball"),
 }
 PAPER12: tuple[str, ...] = tuple(k for k in YCB_OBJECTS if k != "057_racquetball")
+# the novel-object development set of the shared YCB root (not in the paper; its README): short can, lemon, spray
+# bottle, spatula, wrench, screwdriver, clamp, foam brick
+DEVSET: tuple[str, ...] = ("007_tuna_fish_can", "014_lemon", "022_windex_bottle", "033_spatula",
+                           "042_adjustable_wrench", "043_phillips_screwdriver", "050_medium_clamp", "061_foam_brick")
 
 # procedural objects: name -> (poses, role); masses come from avlib.sim.procedural
 PROCEDURAL_POSES: dict[str, tuple[tuple[StablePose, ...], str]] = {
@@ -171,11 +175,13 @@ def get_object(object_id: str, root: str | Path | None = None) -> ObjectSpec:
 
 
 def resolve_objects(spec: str, root: str | Path | None = None) -> list[str]:
-    """Expand an object list: comma-separated ids, or the names paper12 / train / all."""
+    """Expand an object list: comma-separated ids, or the names paper12 / devset / train / all."""
     out: list[str] = []
     for token in (t.strip() for t in spec.split(",") if t.strip()):
         if token == "paper12":
             out += list(PAPER12)
+        elif token == "devset":
+            out += list(DEVSET)
         elif token == "train":
             out += list(TRAIN_OBJECTS)
         elif token == "all":

@@ -6,14 +6,21 @@ yaw), and the runner hands a worker every task of a pose in a row (avlib.study.s
 pose reuses the views rendered and the view sets synthesised by the ones before it (ViewCache(share_grasps=True)).
 Rows do not depend on that sharing (states and grasps depend only on the view set); the timing columns do: a
 view found in the cache has render_s 0, a view set synthesised before has grasp_s ~0.
+
+Grasp presets (avlib.grasp.presets): `run_task` synthesises with the paper preset, `run_task_robust` with the
+robust one; `episode_fn_for(preset)` names the episode function of a preset. The function is recorded in a
+result folder's manifest, so rows of two presets are never mixed in one folder.
 """
 from __future__ import annotations
 
-from typing import Sequence
+import functools
+from typing import Callable, Sequence
 
 from avlib.config import AvConfig, paper
 from avlib.episode.bfs import run_bfs_episode
 from avlib.episode.engine import EpisodeRecord, ViewCache, record_to_row, run_episode
+from avlib.episode.memo import Synthesizer
+from avlib.grasp.presets import GRASP_PRESETS, grasp_preset
 from avlib.policies import PolicyError, make_policy
 from avlib.sim.objects import ObjectError
 from avlib.sim.scene import Scene, SettleError
@@ -30,16 +37,55 @@ def check_episode_names(names: Sequence[str], config: AvConfig | None = None) ->
             make_policy(name, config)
 
 
+@functools.lru_cache(maxsize=None)
+def preset_synthesizer(preset: str) -> Synthesizer | None:
+    """The synthesiser of a grasp preset, one object per preset and process (so that episodes on a shared
+    ViewCache share its syntheses); None for "paper" (the episode's default, avlib.grasp.synthesize)."""
+    if preset == "paper":
+        return None
+    from avlib.grasp.synthesis import synthesize
+
+    cfg = grasp_preset(preset)
+    return lambda state: synthesize(state, cfg)
+
+
 def run_named_episode(scene: Scene, name: str, seed: int = 0, config: AvConfig | None = None,
-                      cache: ViewCache | None = None) -> EpisodeRecord:
-    """One episode of `name` in `scene`: BFS ("bfs", the optimum) or the registered policy of that name."""
+                      cache: ViewCache | None = None, grasp_preset: str = "paper") -> EpisodeRecord:
+    """One episode of `name` in `scene`: BFS ("bfs", the optimum) or the registered policy of that name, with the
+    grasp synthesiser of `grasp_preset` ("paper" or "robust")."""
     cfg = config or scene.config
+    synth = _synthesizer(grasp_preset)
     if name == BFS:
-        return run_bfs_episode(scene, seed=seed, config=cfg, cache=cache)
-    return run_episode(scene, make_policy(name, cfg), seed=seed, config=cfg, cache=cache)
+        return run_bfs_episode(scene, seed=seed, config=cfg, cache=cache, synthesizer=synth)
+    return run_episode(scene, make_policy(name, cfg), seed=seed, config=cfg, cache=cache, synthesizer=synth)
+
+
+def _synthesizer(preset: str) -> Synthesizer | None:
+    if preset not in GRASP_PRESETS:
+        grasp_preset(preset)  # the clear error
+    return preset_synthesizer(preset)
+
+
+def episode_fn_for(preset: str) -> Callable[[Task, AvConfig | None], dict]:
+    """The benchmark's episode function for a grasp preset: run_task ("paper") or run_task_robust ("robust")."""
+    fns = {"paper": run_task, "robust": run_task_robust}
+    if preset not in fns:
+        grasp_preset(preset)  # the clear error for an unknown name
+        raise ValueError(f"grasp preset {preset!r} has no study episode function; use one of: {', '.join(fns)}")
+    return fns[preset]
+
+
+def run_task_robust(task: Task, config: AvConfig | None = None) -> dict:
+    """run_task with the robust grasp preset (avlib.grasp.presets)."""
+    return _run_task(task, config, "robust")
 
 
 def run_task(task: Task, config: AvConfig | None = None) -> dict:
+    """One benchmark task -> one flat row, with the paper's grasp synthesiser (see _run_task)."""
+    return _run_task(task, config, "paper")
+
+
+def _run_task(task: Task, config: AvConfig | None, preset: str) -> dict:
     """One benchmark task -> one flat row (avlib.episode.engine.record_to_row). A scene that cannot be built (object,
     mesh, configuration; not an object that fails to settle) or a policy that cannot be made (unknown name, missing
     model) raises SetupError: no row."""
@@ -60,12 +106,14 @@ def run_task(task: Task, config: AvConfig | None = None) -> dict:
         # rows need no depth images; grasps are shared between the episodes of the pose
         wc["view_cache"] = ViewCache(wc["scene"], cfg, keep_depth=False, share_grasps=True)
         wc["scene_key"] = key
+    synth = _synthesizer(preset)
     if task.policy == BFS:
-        rec = run_bfs_episode(wc["scene"], seed=task.seed, config=cfg, cache=wc["view_cache"])
+        rec = run_bfs_episode(wc["scene"], seed=task.seed, config=cfg, cache=wc["view_cache"], synthesizer=synth)
     else:
         try:
             policy = make_policy(task.policy, cfg)
         except PolicyError as exc:
             raise setup_error(task, exc) from None
-        rec = run_episode(wc["scene"], policy, seed=task.seed, config=cfg, cache=wc["view_cache"])
+        rec = run_episode(wc["scene"], policy, seed=task.seed, config=cfg, cache=wc["view_cache"],
+                          synthesizer=synth)
     return record_to_row(rec)

@@ -459,7 +459,18 @@ def environment_info() -> dict:
             pkgs[name] = None
     return {"code_version": {"avlib": __version__, "git": git}, "packages": pkgs,
             "python": platform.python_version(),
-            "host": {"node": platform.node(), "cpu_count": os.cpu_count(), "platform": platform.platform()}}
+            "host": {"node": platform.node(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
+                     "cpu": _cpu_model()}}
+
+
+def _cpu_model() -> str:
+    """The processor's model name (Linux /proc/cpuinfo, else platform.processor()): float results of ray casting
+    and normal estimation can differ in their last bits between processors, which a few episodes amplify."""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown"
 
 
 def read_manifest(out_dir: str | Path) -> dict | None:
