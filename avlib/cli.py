@@ -68,7 +68,7 @@ def _cmd_episode(args: argparse.Namespace) -> int:
     from avlib.episode.engine import run_episode, save_episode_rrd
     from avlib.policies.replay import ReplayPolicy
     from avlib.sim.scene import Scene
-    from avlib.study.dispatch import BFS, run_named_episode
+    from avlib.study.dispatch import BFS, preset_synthesizer, run_named_episode
 
     if args.rrd:
         check_out_file(args.rrd, "--rrd")
@@ -78,7 +78,8 @@ def _cmd_episode(args: argparse.Namespace) -> int:
         print(json.dumps(rec.to_json()), flush=True)  # first: the record is not lost if the recording fails
         if args.rrd:
             if args.policy == BFS:  # BFS keeps no views: replay its optimal path for the recording
-                rec_views = run_episode(scene, ReplayPolicy(rec.path), seed=args.seed)
+                rec_views = run_episode(scene, ReplayPolicy(rec.path), seed=args.seed,
+                                        synthesizer=preset_synthesizer(args.grasp_preset))
                 save_episode_rrd(rec_views, args.rrd)
             else:
                 save_episode_rrd(rec, args.rrd)
@@ -482,7 +483,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="seed of the physics trial (default 0)")
     s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
     s.add_argument("--grasp-preset", choices=GRASP_PRESET_CHOICES, default="paper",
-                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.9)")
+                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.12)")
     s.set_defaults(func=_cmd_grasp)
 
     s = sub.add_parser("episode", parents=[scene_args], help="run one active-vision episode and print its record")
@@ -491,7 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rrd", help="write a rerun recording of the episode")
     s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
     s.add_argument("--grasp-preset", choices=GRASP_PRESET_CHOICES, default="paper",
-                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.9)")
+                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.12)")
     s.set_defaults(func=_cmd_episode)
 
     s = sub.add_parser("bench", help="run the benchmark grid (objects x poses x policies), resumable")
@@ -508,7 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--keep-errors", action="store_true",
                    help="keep the stored episodes that raised an error (default: a rerun runs them again)")
     s.add_argument("--grasp-preset", choices=GRASP_PRESET_CHOICES, default="paper",
-                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.9)")
+                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.12)")
     s.set_defaults(func=_cmd_bench)
 
     _add_report_parser(sub)

@@ -13,12 +13,10 @@ each (`max_neighbour_offset=0.003`, a centre 9.3 mm deeper, a 140 deg quality th
 Measured (21 objects, 2 workers, about 1 min; 1 min 40 s with --variants; docs/choices.md C27):
 - paper: 15 of 21 objects with a grasp at >= 3 of 4 yaws, 13 with a grasp the trial holds at >= 3 yaws; 60 grasps,
   52 held (87 %); quality where the fingers touch >= 150 deg for 56 of 60;
-- robust: 18 of 21 with a grasp, 16 with a held grasp at >= 3 yaws; 75 grasps, 67 held (89 %); 6 outline pinches,
-  all held; quality where the fingers touch >= 150 deg for 62 of 75 (the two spatula pinches at yaws 0 and 90
-  measure 75 deg by that ray test);
+- robust: 19 of 21 with a grasp, 17 with a held grasp at >= 3 yaws; 78 grasps, 70 held (90 %); 9 outline pinches
+  (spatula, wrench, clamp), all held, quality where the fingers touch 113-158 deg; >= 150 deg for 64 of 78 grasps;
 - no grasp of either cuts the true surface. Short with robust: 007 (8.4 cm across, wider than the 8 cm opening),
-  042 (2 yaws), 050 (1 yaw), 022 lying down (4 grasps, none held), 003 (4 grasps, 2 held; the paper preset's 4
-  are held).
+  050 (2 yaws), 022 lying down (4 grasps, none held), 003 (4 grasps, 2 held; the paper preset's 4 are held).
 
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp_presets.py [--objects a,b] [--workers 2] [--variants]
        [--csv FILE]

@@ -34,6 +34,8 @@ def test_grasp_command_takes_the_preset(capsys):
         out[preset] = json.loads(capsys.readouterr().out)
     for o in out.values():  # a 10x8x4 cm box seen all around has a grasp with either preset
         assert o["grasp"] is not None and o["grasp"]["quality"] >= 150.0 and o["grasp"]["width"] <= 0.08
+    # the robust preset's lower height rule keeps more contacts than the paper's 1 cm rule (the flag is used)
+    assert out["robust"]["funnel"]["n_curvature_height_ok"] > out["paper"]["funnel"]["n_curvature_height_ok"]
 
 
 def test_bench_records_the_preset_and_refuses_to_mix_presets(tmp_path, capsys):
@@ -61,31 +63,33 @@ def _box_surface(size, z0=0.125, step=0.0075):
     return np.asarray(pts, float)
 
 
-def test_planar_pinches_span_the_narrow_side_of_a_flat_bar():
-    """A 12 x 3 x 1.5 cm bar lying flat: every outline pinch closes across its 3 cm width (12 cm exceeds the
-    opening), at a height inside the bar, with the paper's quality; a bar taller than max_height has none."""
+@pytest.mark.parametrize("width", [0.015, 0.03])
+def test_planar_pinches_span_the_narrow_side_of_a_flat_bar(width):
+    """A 12 cm x `width` x 1.5 cm bar lying flat (a 3 cm one, and one only two voxels wide): every outline pinch
+    closes across its width (12 cm exceeds the opening), at a height inside the bar, with the paper's quality
+    also by the true side normals; a bar taller than max_height has none."""
     import numpy as np
 
     from avlib.grasp.planar import planar_pairs
 
-    P = _box_surface((0.12, 0.03, 0.015))
+    P = _box_surface((0.12, width, 0.015))
     p1, p2, w, q = planar_pairs(P, 0.0075, 0.08, 150.0, 0.003, 0.03)
     assert len(q) > 0 and (q >= 150.0).all()
     d = p1 - p2
-    assert np.allclose(np.abs(d[:, 1]), 0.03, atol=0.008)  # across the width (y), contact to contact
+    assert np.allclose(np.abs(d[:, 1]), width, atol=0.008)  # across the width (y), contact to contact
     # with the true side normals (+-y) the quality is 180 - 2 x the line's angle to y: at least the threshold
     assert (180.0 - 2 * np.degrees(np.arctan2(np.abs(d[:, 0]), np.abs(d[:, 1]))) >= 150.0 - 1e-6).all()
     assert np.allclose(w, np.linalg.norm(d, axis=1) + 0.0075)
     assert (p1[:, 2] >= 0.125 + 0.003 - 1e-9).all() and (p1[:, 2] <= 0.125 + 0.015 + 1e-9).all()
     assert np.array_equal(p1[:, 2], p2[:, 2])
-    tall = _box_surface((0.12, 0.03, 0.05))
+    tall = _box_surface((0.12, width, 0.05))
     assert len(planar_pairs(tall, 0.0075, 0.08, 150.0, 0.003, 0.03)[3]) == 0
 
 
 def test_closing_quality_measures_where_the_fingers_touch_a_thin_plate():
-    """Contacts 2 mm inside the long edges of a 6 x 3 x 0.4 cm plate: the nearest true surface is the top face
-    (normal vertical, so true_quality says 0 deg), but fingers closing across the plate touch its edges, whose
-    normals lie along the closing axis: closing_quality says 180 deg."""
+    """Contacts 4 mm inside the long edges of a 6 x 3 x 0.4 cm plate, at its mid-height: the nearest true surface
+    is the top or bottom face, 2 mm away (normal vertical, so true_quality says 0 deg), but fingers closing across
+    the plate touch its edges, whose normals lie along the closing axis: closing_quality says 180 deg."""
     import numpy as np
     import trimesh
 
@@ -94,10 +98,10 @@ def test_closing_quality_measures_where_the_fingers_touch_a_thin_plate():
     plate = trimesh.creation.box(extents=(0.06, 0.03, 0.004))
     T = np.eye(4)
     T[:3, 3] = (0.45, 0.0, 0.127)
-    contacts = np.array([[0.45, 0.013, 0.127], [0.45, -0.013, 0.127]])
+    contacts = np.array([[0.45, 0.011, 0.127], [0.45, -0.011, 0.127]])
     assert truth.true_quality(plate.vertices, plate.faces, T, contacts) == pytest.approx(0.0, abs=1e-6)
     assert truth.closing_quality(plate.vertices, plate.faces, T, contacts) == pytest.approx(180.0, abs=1e-3)
-    tilted = contacts + np.array([[0.005, 0.0, 0.0], [-0.005, 0.0, 0.0]])  # the line 18.4 deg off the y axis
+    tilted = contacts + np.array([[0.005, 0.0, 0.0], [-0.005, 0.0, 0.0]])  # the line 24.4 deg off the y axis
     q = truth.closing_quality(plate.vertices, plate.faces, T, tilted)
-    assert q == pytest.approx(180.0 - 2 * np.degrees(np.arctan2(0.01, 0.026)), abs=1e-3)
+    assert q == pytest.approx(180.0 - 2 * np.degrees(np.arctan2(0.01, 0.022)), abs=1e-3)
     assert np.isnan(truth.closing_quality(plate.vertices, plate.faces, T, contacts + [0.0, 0.0, 0.01]))  # above it

@@ -11,7 +11,10 @@ The order within a level decides only which optimal path is returned and how man
 before the first grasp, never the number of moves (every node of every earlier level has been evaluated and
 failed). `order="visibility"` (the default) evaluates a level's nodes by the 3-D heuristic's prediction from
 the parent's state: the number of useful unexplored points the move would free (M4.5), most first, ties in
-direction order. `order="directions"` evaluates them parent by parent in direction order N..NW (the order of earlier versions).
+generation order (parent by parent, each parent's children N..NW). `order="directions"` evaluates them in
+generation order, as earlier versions did. A level with more than RANK_MAX_NODES new nodes, or one that would
+not fit in the evaluation budget, is evaluated in generation order under either option. With the budget the
+two orders can end differently: one may find a grasp before the budget runs out where the other does not.
 """
 from __future__ import annotations
 
@@ -51,6 +54,9 @@ class BfsResult:
 
 
 BFS_ORDERS = ("visibility", "directions")
+# a level with more new nodes than this is evaluated in generation order: scoring costs about 50 ms per parent
+# (a 5-move level from the start has thousands), more than the evaluations it could save
+RANK_MAX_NODES = 1000
 
 
 def _visibility_ranker(config: AvConfig) -> Callable[[EnvironmentState, list[Viewpoint]], list[float]]:
@@ -114,10 +120,10 @@ def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES,
     levels = [1]
     for level in range(1, max_moves + 1):
         nodes: list[tuple[list[Viewpoint], frozenset]] = []  # this level's new nodes, parent by parent N..NW
-        score: list[float] = []
+        parents: list[tuple[frozenset, int, int]] = []  # (parent view set, first node, end) per parent
         for path, keys in frontier:
             cur = path[-1]
-            children = []
+            first = len(nodes)
             for d in range(8):
                 nv = move(cur, d, cfg.step_deg)
                 if not is_valid(nv, cfg):
@@ -129,14 +135,18 @@ def bfs_search(cache: ViewCache, start: Viewpoint, max_moves: int = MAX_MOVES,
                 if node in seen:
                     continue
                 seen.add(node)
-                children.append((path + [nv], nkeys))
-            nodes += children
-            if rank is not None and children:
-                todo = [i for i, (_, nk) in enumerate(children) if nk not in evaluated]
-                pred = rank(state_of(keys), [children[i][0][-1] for i in todo]) if todo else []
-                by = dict(zip(todo, pred))
-                score += [by.get(i, 0.0) for i in range(len(children))]
-        if rank is not None:  # most predicted points first; stable, so ties stay in direction order
+                nodes.append((path + [nv], nkeys))
+            if len(nodes) > first:
+                parents.append((keys, first, len(nodes)))
+        fits = max_evaluations is None or len(evaluated) + len(nodes) <= max_evaluations
+        if rank is not None and len(nodes) <= RANK_MAX_NODES and fits:
+            score = [0.0] * len(nodes)
+            for keys, a, b in parents:
+                todo = [i for i in range(a, b) if nodes[i][1] not in evaluated]
+                if todo:
+                    for i, v in zip(todo, rank(state_of(keys), [nodes[i][0][-1] for i in todo])):
+                        score[i] = v
+            # most predicted points first; stable, so ties keep the generation order
             nodes = [nodes[i] for i in sorted(range(len(nodes)), key=lambda i: -score[i])]
         nxt_frontier = []
         for npath, nkeys in nodes:

@@ -4,8 +4,9 @@ A flat tool lying on the table (a spatula, a wrench: 1-2 cm thick, parts one or 
 horizontal normals in its cloud: estimated normals on parts one or two voxels thick point anywhere (M3.3), so no
 antipodal pair across the handle exists. Its outline seen from above does have them. Here the object points
 (world m) are binned into a top-view grid of voxel-sized cells; the outline cells (occupied cells with a free
-4-neighbour) get the normal of a line fit (PCA) through the outline cells within 2 voxels, turned outward (against
-the gradient of the occupancy smoothed by a one-cell Gaussian); a cell whose fit bends (curvature
+4-neighbour) get the normal of a line fit (PCA) through the outline cells within 2 voxels on the same side (outward
+directions less than 90 deg apart, so the two sides of a part one or two cells wide are fitted apart), turned
+outward (against the gradient of the occupancy smoothed by a one-cell Gaussian); a cell whose fit bends (curvature
 lambda_min / (lambda_min + lambda_max) above 0.02: a corner within reach) is dropped, the 2-D analogue of the
 paper's curvature filter. On the outlines of flat boxes (tests/test_grasp_presets.py) the quality computed with
 these normals never exceeds the one computed with the true side normals. Two outline cells form a candidate when their normals point away from each other along the line between them with the paper's quality
@@ -28,11 +29,13 @@ CURVATURE_MAX = 0.02  # an outline cell is used iff its line fit has curvature <
 
 def _outline_normals(xy: np.ndarray, outward: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Unit 2-D normals (n,2) of outline points xy (m) from the line fit (PCA) of the outline points within
-    `radius`, turned to agree with `outward`, and their curvature lambda_min / (lambda_min + lambda_max)."""
+    `radius` on the same side (outward directions less than 90 deg apart), turned to agree with `outward`, and
+    their curvature lambda_min / (lambda_min + lambda_max)."""
     tree = cKDTree(xy)
     n = outward.copy()
     curv = np.zeros(len(xy))
     for k, nb in enumerate(tree.query_ball_point(xy, radius)):
+        nb = [m for m in nb if outward[m] @ outward[k] > 0]  # this side only: a part 1-2 cells wide has two
         if len(nb) < 3:
             curv[k] = 0.5  # an isolated cell: no line through it
             continue

@@ -1,4 +1,4 @@
-"""Named grasp-synthesiser presets (docs/method.md M3.9, docs/choices.md C27).
+"""Named grasp-synthesiser presets (docs/method.md M3.12, docs/choices.md C27).
 
 "paper" is GraspConfig() (the paper's synthesiser, the default of every study, so the paper's results stay
 reproducible). "robust" keeps the paper's antipodal quality (>= 150 deg), width, pitches and collision model and
@@ -16,7 +16,7 @@ changes only what keeps contacts off curved, thin and small parts:
   after the antipodal pairs: flat tools have no usable horizontal normals in their cloud.
 
 Measured with `python benchmarks/grasp_presets.py` (README, "Novel objects"; docs/choices.md C27): from views all
-around at 4 yaws, a grasp the physics trial holds at >= 3 yaws on 16 of the 21 shared objects (paper: 13).
+around at 4 yaws, a grasp the physics trial holds at >= 3 yaws on 17 of the 21 shared objects (paper: 13).
 """
 from __future__ import annotations
 

@@ -56,9 +56,9 @@ __all__ = ["FUNNEL_STAGES", "GraspConfig", "GraspInput", "Grasp", "Candidate", "
 FUNNEL_STAGES: tuple[str, ...] = ("points", "height_curvature", "contact_patch", "pairs", "frame", "axis_boxes",
                                   "gripper_boxes", "accept")
 
+PLANAR_AXIS_LIFT = 0.0125  # m: a planar pinch's 25 mm axis-check cubes start at the contact height
 # the paper's intended list (-90 first, then alternating tilts in 22.5 deg steps); the original code has
 # [-90, -68, -122, -45, -135, -22, -157] (typos: -68 for -67.5, -122 for -112.5, -22/-157 for -22.5/-157.5)
-PLANAR_AXIS_LIFT = 0.0125  # m: a planar pinch's 25 mm axis-check cubes start at the contact height
 PAPER_PITCHES_DEG: tuple[float, ...] = (-90.0, -67.5, -112.5, -45.0, -135.0, -22.5, -157.5)
 ORIGINAL_PITCHES_DEG: tuple[float, ...] = (-90.0, -68.0, -122.0, -45.0, -135.0, -22.0, -157.0)
 
@@ -297,7 +297,8 @@ def _orient(P, n, U, table_height, centroid, cfg: GraspConfig) -> np.ndarray:
 
 def synthesize(state: GraspInput, config: GraspConfig | None = None,
                accept: Callable[[Grasp], bool] | None = None, info: dict | None = None) -> Grasp | None:
-    """The first candidate (in Algorithm 2 order, pairs then thin candidates) with a collision-free gripper
+    """The first candidate (in Algorithm 2 order: pairs, then outline pinches when `planar_candidates` is on, then
+    thin candidates) with a collision-free gripper
     pose, or None. `accept(grasp)` (e.g. a reachability check) is consulted for each collision-free
     (candidate, pitch) before it is accepted; False moves on to the next pitch, then the next candidate.
     `info`, if given, is filled with counts and stage timings (s), and `info["stage"]`: "chosen" when a grasp is
