@@ -443,6 +443,11 @@ VIEWS_HELP = ('"AZIMUTH,POLAR;AZIMUTH,POLAR" in degrees, polar 0..85 (a negative
 GRASP_PRESET_CHOICES = ("paper", "robust")
 
 
+def _add_grasp_preset(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--grasp-preset", choices=GRASP_PRESET_CHOICES, default="paper",
+                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.12)")
+
+
 def _object_help() -> str:
     from avlib.sim.objects import PAPER12, procedural_ids
 
@@ -482,8 +487,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--trial", action="store_true", help="run the physics grasp trial (lift, rotate, shake)")
     s.add_argument("--seed", type=int, default=0, help="seed of the physics trial (default 0)")
     s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
-    s.add_argument("--grasp-preset", choices=GRASP_PRESET_CHOICES, default="paper",
-                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.12)")
+    _add_grasp_preset(s)
     s.set_defaults(func=_cmd_grasp)
 
     s = sub.add_parser("episode", parents=[scene_args], help="run one active-vision episode and print its record")
@@ -491,8 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="episode seed (default 0; random and dqn use it)")
     s.add_argument("--rrd", help="write a rerun recording of the episode")
     s.add_argument("--json", action="store_true", help="print JSON (the only output format)")
-    s.add_argument("--grasp-preset", choices=GRASP_PRESET_CHOICES, default="paper",
-                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.12)")
+    _add_grasp_preset(s)
     s.set_defaults(func=_cmd_episode)
 
     s = sub.add_parser("bench", help="run the benchmark grid (objects x poses x policies), resumable")
@@ -508,8 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help="allow mixing with results of another configuration")
     s.add_argument("--keep-errors", action="store_true",
                    help="keep the stored episodes that raised an error (default: a rerun runs them again)")
-    s.add_argument("--grasp-preset", choices=GRASP_PRESET_CHOICES, default="paper",
-                   help="grasp synthesiser: paper (default, the paper's) or robust (novel shapes; docs/method.md M3.12)")
+    _add_grasp_preset(s)
     s.set_defaults(func=_cmd_bench)
 
     _add_report_parser(sub)

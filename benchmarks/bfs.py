@@ -76,13 +76,12 @@ def summary(rows: list[dict]) -> dict[str, dict]:
 
 def study_report(folder: str) -> None:
     """BFS's per-pose seconds and view sets in a result folder, per object and over all."""
-    import json as _json
-
+    from avlib.metrics.tables import search_time
     from avlib.study.store import load_results
 
     df = load_results(folder)
     b = df[df["policy"] == "bfs"].copy()
-    b["s"] = [sum(_json.loads(x)) if isinstance(x, str) else float(sum(x)) for x in b["policy_s"]]
+    b["s"] = search_time(b)
     print(f"BFS in {folder} ({len(b)} poses; seconds = the rows' policy_s):")
     print(f"{'object':22s} {'median':>7s} {'max':>7s} {'sum':>7s} {'>20 s':>5s} {'view sets':>9s}")
     for obj, g in list(b.groupby("object")) + [("all objects", b)]:

@@ -33,23 +33,22 @@ def main() -> None:
     if keys["paper"] != keys["robust"]:
         raise SystemExit(f"the folders hold different tasks ({len(keys['paper'] ^ keys['robust'])} differ): run "
                          "the same grid into both")
-    ranks = []
+    ranks, per = [], []
     for name, df in dfs.items():
         errors = df[df["error"].notna() & (df["error"].astype(str) != "")]
         if len(errors):
             print(f"{name}: {len(errors)} rows raised, left out: "
                   f"{errors.groupby('object').size().to_dict()} (e.g. {str(errors['error'].iloc[0])[:120]})")
         ok = df.drop(errors.index)
+        per.append(average_steps(ok).assign(preset=name))
         a = average_steps(ok, by=("policy",)).sort_values("average_steps").reset_index(drop=True)
         a["rank"] = range(1, len(a) + 1)
         ranks.append(a.assign(preset=name))
     t = pd.concat(ranks).pivot(index="policy", columns="preset", values=["average_steps", "success_rate", "rank"])
     print("Average steps over the development set (failures = 6), success rate and rank per preset:")
     print(t.sort_values(("average_steps", "robust")).round(3).to_string())
-    per = pd.concat([average_steps(df.drop(df[df["error"].notna() & (df["error"].astype(str) != "")].index))
-                     .assign(preset=name) for name, df in dfs.items()])
     print("\nAverage steps per object, policy and preset:")
-    print(per.pivot_table(index=["object", "policy"], columns="preset", values="average_steps").round(2).to_string())
+    print(pd.concat(per).pivot_table(index=["object", "policy"], columns="preset", values="average_steps").round(2).to_string())
 
 
 if __name__ == "__main__":

@@ -7,8 +7,9 @@ start view, 8 at polar 45, 8 at polar 70, the top), synthesises with each settin
 true mesh (avlib.grasp.truth) and runs the physics trial (seed 0). Prints per object and setting the yaws with a
 grasp, with a grasp the trial holds, and with a grasp that cuts the true surface; then per setting the objects
 meeting the target, and the antipodal quality where the fingers really touch the true mesh (closing along the
-axis, avlib.grasp.truth.closing_quality) against the reported one. Settings: the presets `paper` and `robust`; with `--variants` also robust plus one change
-each (`max_neighbour_offset=0.003`, a centre 9.3 mm deeper, a 140 deg quality threshold).
+axis, avlib.grasp.truth.closing_quality) against the reported one. Settings: the presets `paper` and `robust`;
+with `--variants` also robust plus one change each (`max_neighbour_offset=0.003`, a centre 9.3 mm deeper, a 140
+deg quality threshold, no outline pinches).
 
 Measured (21 objects, 2 workers, about 1 min; 1 min 40 s with --variants; docs/choices.md C27):
 - paper: 15 of 21 objects with a grasp at >= 3 of 4 yaws, 13 with a grasp the trial holds at >= 3 yaws; 60 grasps,

@@ -105,3 +105,25 @@ def test_closing_quality_measures_where_the_fingers_touch_a_thin_plate():
     q = truth.closing_quality(plate.vertices, plate.faces, T, tilted)
     assert q == pytest.approx(180.0 - 2 * np.degrees(np.arctan2(0.01, 0.022)), abs=1e-3)
     assert np.isnan(truth.closing_quality(plate.vertices, plate.faces, T, contacts + [0.0, 0.0, 0.01]))  # above it
+
+
+def test_preset_synthesizer_is_one_shared_function_per_preset():
+    """The study's synthesiser of a preset: None (the default, the paper's) for "paper"; for "robust" one object per
+    process (so a shared ViewCache shares its syntheses) that returns what synthesize with the robust config does."""
+    from avlib.geometry import Viewpoint
+    from avlib.grasp.synthesis import synthesize
+    from avlib.perception.capture import capture
+    from avlib.sim.scene import Scene
+    from avlib.study.dispatch import preset_synthesizer
+
+    assert preset_synthesizer("paper") is None
+    robust = preset_synthesizer("robust")
+    assert robust is preset_synthesizer("robust")
+    with Scene("prism_10x8x4", yaw_deg=20.0) as scene:
+        state = capture(scene, [Viewpoint(180, 180 / 7), Viewpoint(0, 45), Viewpoint(90, 45), Viewpoint(0, 0)]).state
+    got, want = robust(state), synthesize(state, grasp_preset("robust"))
+    assert (got is None) == (want is None)
+    if want is not None:
+        assert got.to_json() == want.to_json()
+    with pytest.raises(ValueError, match="unknown grasp preset 'sturdy'"):
+        preset_synthesizer("sturdy")

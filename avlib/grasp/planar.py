@@ -9,8 +9,9 @@ directions less than 90 deg apart, so the two sides of a part one or two cells w
 outward (against the gradient of the occupancy smoothed by a one-cell Gaussian); a cell whose fit bends (curvature
 lambda_min / (lambda_min + lambda_max) above 0.02: a corner within reach) is dropped, the 2-D analogue of the
 paper's curvature filter. On the outlines of flat boxes (tests/test_grasp_presets.py) the quality computed with
-these normals never exceeds the one computed with the true side normals. Two outline cells form a candidate when their normals point away from each other along the line between them with the paper's quality
-180 - (A + B) >= min_quality, where A, B are the angles between that line and either normal, and their distance
+these normals never exceeds the one computed with the true side normals. Two outline cells form a candidate when
+their normals point away from each other along the line between them with the paper's quality 180 - (A + B) >=
+min_quality, where A, B are the angles between that line and either normal, and their distance
 + one voxel is within the opening. Only cells whose points all lie within `max_height` of the object's lowest point
 (the low, flat parts) are used. Each contact is the mean x, y of its cell's points at the pair's height: the lower
 of the two cells' mid-heights (the middle of the seen side), at least min_height above the lowest point, and within

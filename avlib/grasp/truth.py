@@ -98,8 +98,13 @@ def true_quality(vertices: np.ndarray, faces: np.ndarray, world_from_object: np.
     nearest surface points (normal sign ignored, as in synthesis)."""
     c = np.asarray(contacts, float).reshape(2, 3)
     n, _ = true_normals(vertices, faces, world_from_object, c)
-    axis = (c[0] - c[1]) / np.linalg.norm(c[0] - c[1])
-    a, b = (np.degrees(np.arccos(min(1.0, abs(float(axis @ v))))) for v in n)
+    return _quality(c, n)
+
+
+def _quality(contacts: np.ndarray, normals: np.ndarray) -> float:
+    """180 - (A + B) (deg): A, B = angles between the contact axis and either normal, sign ignored."""
+    axis = (contacts[0] - contacts[1]) / np.linalg.norm(contacts[0] - contacts[1])
+    a, b = (np.degrees(np.arccos(min(1.0, abs(float(axis @ v))))) for v in normals)
     return 180.0 - (a + b)
 
 
@@ -120,7 +125,4 @@ def closing_quality(vertices: np.ndarray, faces: np.ndarray, world_from_object: 
     if not np.all(t <= span):
         return float("nan")
     n = hit["primitive_normals"].numpy().astype(float)
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    a, b = (np.degrees(np.arccos(min(1.0, abs(float(axis @ v))))) for v in n)
-    return 180.0 - (a + b)
-
+    return _quality(c, n / np.linalg.norm(n, axis=1, keepdims=True))

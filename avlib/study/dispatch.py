@@ -18,9 +18,9 @@ from typing import Callable, Sequence
 
 from avlib.config import AvConfig, paper
 from avlib.episode.bfs import run_bfs_episode
-from avlib.episode.engine import EpisodeRecord, ViewCache, record_to_row, run_episode
+from avlib.episode.engine import EpisodeRecord, ViewCache, default_synthesizer, record_to_row, run_episode
 from avlib.episode.memo import Synthesizer
-from avlib.grasp.presets import GRASP_PRESETS, grasp_preset
+from avlib.grasp.presets import grasp_preset
 from avlib.policies import PolicyError, make_policy
 from avlib.sim.objects import ObjectError
 from avlib.sim.scene import Scene, SettleError
@@ -41,12 +41,7 @@ def check_episode_names(names: Sequence[str], config: AvConfig | None = None) ->
 def preset_synthesizer(preset: str) -> Synthesizer | None:
     """The synthesiser of a grasp preset, one object per preset and process (so that episodes on a shared
     ViewCache share its syntheses); None for "paper" (the episode's default, avlib.grasp.synthesize)."""
-    if preset == "paper":
-        return None
-    from avlib.grasp.synthesis import synthesize
-
-    cfg = grasp_preset(preset)
-    return lambda state: synthesize(state, cfg)
+    return None if preset == "paper" else default_synthesizer(grasp_preset(preset))
 
 
 def run_named_episode(scene: Scene, name: str, seed: int = 0, config: AvConfig | None = None,
@@ -54,16 +49,10 @@ def run_named_episode(scene: Scene, name: str, seed: int = 0, config: AvConfig |
     """One episode of `name` in `scene`: BFS ("bfs", the optimum) or the registered policy of that name, with the
     grasp synthesiser of `grasp_preset` ("paper" or "robust")."""
     cfg = config or scene.config
-    synth = _synthesizer(grasp_preset)
+    synth = preset_synthesizer(grasp_preset)
     if name == BFS:
         return run_bfs_episode(scene, seed=seed, config=cfg, cache=cache, synthesizer=synth)
     return run_episode(scene, make_policy(name, cfg), seed=seed, config=cfg, cache=cache, synthesizer=synth)
-
-
-def _synthesizer(preset: str) -> Synthesizer | None:
-    if preset not in GRASP_PRESETS:
-        grasp_preset(preset)  # the clear error
-    return preset_synthesizer(preset)
 
 
 def episode_fn_for(preset: str) -> Callable[[Task, AvConfig | None], dict]:
@@ -106,7 +95,7 @@ def _run_task(task: Task, config: AvConfig | None, preset: str) -> dict:
         # rows need no depth images; grasps are shared between the episodes of the pose
         wc["view_cache"] = ViewCache(wc["scene"], cfg, keep_depth=False, share_grasps=True)
         wc["scene_key"] = key
-    synth = _synthesizer(preset)
+    synth = preset_synthesizer(preset)
     if task.policy == BFS:
         rec = run_bfs_episode(wc["scene"], seed=task.seed, config=cfg, cache=wc["view_cache"], synthesizer=synth)
     else:
