@@ -11,13 +11,15 @@ axis, avlib.grasp.truth.closing_quality) against the reported one. Settings: the
 with `--variants` also robust plus one change each (`max_neighbour_offset=0.003`, a centre 9.3 mm deeper, a 140
 deg quality threshold, no outline pinches).
 
-Measured (21 objects, 2 workers, about 1 min; 1 min 40 s with --variants; docs/choices.md C27):
-- paper: 15 of 21 objects with a grasp at >= 3 of 4 yaws, 13 with a grasp the trial holds at >= 3 yaws; 60 grasps,
-  52 held (87 %); quality where the fingers touch >= 150 deg for 56 of 60;
-- robust: 19 of 21 with a grasp, 17 with a held grasp at >= 3 yaws; 78 grasps, 70 held (90 %); 9 outline pinches
+Measured (21 objects, 2 workers, 4 min 22 s of which 3 min build the trial's V-HACD shapes once; docs/choices.md
+C27, C28):
+- paper: 15 of 21 objects with a grasp at >= 3 of 4 yaws, 14 with a grasp the trial holds at >= 3 yaws; 60 grasps,
+  57 held (95 %); quality where the fingers touch >= 150 deg for 56 of 60;
+- robust: 19 of 21 with a grasp, 19 with a held grasp at >= 3 yaws; 78 grasps, 75 held (96 %); 9 outline pinches
   (spatula, wrench, clamp), all held, quality where the fingers touch 113-158 deg; >= 150 deg for 64 of 78 grasps;
-- no grasp of either cuts the true surface. Short with robust: 007 (8.4 cm across, wider than the 8 cm opening),
-  050 (2 yaws), 022 lying down (4 grasps, none held), 003 (4 grasps, 2 held; the paper preset's 4 are held).
+- no grasp of either cuts the true surface. Short with robust: 007 (8.4 cm across, wider than the 8 cm opening:
+  no grasp exists lying flat) and 050 (2 yaws). With the trial's old 1e5-voxel V-HACD shapes 022 lying down (4
+  grasps) and 003 (2 of 4) were blocked on approach: robust held 70 of 78, paper 52 of 60.
 
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp_presets.py [--objects a,b] [--workers 2] [--variants]
        [--csv FILE]

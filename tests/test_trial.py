@@ -177,6 +177,31 @@ def test_vhacd_cache(ycb_root, tmp_path, monkeypatch):
     assert out.stat().st_mtime_ns != mtime
 
 
+def test_obj_parts_reads_groups_and_fans_polygons(tmp_path):
+    f = tmp_path / "two.obj"
+    f.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\no a\nf 1 2 3 4\no b\nf 1/1 2/2 3/3\nf -1 -2 -3\n")
+    parts = hand.obj_parts(f)
+    assert [len(F) for _, F in parts] == [2, 2]  # the quad fanned into two triangles; negative indices resolved
+    assert parts[0][1].tolist() == [[0, 1, 2], [0, 2, 3]] and parts[1][1][1].tolist() == [3, 2, 1]
+
+
+def test_exact_parts_do_not_stick_out_of_a_concave_procedural_object():
+    from avlib.sim.objects import get_object
+
+    spec = get_object("door_handle")  # concave, several exact convex parts
+    assert len(spec.part_paths) > 1
+    assert hand.collision_outside(spec, n=5000).max() < 5e-4
+
+
+def test_vhacd_parts_of_the_spray_bottle_stay_within_12mm(ycb_root):
+    """At 1e5 voxels the bottle's parts reached 17 mm outside its surface and blocked grasps that fit the mesh
+    (docs/choices.md C28); at the default resolution they stay within 12 mm."""
+    from avlib.sim.objects import get_object
+
+    d = hand.collision_outside(get_object("022_windex_bottle", ycb_root))
+    assert d.max() < 0.012 and np.percentile(d, 99) < 0.008
+
+
 def test_tomato_soup_can_topdown_side_walls_lift(ycb_root):
     with Scene("005_tomato_soup_can", yaw_deg=30.0, ycb_root=ycb_root) as s:
         v = s.object_vertices_world()

@@ -30,6 +30,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from avlib.files import file_sha256, write_if_changed
 from avlib.paths import assets_dir
 from avlib.sim.objects import ObjectSpec
@@ -39,8 +41,10 @@ GRASP_CENTRE_Z = 0.1031  # grasp centre along the approach axis (hand frame) = 0
 FINGERTIP_Z = 0.1123  # finger tips (hand frame)
 MAX_OPENING = 0.08  # m, both fingers
 
-# V-HACD parameters (V-HACD's own defaults except the voxel resolution, pybullet's default 1e6 is ~5x slower)
-VHACD_PARAMS: dict = dict(resolution=100_000, depth=20, concavity=0.0025, planeDownsampling=4,
+# V-HACD parameters: V-HACD's own defaults (the voxel resolution too: 1e6). At 1e5 voxels the parts of concave
+# objects stuck out of the true surface by up to 17 mm (the spray bottle's trigger head) and blocked grasps that
+# fit the mesh; at 1e6 by 11.4 mm (docs/choices.md C28, `python benchmarks/vhacd.py`). ~10x slower, cached.
+VHACD_PARAMS: dict = dict(resolution=1_000_000, depth=20, concavity=0.0025, planeDownsampling=4,
                           convexhullDownsampling=4, alpha=0.05, beta=0.05, gamma=0.00125, pca=0, mode=0,
                           maxNumVerticesPerCH=64, minVolumePerCH=0.0001)
 _VHACD_VERSION = 1
@@ -196,3 +200,48 @@ def collision_files(spec: ObjectSpec) -> list[Path]:
     if spec.part_paths:
         return [Path(p) for p in spec.part_paths]
     return [vhacd_decomposition(spec)]
+
+
+def obj_parts(path: str | Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The (vertices (n,3), triangles (m,3) 0-based) of each `o` group of an OBJ file such as a V-HACD output
+    (a file without groups is one part; polygons are fanned into triangles)."""
+    verts: list[list[float]] = []
+    parts: list[list[list[int]]] = []
+    for line in Path(path).read_text().splitlines():
+        tok = line.split()
+        if not tok:
+            continue
+        if tok[0] == "v":
+            verts.append([float(x) for x in tok[1:4]])
+        elif tok[0] == "o" or (tok[0] == "f" and not parts):
+            parts.append([])
+        if tok[0] == "f":
+            idx = [int(t.split("/")[0]) for t in tok[1:]]
+            idx = [i - 1 if i > 0 else len(verts) + i for i in idx]
+            parts[-1] += [[idx[0], idx[k], idx[k + 1]] for k in range(1, len(idx) - 1)]
+    V = np.asarray(verts, float).reshape(-1, 3)
+    return [(V, np.asarray(f, np.int64)) for f in parts if f]
+
+
+def collision_outside(spec: ObjectSpec, files: list[Path] | None = None, n: int = 20000, seed: int = 0
+                      ) -> np.ndarray:
+    """How far the trial's collision shapes of an object stick out of its true mesh: for (about) n points spread
+    by area over the surfaces of the convex parts (`files`, default `collision_files(spec)`), the distance (m,
+    object frame) from each to the true mesh, 0 for points inside it (inside by a 3-ray parity vote, so the mesh
+    should be closed). A finger can be blocked that far from the true surface."""
+    import open3d as o3d
+    import trimesh
+
+    files = collision_files(spec) if files is None else [Path(f) for f in files]
+    parts = [trimesh.Trimesh(V, F, process=False) for f in files for V, F in obj_parts(f)]
+    area = sum(p.area for p in parts)
+    if not parts or area <= 0:
+        raise ValueError(f"{spec.id}: its collision files {[str(f) for f in files]} hold no surface")
+    pts = np.concatenate([trimesh.sample.sample_surface(p, max(1, int(round(n * p.area / area))), seed=seed)[0]
+                          for p in parts])
+    mesh = trimesh.load(spec.mesh_path, force="mesh", process=False)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
+                        o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
+    d = scene.compute_signed_distance(o3d.core.Tensor(pts.astype(np.float32)), nsamples=3).numpy()  # < 0 inside
+    return np.clip(d.astype(float), 0.0, None)
