@@ -1,9 +1,16 @@
 """Seconds per pose of the self-supervised data generator (avlib.learning.selfsup), and its labels.
 
 For each object (default: the paper's two training prisms) and pose number 0..n-1 of the seeded training poses
-(`make_ssl_tasks`), runs `generate_task` (scene build included, one core) and records its wall time, views,
-syntheses and every training row's (home node, label, steps, path, quality). Prints the median and maximum
-seconds per pose per object and over all poses.
+(`make_ssl_tasks`), or with `--scenes N` every pose of the first N scenes per object that hold two or more of the
+paper-size set's 1000 poses, runs `generate_task` in pose groups as the generator does (scene build included, one
+core) and records its wall time, the views and syntheses it added and every training row's (home node, label,
+steps, path, quality). Prints the median and maximum seconds per pose per object and over all poses.
+
+Poses of one scene (object, stable pose, yaw) share its views and view-set grasps (`generate_task`); the 2000
+paper-size poses hold 792 scenes. Measured with `--scenes 2` (10 poses of 4 scenes, old code = 6f5eb0b, both runs
+at once on the 2 cores): the same rows on 10 of 10 poses; 151.5 -> 105.0 s in all; a scene's later poses 9.3-20.3
+-> 4.1-13.8 s (median 0.38 of their cost alone); its first pose unchanged. Over the 2000 poses that is about
+1.5x (792 first poses + 1208 later ones at about 0.45).
 
 Before/after: `--json FILE` saves every pose; run the script on other code (e.g. `PYTHONPATH=/path/to/other/checkout
 python benchmarks/ssl_generator.py --json before.json`) and `--against before.json` prints both medians and checks
@@ -21,13 +28,34 @@ import statistics
 import time
 
 
-def run(objects: list[str], n_poses: int) -> list[dict]:
+def select(objects: list[str], n_poses: int, scenes: int) -> list:
+    """The tasks of pose numbers 0..n_poses-1, or (scenes > 0) every pose of the first `scenes` scenes per object
+    that hold two or more of the paper-size set's 1000 poses; in pose groups, as the generator runs them."""
+    from avlib.learning.selfsup import make_ssl_tasks
+    from avlib.study.schedule import group_key, pose_groups
+
+    if scenes <= 0:
+        tasks = make_ssl_tasks(objects, n_poses)
+    else:
+        full = make_ssl_tasks(objects, 1000)
+        count: dict = {}
+        for t in full:
+            count[group_key(t)] = count.get(group_key(t), 0) + 1
+        keep: dict = {}
+        for t in full:  # pose-number order: the first scenes that repeat
+            k = group_key(t)
+            if count[k] >= 2 and (k in keep or sum(1 for j in keep if j[0] == t.object) < scenes):
+                keep.setdefault(k, []).append(t)
+        tasks = [t for g in keep.values() for t in g]
+    return [t for g in pose_groups(tasks) for t in g]
+
+
+def run(tasks: list) -> list[dict]:
     from tqdm import tqdm
 
-    from avlib.learning.selfsup import generate_task, make_ssl_tasks
+    from avlib.learning.selfsup import generate_task
 
     out = []
-    tasks = make_ssl_tasks(objects, n_poses)
     for t in tqdm(tasks, desc="ssl poses", unit="pose"):
         t0 = time.perf_counter()
         res = generate_task(t)
@@ -65,10 +93,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--objects", default="prism_10x8x4,prism_20x6x5")
     ap.add_argument("--poses", type=int, default=10, help="pose numbers 0..n-1 per object (default 10: 20 poses)")
+    ap.add_argument("--scenes", type=int, default=0,
+                    help="instead: every pose of the first N scenes per object holding >= 2 of the 1000 poses")
     ap.add_argument("--json", default=None, help="write every pose's numbers here")
     ap.add_argument("--against", default=None, help="a --json file of another run: compare times and rows")
     a = ap.parse_args()
-    rows = run([o.strip() for o in a.objects.split(",") if o.strip()], a.poses)
+    rows = run(select([o.strip() for o in a.objects.split(",") if o.strip()], a.poses, a.scenes))
     summary(rows)
     if a.json:
         with open(a.json, "w") as fh:

@@ -333,3 +333,33 @@ def test_good_directions_count_only_paths_within_the_remaining_moves():
     old = df.drop(columns=list(selfsup.KNOWN_COLUMNS))  # data generated before known_steps: label only
     assert fitting.direction_metrics(np.array([0, 4, 7]), old) == {}
     assert (fitting.good_directions(old).sum(axis=1) == 1).all()
+
+
+def _drop_worker_scene() -> None:
+    from avlib.study.executors import worker_cache
+
+    wc = worker_cache()
+    if wc.get("scene") is not None:
+        wc["scene"].close()
+    wc.clear()
+
+
+@pytest.mark.slow
+def test_poses_of_one_scene_share_views_and_syntheses_without_changing_a_row():
+    """Pose numbers 30 and 51 of the 10x8x4 prism are the same scene (stable pose 1, yaw 112) with different seeds:
+    generated after pose 30 (its views and view-set grasps reused), pose 51 gives the rows it gives alone."""
+    params = selfsup.GenParams(tree="d1", rounds=1, max_walk=2)
+    tasks = {t.pose_number: t for t in selfsup.make_ssl_tasks(OBJ, 52)}
+    a, b = tasks[30], tasks[51]
+    assert (a.pose_index, a.yaw_deg) == (b.pose_index, b.yaw_deg) and a.seed != b.seed
+    try:
+        _drop_worker_scene()
+        alone = selfsup.generate_task(b, params=params)
+        _drop_worker_scene()
+        selfsup.generate_task(a, params=params)  # the scene's first pose
+        after = selfsup.generate_task(b, params=params)
+    finally:
+        _drop_worker_scene()
+    assert after["rows"] == alone["rows"] and len(alone["rows"]) > 0
+    # it did reuse: fewer views rendered and view sets synthesised for the second pose of the scene
+    assert after["n_views"] < alone["n_views"] and after["n_syntheses"] < alone["n_syntheses"]

@@ -18,7 +18,8 @@ Data generation, per random object pose (one benchmark task, policy "ssl"):
     direction the fewest moves to a grasp found along a path starting with it (every one-step grasp, the first
     direction of each successful walk, a child home pose's solution; 0 = none found). It is a lower bound of the
     set of directions that work (a direction a walk never tried may work too); the label is unchanged by it.
-Every viewpoint of a pose is rendered once (ViewCache) and grasp synthesis is memoised by the set of views.
+Every viewpoint of a scene is rendered once (ViewCache) and grasp synthesis is memoised by the set of views, both
+shared between the poses of one scene (object, stable pose, yaw; `generate_task`).
 
 Storage (``out`` = results/models/ssl by default):
   gen/            the resumable benchmark store (avlib.study.run_benchmark): one row per pose with its rows
@@ -141,7 +142,8 @@ def generate_pose(cache: ViewCache, seed: int, params: GenParams = GenParams(), 
     start = start or Viewpoint(*vcfg.start)
     rng = np.random.default_rng(seed)
     base = cache.start_state(start)
-    memo = GraspMemo(synth)
+    memo = cache.grasp_memo(synth) if cache.share_grasps else GraspMemo(synth)
+    n_memo, n_views = len(memo), len(cache.views)  # a shared cache may hold earlier poses' views and syntheses
     home, n_grasp, n_invalid = _home_poses(cache, memo, base, start, params.tree)
 
     rows = []
@@ -158,7 +160,7 @@ def generate_pose(cache: ViewCache, seed: int, params: GenParams = GenParams(), 
         rows.append(_training_row(h, best))
     rows.sort(key=lambda r: r["home_node"])
     return {"rows": rows, "n_home": len(home), "n_home_with_grasp": n_grasp, "n_invalid": n_invalid,
-            "n_no_object": n_no_object, "n_syntheses": len(memo), "n_views": len(cache.views),
+            "n_no_object": n_no_object, "n_syntheses": len(memo) - n_memo, "n_views": len(cache.views) - n_views,
             "gen_s": time.perf_counter() - t0}
 
 
@@ -334,17 +336,27 @@ def _training_row(h: _HomePose, best: _Solution) -> dict:
 
 
 def generate_task(task: Task, config: AvConfig | None = None, params: GenParams = GenParams()) -> dict:
-    """avlib.study episode function: the training rows of one (object, pose_index, yaw) in one row."""
-    from avlib.config import paper
-    from avlib.episode.engine import ViewCache
-    from avlib.sim.scene import Scene
+    """avlib.study episode function: the training rows of one (object, pose_index, yaw) in one row.
 
-    cfg = config or paper()
+    The scene, its rendered views and the grasp of every view set stay in the worker between consecutive poses of
+    the same (object, stable pose, yaw) (avlib.study.dispatch.pose_scene; the runner hands a worker every pose of a
+    scene in a row): 2000 training poses hold about 800 distinct scenes. Rows do not depend on it (a fused state
+    and its grasp depend only on the view set); n_views and n_syntheses count what this pose added."""
+    from avlib.study.dispatch import pose_scene
+
+    cfg = config or _default_config()
     t0 = time.perf_counter()
-    with Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index, config=cfg) as scene:
-        out = generate_pose(ViewCache(scene, cfg, keep_depth=False), task.seed, params)
+    _, cache = pose_scene(task, cfg)
+    out = generate_pose(cache, task.seed, params)
     return {"success": True, "n_rows": len(out["rows"]), **out,
             "time_s": time.perf_counter() - t0}
+
+
+@functools.lru_cache(maxsize=1)
+def _default_config() -> AvConfig:
+    from avlib.config import paper
+
+    return paper()
 
 
 def _check_params(gen_dir: Path, params: GenParams, objects: Sequence[str], force: bool) -> None:

@@ -74,35 +74,41 @@ def run_task(task: Task, config: AvConfig | None = None) -> dict:
     return _run_task(task, config, "paper")
 
 
-def _run_task(task: Task, config: AvConfig | None, preset: str) -> dict:
-    """One benchmark task -> one flat row (avlib.episode.engine.record_to_row). A scene that cannot be built (object,
-    mesh, configuration; not an object that fails to settle) or a policy that cannot be made (unknown name, missing
-    model) raises SetupError: no row."""
-    cfg = config or paper()
+def pose_scene(task: Task, config: AvConfig) -> tuple[Scene, ViewCache]:
+    """The scene of a task's (object, stable pose, yaw) and its view cache (no depth images kept, grasps shared),
+    kept in the worker's cache while consecutive tasks share them (module docstring). A scene that cannot be built
+    (object, mesh, configuration) raises SetupError; one that does not settle, SettleError."""
     wc = worker_cache()
-    key = (task.object, task.pose_index, round(float(task.yaw_deg), 6), id(cfg))
+    key = (task.object, task.pose_index, round(float(task.yaw_deg), 6), id(config))
     if wc.get("scene_key") != key:
         old = wc.pop("scene", None)
         if old is not None:
             old.close()
         wc["scene_key"] = None
         try:
-            wc["scene"] = Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index, config=cfg)
+            wc["scene"] = Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index, config=config)
         except SettleError:
             raise
         except (ObjectError, ValueError) as exc:
             raise setup_error(task, exc) from None
-        # rows need no depth images; grasps are shared between the episodes of the pose
-        wc["view_cache"] = ViewCache(wc["scene"], cfg, keep_depth=False, share_grasps=True)
+        wc["view_cache"] = ViewCache(wc["scene"], config, keep_depth=False, share_grasps=True)
         wc["scene_key"] = key
+    return wc["scene"], wc["view_cache"]
+
+
+def _run_task(task: Task, config: AvConfig | None, preset: str) -> dict:
+    """One benchmark task -> one flat row (avlib.episode.engine.record_to_row). A scene that cannot be built (object,
+    mesh, configuration; not an object that fails to settle) or a policy that cannot be made (unknown name, missing
+    model) raises SetupError: no row."""
+    cfg = config or paper()
+    scene, cache = pose_scene(task, cfg)
     synth = preset_synthesizer(preset)
     if task.policy == BFS:
-        rec = run_bfs_episode(wc["scene"], seed=task.seed, config=cfg, cache=wc["view_cache"], synthesizer=synth)
+        rec = run_bfs_episode(scene, seed=task.seed, config=cfg, cache=cache, synthesizer=synth)
     else:
         try:
             policy = make_policy(task.policy, cfg)
         except PolicyError as exc:
             raise setup_error(task, exc) from None
-        rec = run_episode(wc["scene"], policy, seed=task.seed, config=cfg, cache=wc["view_cache"],
-                          synthesizer=synth)
+        rec = run_episode(scene, policy, seed=task.seed, config=cfg, cache=cache, synthesizer=synth)
     return record_to_row(rec)
