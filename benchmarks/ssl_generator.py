@@ -7,15 +7,16 @@ core) and records its wall time, the views and syntheses it added and every trai
 steps, path, quality). Prints the median and maximum seconds per pose per object and over all poses.
 
 Poses of one scene (object, stable pose, yaw) share its views and view-set grasps (`generate_task`); the 2000
-paper-size poses hold 792 scenes. Measured with `--scenes 2` (10 poses of 4 scenes, old code = 6f5eb0b, both runs
-at once on the 2 cores): the same rows on 10 of 10 poses; 151.5 -> 105.0 s in all; a scene's later poses 9.3-20.3
--> 4.1-13.8 s (median 0.38 of their cost alone); its first pose unchanged. Over the 2000 poses that is about
-1.5x (792 first poses + 1208 later ones at about 0.45).
+paper-size poses hold 792 scenes. Measured with `--scenes 2` (10 poses of 4 scenes, 120 rows; old code = 6f5eb0b,
+each run alone on an otherwise idle machine): the same rows on 10 of 10 poses (labels, steps, paths, qualities,
+known steps and state vectors); 181.8 -> 126.3 s in all; a scene's later poses 11.4-26.4 -> 4.3-18.7 s (0.43 of
+their cost alone in all, median 0.37), its first pose 3-13 % slower. Over the 2000 poses that is about 1.4x
+(792 first poses at about 1.08 + 1208 later ones at about 0.43).
 
 Before/after: `--json FILE` saves every pose; run the script on other code (e.g. `PYTHONPATH=/path/to/other/checkout
 python benchmarks/ssl_generator.py --json before.json`) and `--against before.json` prints both medians and checks
-that every pose gives the same rows (labels, steps, paths, qualities to 1e-9). The machine may be shared, so times
-are indicative; labels are deterministic.
+that every pose gives the same rows (labels, steps, paths, qualities to 1e-9, known steps, state vectors). The
+machine may be shared, so times are indicative; labels are deterministic.
 
 Usage: python benchmarks/ssl_generator.py [--objects prism_10x8x4,prism_20x6x5] [--poses 10] [--json FILE]
        [--against FILE]
@@ -61,8 +62,8 @@ def run(tasks: list) -> list[dict]:
         res = generate_task(t)
         out.append({"object": t.object, "pose_number": t.pose_number, "wall_s": time.perf_counter() - t0,
                     "views": res["n_views"], "syntheses": res["n_syntheses"],
-                    "rows": [{k: r[k] for k in ("home_node", "label", "steps", "path_dirs", "quality")}
-                             for r in res["rows"]]})
+                    "rows": [{k: r[k] for k in ("home_node", "label", "steps", "path_dirs", "quality", "known_steps",
+                                                "state")} for r in res["rows"]]})
     return out
 
 
@@ -86,6 +87,9 @@ def same_rows(a: list[dict], b: list[dict]) -> bool:
             return False
         if abs(x["quality"] - y["quality"]) > 1e-9:
             return False
+        for k in ("known_steps", "state"):  # files written before they were recorded lack them
+            if k in x and k in y and x[k] != y[k]:
+                return False
     return True
 
 
@@ -112,7 +116,7 @@ def main() -> None:
         n_rows = sum(len(n["rows"]) for _, n in both)
         print(f"before ({a.against}) -> now, {len(both)} poses run by both: median {statistics.median(tb):.2f} -> "
               f"{statistics.median(tn):.2f} s per pose ({statistics.median(tb) / statistics.median(tn):.2f}x); "
-              f"same rows (labels, steps, paths, quality) on {same} of {len(both)} poses ({n_rows} rows)")
+              f"same rows (labels, steps, paths, quality, known steps, states) on {same} of {len(both)} poses ({n_rows} rows)")
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ points outside the true mesh (`avlib.sim.hand.collision_outside`), then the medi
 
 Measured (21 objects, 2 workers, 2 min 37 s; docs/choices.md C28): at 1e5 voxels (the old setting) the median
 object's parts reach 6.7 mm outside its mesh (99th percentile 5.2 mm), the worst 23.0 mm (the toy airplane); the
-spray bottle 022's 17.3 mm (14.5 mm) blocked its grasps on approach. At 1e6 (V-HACD's default, now ours) 5.0 mm
+spray bottle 022's 17.3 mm (14.5 mm) blocked its grasps on approach. At 1e6 (pybullet.vhacd's default, now ours) 5.0 mm
 (3.3 mm), the worst 13.2 mm, the bottle 11.4 mm (6.6 mm), and the bottle's grasps hold (grasp_presets.py).
 
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/vhacd.py [--objects a,b] [--resolutions 100000,1000000]

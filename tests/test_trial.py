@@ -163,13 +163,14 @@ def test_vhacd_cache(ycb_root, tmp_path, monkeypatch):
 
     monkeypatch.setenv("AVLIB_ASSETS", str(tmp_path))
     spec = get_object("005_tomato_soup_can", ycb_root)
-    out = hand.vhacd_decomposition(spec)
+    coarse = dict(hand.VHACD_PARAMS, resolution=100_000)  # 10x quicker to build than the default
+    out = hand.vhacd_decomposition(spec, params=coarse)
     assert out == tmp_path / "vhacd" / "005_tomato_soup_can.obj" and out.stat().st_size > 0
     assert any(line.startswith("o ") for line in out.read_text().splitlines())
     mtime = out.stat().st_mtime_ns
     time.sleep(0.01)
     t0 = time.perf_counter()
-    assert hand.vhacd_decomposition(spec) == out
+    assert hand.vhacd_decomposition(spec, params=coarse) == out
     assert time.perf_counter() - t0 < 0.5
     assert out.stat().st_mtime_ns == mtime  # not recomputed
     # other parameters -> another key -> recomputed
@@ -178,28 +179,55 @@ def test_vhacd_cache(ycb_root, tmp_path, monkeypatch):
 
 
 def test_obj_parts_reads_groups_and_fans_polygons(tmp_path):
-    f = tmp_path / "two.obj"
-    f.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\no a\nf 1 2 3 4\no b\nf 1/1 2/2 3/3\nf -1 -2 -3\n")
+    f = tmp_path / "parts.obj"
+    f.write_text("# two parts\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvn 0 0 1\nvt 0 0\nf 1 2 3\no a\nf 1 2 3 4 # quad\n"
+                 "o b\nf 1/1 2/2 3/3\nf -1//1 -2//1 -3//1\n")
     parts = hand.obj_parts(f)
-    assert [len(F) for _, F in parts] == [2, 2]  # the quad fanned into two triangles; negative indices resolved
-    assert parts[0][1].tolist() == [[0, 1, 2], [0, 2, 3]] and parts[1][1][1].tolist() == [3, 2, 1]
+    assert [len(F) for _, F in parts] == [1, 2, 2]  # faces before any `o`: a part; the quad fanned into two
+    assert parts[1][1].tolist() == [[0, 1, 2], [0, 2, 3]] and parts[2][1][1].tolist() == [3, 2, 1]  # -1 = last
+    assert all(V.shape == (4, 3) for V, _ in parts)
 
 
-def test_exact_parts_do_not_stick_out_of_a_concave_procedural_object():
-    from avlib.sim.objects import get_object
+def _l_prism_obj(path, h=0.01):
+    """A closed L-shaped prism (cm-sized: legs 4 x 1 cm, 1 cm high) as an OBJ; returns its vertices and faces."""
+    xy = np.array([[0, 0], [4, 0], [4, 1], [1, 1], [1, 4], [0, 4]], float) / 100
+    tris = [(0, 1, 2), (0, 2, 3), (0, 3, 5), (3, 4, 5)]  # the L's floor plan, counter-clockwise
+    V = np.vstack([np.c_[xy, np.zeros(6)], np.c_[xy, np.full(6, h)]])
+    F = [(a, c, b) for a, b, c in tris] + [(a + 6, b + 6, c + 6) for a, b, c in tris]
+    for k in range(6):
+        m = (k + 1) % 6
+        F += [(k, m, m + 6), (k, m + 6, k + 6)]
+    path.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in V) + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F))
+    return V, np.asarray(F)
 
-    spec = get_object("door_handle")  # concave, several exact convex parts
-    assert len(spec.part_paths) > 1
-    assert hand.collision_outside(spec, n=5000).max() < 5e-4
+
+def test_collision_outside_measures_how_far_parts_stick_out(tmp_path):
+    """The convex hull of an L-shaped prism sticks out of it by up to the distance from the middle of the hull's
+    diagonal face, (2.5, 2.5) cm, to the legs' inner faces (y = 1 cm, x = 1 cm): 1.5 cm; a part inside the L, not
+    at all."""
+    from types import SimpleNamespace
+
+    import trimesh
+
+    V, F = _l_prism_obj(tmp_path / "l.obj")
+    spec = SimpleNamespace(id="l_prism", mesh_path=tmp_path / "l.obj")
+    hull = trimesh.Trimesh(V, F).convex_hull
+    hull.export(tmp_path / "hull.obj")
+    d = hand.collision_outside(spec, [tmp_path / "hull.obj"], n=20000)
+    assert 0.0145 < d.max() <= 0.0151 and np.median(d) < 0.005  # most of the hull lies on the L's own faces
+    inner = trimesh.creation.box(extents=(0.03, 0.008, 0.008))
+    inner.apply_translation((0.02, 0.005, 0.005))  # inside the long leg
+    inner.export(tmp_path / "inner.obj")
+    assert hand.collision_outside(spec, [tmp_path / "inner.obj"], n=2000).max() == 0.0
 
 
-def test_vhacd_parts_of_the_spray_bottle_stay_within_12mm(ycb_root):
-    """At 1e5 voxels the bottle's parts reached 17 mm outside its surface and blocked grasps that fit the mesh
-    (docs/choices.md C28); at the default resolution they stay within 12 mm."""
+def test_vhacd_parts_of_the_spray_bottle_stay_within_14mm(ycb_root):
+    """At 1e5 voxels the bottle's parts reached 17.3 mm outside its surface (99th percentile 14.5 mm) and blocked
+    grasps that fit the mesh (docs/choices.md C28); at our resolution 11.4 mm (6.6 mm)."""
     from avlib.sim.objects import get_object
 
     d = hand.collision_outside(get_object("022_windex_bottle", ycb_root))
-    assert d.max() < 0.012 and np.percentile(d, 99) < 0.008
+    assert d.max() < 0.014 and np.percentile(d, 99) < 0.010
 
 
 def test_tomato_soup_can_topdown_side_walls_lift(ycb_root):

@@ -141,9 +141,10 @@ def generate_pose(cache: ViewCache, seed: int, params: GenParams = GenParams(), 
     vcfg = cache.config.viewsphere
     start = start or Viewpoint(*vcfg.start)
     rng = np.random.default_rng(seed)
+    n_views = len(cache.views)  # a shared cache may hold earlier poses' views and syntheses
     base = cache.start_state(start)
     memo = cache.grasp_memo(synth) if cache.share_grasps else GraspMemo(synth)
-    n_memo, n_views = len(memo), len(cache.views)  # a shared cache may hold earlier poses' views and syntheses
+    n_memo = len(memo)
     home, n_grasp, n_invalid = _home_poses(cache, memo, base, start, params.tree)
 
     rows = []
@@ -342,21 +343,18 @@ def generate_task(task: Task, config: AvConfig | None = None, params: GenParams 
     the same (object, stable pose, yaw) (avlib.study.dispatch.pose_scene; the runner hands a worker every pose of a
     scene in a row): 2000 training poses hold about 800 distinct scenes. Rows do not depend on it (a fused state
     and its grasp depend only on the view set); n_views and n_syntheses count what this pose added."""
-    from avlib.study.dispatch import pose_scene
+    from avlib.study.dispatch import default_config, drop_pose_scene, pose_scene
 
-    cfg = config or _default_config()
+    cfg = config or default_config()
     t0 = time.perf_counter()
     _, cache = pose_scene(task, cfg)
-    out = generate_pose(cache, task.seed, params)
+    try:
+        out = generate_pose(cache, task.seed, params)
+    except BaseException:
+        drop_pose_scene()  # a scene the generation failed in is not reused
+        raise
     return {"success": True, "n_rows": len(out["rows"]), **out,
             "time_s": time.perf_counter() - t0}
-
-
-@functools.lru_cache(maxsize=1)
-def _default_config() -> AvConfig:
-    from avlib.config import paper
-
-    return paper()
 
 
 def _check_params(gen_dir: Path, params: GenParams, objects: Sequence[str], force: bool) -> None:
@@ -421,7 +419,8 @@ def load_generated(gen_dir: str | Path) -> pd.DataFrame:
 
 
 def generation_stats(gen_dir: str | Path) -> dict:
-    """Per-pose timing and counts of a generation store."""
+    """Per-pose timing and counts of a generation store (views and syntheses: what each pose added; poses of one
+    scene share them since the views are shared, before that each pose's own)."""
     from avlib.study.store import load_results
 
     res = load_results(gen_dir)

@@ -41,9 +41,10 @@ GRASP_CENTRE_Z = 0.1031  # grasp centre along the approach axis (hand frame) = 0
 FINGERTIP_Z = 0.1123  # finger tips (hand frame)
 MAX_OPENING = 0.08  # m, both fingers
 
-# V-HACD parameters: V-HACD's own defaults (the voxel resolution too: 1e6). At 1e5 voxels the parts of concave
-# objects stuck out of the true surface by up to 17 mm (the spray bottle's trigger head) and blocked grasps that
-# fit the mesh; at 1e6 by 11.4 mm (docs/choices.md C28, `python benchmarks/vhacd.py`). ~10x slower, cached.
+# V-HACD parameters: V-HACD 2.2's command-line defaults, except the voxel resolution: 1e6 (pybullet.vhacd's
+# default; V-HACD's own is 1e5). At 1e5 voxels the parts of concave objects stuck out of the true surface by up to
+# 23 mm (the toy airplane; the spray bottle's trigger head 17 mm) and blocked grasps that fit the mesh; at 1e6 by
+# up to 13 mm (docs/choices.md C28, `python benchmarks/vhacd.py`). About 10x slower to build, cached.
 VHACD_PARAMS: dict = dict(resolution=1_000_000, depth=20, concavity=0.0025, planeDownsampling=4,
                           convexhullDownsampling=4, alpha=0.05, beta=0.05, gamma=0.00125, pca=0, mode=0,
                           maxNumVerticesPerCH=64, minVolumePerCH=0.0001)
@@ -203,12 +204,13 @@ def collision_files(spec: ObjectSpec) -> list[Path]:
 
 
 def obj_parts(path: str | Path) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The (vertices (n,3), triangles (m,3) 0-based) of each `o` group of an OBJ file such as a V-HACD output
-    (a file without groups is one part; polygons are fanned into triangles)."""
+    """The (vertices (n,3), triangles (m,3) 0-based) of each `o` group of an OBJ file such as a V-HACD output:
+    every part holds the file's whole vertex array, which its triangles index (a file without groups is one part;
+    polygons are fanned into triangles; `#` comments are ignored)."""
     verts: list[list[float]] = []
     parts: list[list[list[int]]] = []
     for line in Path(path).read_text().splitlines():
-        tok = line.split()
+        tok = line.split("#", 1)[0].split()
         if not tok:
             continue
         if tok[0] == "v":
@@ -243,5 +245,6 @@ def collision_outside(spec: ObjectSpec, files: list[Path] | None = None, n: int 
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
                         o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
-    d = scene.compute_signed_distance(o3d.core.Tensor(pts.astype(np.float32)), nsamples=3).numpy()  # < 0 inside
+    d = scene.compute_signed_distance(o3d.core.Tensor(pts.astype(np.float32)), nsamples=3,
+                                    nthreads=1).numpy()  # < 0 inside
     return np.clip(d.astype(float), 0.0, None)

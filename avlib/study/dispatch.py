@@ -74,10 +74,17 @@ def run_task(task: Task, config: AvConfig | None = None) -> dict:
     return _run_task(task, config, "paper")
 
 
+@functools.lru_cache(maxsize=1)
+def default_config() -> AvConfig:
+    """The paper configuration, one object per process (the scene cache is keyed by the config object)."""
+    return paper()
+
+
 def pose_scene(task: Task, config: AvConfig) -> tuple[Scene, ViewCache]:
     """The scene of a task's (object, stable pose, yaw) and its view cache (no depth images kept, grasps shared),
     kept in the worker's cache while consecutive tasks share them (module docstring). A scene that cannot be built
-    (object, mesh, configuration) raises SetupError; one that does not settle, SettleError."""
+    (object, mesh, configuration) raises SetupError (the run stops: no row); one that does not settle,
+    SettleError (a failure row)."""
     wc = worker_cache()
     key = (task.object, task.pose_index, round(float(task.yaw_deg), 6), id(config))
     if wc.get("scene_key") != key:
@@ -96,19 +103,35 @@ def pose_scene(task: Task, config: AvConfig) -> tuple[Scene, ViewCache]:
     return wc["scene"], wc["view_cache"]
 
 
+def drop_pose_scene() -> None:
+    """Close and forget the worker's cached scene (after an episode raised: the next task builds a fresh one)."""
+    wc = worker_cache()
+    old = wc.pop("scene", None)
+    wc["scene_key"] = None
+    wc.pop("view_cache", None)
+    if old is not None:
+        old.close()
+
+
 def _run_task(task: Task, config: AvConfig | None, preset: str) -> dict:
     """One benchmark task -> one flat row (avlib.episode.engine.record_to_row). A scene that cannot be built (object,
     mesh, configuration; not an object that fails to settle) or a policy that cannot be made (unknown name, missing
     model) raises SetupError: no row."""
-    cfg = config or paper()
+    cfg = config or default_config()
     scene, cache = pose_scene(task, cfg)
     synth = preset_synthesizer(preset)
     if task.policy == BFS:
-        rec = run_bfs_episode(scene, seed=task.seed, config=cfg, cache=cache, synthesizer=synth)
+        run = functools.partial(run_bfs_episode, scene, seed=task.seed, config=cfg, cache=cache, synthesizer=synth)
     else:
         try:
             policy = make_policy(task.policy, cfg)
         except PolicyError as exc:
             raise setup_error(task, exc) from None
-        rec = run_episode(scene, policy, seed=task.seed, config=cfg, cache=cache, synthesizer=synth)
+        run = functools.partial(run_episode, scene, policy, seed=task.seed, config=cfg, cache=cache,
+                                synthesizer=synth)
+    try:
+        rec = run()
+    except BaseException:
+        drop_pose_scene()  # a scene an episode failed in is not reused
+        raise
     return record_to_row(rec)
