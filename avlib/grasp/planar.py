@@ -3,7 +3,9 @@
 A flat tool lying on the table (a spatula, a wrench: 1-2 cm thick, parts one or two voxels wide) has almost no
 horizontal normals in its cloud: estimated normals on parts one or two voxels thick point anywhere (M3.3), so no
 antipodal pair across the handle exists. Its outline seen from above does have them. Here the object points
-(world m) are binned into a top-view grid of voxel-sized cells; the outline cells (occupied cells with a free
+(world m) are binned into a top-view grid of voxel-sized cells (four grids, turned 0, 22.5, 45 and 67.5 deg from
+the principal axis of the low parts, their candidates pooled: one grid's outline normals depend on how it lies
+against the edges, and the clamp got pinches at 2 of 4 yaws from the world-aligned grid alone); the outline cells (occupied cells with a free
 4-neighbour) get the normal of a line fit (PCA) through the outline cells within 2 voxels on the same side (outward
 directions less than 90 deg apart, so the two sides of a part one or two cells wide are fitted apart), turned
 outward (against the gradient of the occupancy smoothed by a one-cell Gaussian); a cell whose fit bends (curvature
@@ -48,14 +50,45 @@ def _outline_normals(xy: np.ndarray, outward: np.ndarray, radius: float) -> tupl
     return n, curv
 
 
+GRID_ANGLES_DEG = (0.0, 22.5, 45.0, 67.5)  # top-view grids, turned from the low parts' principal axis
+
+
+def _turn(P: np.ndarray, theta: float) -> np.ndarray:
+    """P (n,3) turned by theta (rad) about the vertical axis through the origin."""
+    c, s = np.cos(theta), np.sin(theta)
+    out = P.copy()
+    out[:, 0] = c * P[:, 0] - s * P[:, 1]
+    out[:, 1] = s * P[:, 0] + c * P[:, 1]
+    return out
+
+
 def planar_pairs(P: np.ndarray, voxel: float, max_width: float, min_quality: float, min_height: float,
                  max_height: float) -> Candidates:
     """Outline pinch candidates of the object cloud P (world m): (p1s, p2s, widths = distance + voxel, qualities
-    in deg), unsorted; empty arrays when there are none (see the module doc)."""
+    in deg), unsorted; empty arrays when there are none (see the module doc). The outline is taken on top-view
+    grids at GRID_ANGLES_DEG from the principal axis of the low parts' points (the candidates of all of them):
+    the outline normals of a voxel grid depend on how the grid lies against the part's edges, and a grid tied to
+    the part makes the candidates independent of the object's yaw."""
     empty = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
     P = np.asarray(P, float).reshape(-1, 3)
     if len(P) < 3:
         return empty
+    low = P[P[:, 2] <= P[:, 2].min() + max_height, :2]
+    q = low - low.mean(axis=0)
+    _, vec = np.linalg.eigh(q.T @ q)
+    axis = float(np.arctan2(vec[1, 1], vec[0, 1]))  # the major axis's direction (rad)
+    out = []
+    for a in GRID_ANGLES_DEG:
+        theta = axis + np.radians(a)
+        p1, p2, w, qual = _grid_pairs(_turn(P, -theta), voxel, max_width, min_quality, min_height, max_height)
+        out.append((_turn(p1, theta), _turn(p2, theta), w, qual))
+    return tuple(np.concatenate(parts) for parts in zip(*out))  # type: ignore[return-value]
+
+
+def _grid_pairs(P: np.ndarray, voxel: float, max_width: float, min_quality: float, min_height: float,
+                max_height: float) -> Candidates:
+    """planar_pairs on the axis-aligned top-view grid of P (world m)."""
+    empty = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
     z0 = float(P[:, 2].min())
     lo = P[:, :2].min(axis=0) - 2 * voxel
     cell = np.floor((P[:, :2] - lo) / voxel).astype(np.int64)
