@@ -11,15 +11,16 @@ axis, avlib.grasp.truth.closing_quality) against the reported one. Settings: the
 with `--variants` also robust plus one change each (`max_neighbour_offset=0.003`, a centre 9.3 mm deeper, a 140
 deg quality threshold, no outline pinches).
 
-Measured (21 objects, 2 workers, 4 min 22 s of which 3 min build the trial's V-HACD shapes once; docs/choices.md
-C27, C28):
+Measured (21 objects, 2 workers, 3 min 7 s, plus 3 min the first time to build the trial's V-HACD shapes;
+docs/choices.md C27, C28):
 - paper: 15 of 21 objects with a grasp at >= 3 of 4 yaws, 14 with a grasp the trial holds at >= 3 yaws; 60 grasps,
   57 held (95 %); quality where the fingers touch >= 150 deg for 56 of 60;
-- robust: 19 of 21 with a grasp, 19 with a held grasp at >= 3 yaws; 78 grasps, 75 held (96 %); 9 outline pinches
-  (spatula, wrench, clamp), all held, quality where the fingers touch 113-158 deg; >= 150 deg for 64 of 78 grasps;
+- robust: 20 of 21 with a grasp, 20 with a held grasp at >= 3 yaws; 79 grasps, 76 held (96 %); 10 outline pinches
+  (spatula, wrench, clamp), all held, quality where the fingers touch 103-155 deg (the clamp's two: no hit at the
+  contact height); >= 150 deg for 61 of 79 grasps;
 - no grasp of either cuts the true surface. Short with robust: 007 (8.4 cm across, wider than the 8 cm opening:
-  no grasp exists lying flat) and 050 (2 yaws). With the trial's old 1e5-voxel V-HACD shapes 022 lying down (4
-  grasps) and 003 (2 of 4) were blocked on approach: robust held 70 of 78, paper 52 of 60.
+  no grasp exists lying flat). With the trial's old 1e5-voxel V-HACD shapes 022 lying down (4 grasps) and 003 (2
+  of 4) were blocked on approach; with one world-aligned outline grid the clamp had pinches at 2 yaws.
 
 Usage: AVLIB_YCB_ROOT=../shared/ycb python benchmarks/grasp_presets.py [--objects a,b] [--workers 2] [--variants]
        [--csv FILE]
