@@ -18,7 +18,7 @@ docs/choices.md C27, C28):
 - robust: 20 of 21 with a grasp, 20 with a held grasp at >= 3 yaws; 79 grasps, 76 held (96 %); 10 outline pinches
   (spatula, wrench, clamp), all held, quality where the fingers touch 103-155 deg (the clamp's two: no hit at the
   contact height); >= 150 deg for 61 of 79 grasps;
-- no grasp of either cuts the true surface. Short with robust: 007 (8.4 cm across, wider than the 8 cm opening:
+- no grasp of either cuts the true surface. Short with robust: 007 (8.55 cm across, wider than the 8 cm opening:
   no grasp exists lying flat). With the trial's old 1e5-voxel V-HACD shapes 022 lying down (4 grasps) and 003 (2
   of 4) were blocked on approach; with one world-aligned outline grid the clamp had pinches at 2 yaws.
 
