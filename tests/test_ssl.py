@@ -363,3 +363,18 @@ def test_poses_of_one_scene_share_views_and_syntheses_without_changing_a_row():
     assert after["rows"] == alone["rows"] and len(alone["rows"]) > 0
     # it did reuse: fewer views rendered and view sets synthesised for the second pose of the scene
     assert after["n_views"] < alone["n_views"] and after["n_syntheses"] < alone["n_syntheses"]
+
+
+def test_a_scene_the_generation_failed_in_is_not_reused(monkeypatch):
+    from avlib.study.executors import worker_cache
+
+    task = selfsup.make_ssl_tasks(OBJ, 1)[0]
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("renderer fault")
+
+    _drop_worker_scene()
+    monkeypatch.setattr(selfsup, "generate_pose", broken)
+    with pytest.raises(RuntimeError, match="renderer fault"):
+        selfsup.generate_task(task, params=LIGHT)
+    assert worker_cache().get("scene") is None and worker_cache().get("scene_key") is None
