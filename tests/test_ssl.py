@@ -17,6 +17,7 @@ from avlib.policies.haf import state_vector
 from avlib.policies.learned import PCAPolicy
 from avlib.sim.scene import Scene
 from avlib.study import presets
+from avlib.study.dispatch import drop_pose_scene
 from avlib.study.store import load_results, read_manifest
 
 OBJ = ("prism_10x8x4",)
@@ -335,15 +336,6 @@ def test_good_directions_count_only_paths_within_the_remaining_moves():
     assert (fitting.good_directions(old).sum(axis=1) == 1).all()
 
 
-def _drop_worker_scene() -> None:
-    from avlib.study.executors import worker_cache
-
-    wc = worker_cache()
-    if wc.get("scene") is not None:
-        wc["scene"].close()
-    wc.clear()
-
-
 @pytest.mark.slow
 def test_poses_of_one_scene_share_views_and_syntheses_without_changing_a_row():
     """Pose numbers 30 and 51 of the 10x8x4 prism are the same scene (stable pose 1, yaw 112) with different seeds:
@@ -353,13 +345,13 @@ def test_poses_of_one_scene_share_views_and_syntheses_without_changing_a_row():
     a, b = tasks[30], tasks[51]
     assert (a.pose_index, a.yaw_deg) == (b.pose_index, b.yaw_deg) and a.seed != b.seed
     try:
-        _drop_worker_scene()
+        drop_pose_scene()
         alone = selfsup.generate_task(b, params=params)
-        _drop_worker_scene()
+        drop_pose_scene()
         selfsup.generate_task(a, params=params)  # the scene's first pose
         after = selfsup.generate_task(b, params=params)
     finally:
-        _drop_worker_scene()
+        drop_pose_scene()
     assert after["rows"] == alone["rows"] and len(alone["rows"]) > 0
     # it did reuse: fewer views rendered and view sets synthesised for the second pose of the scene
     assert after["n_views"] < alone["n_views"] and after["n_syntheses"] < alone["n_syntheses"]
@@ -373,7 +365,7 @@ def test_a_scene_the_generation_failed_in_is_not_reused(monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("renderer fault")
 
-    _drop_worker_scene()
+    drop_pose_scene()
     monkeypatch.setattr(selfsup, "generate_pose", broken)
     with pytest.raises(RuntimeError, match="renderer fault"):
         selfsup.generate_task(task, params=LIGHT)

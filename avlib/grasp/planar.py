@@ -53,6 +53,10 @@ def _outline_normals(xy: np.ndarray, outward: np.ndarray, radius: float) -> tupl
 GRID_ANGLES_DEG = (0.0, 22.5, 45.0, 67.5)  # top-view grids, turned from the low parts' principal axis
 
 
+def _no_candidates() -> Candidates:
+    return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+
+
 def _turn(P: np.ndarray, theta: float) -> np.ndarray:
     """P (n,3) turned by theta (rad) about the vertical axis through the origin."""
     c, s = np.cos(theta), np.sin(theta)
@@ -69,10 +73,9 @@ def planar_pairs(P: np.ndarray, voxel: float, max_width: float, min_quality: flo
     grids at GRID_ANGLES_DEG from the principal axis of the low parts' points (the candidates of all of them):
     the outline normals of a voxel grid depend on how the grid lies against the part's edges, and a grid tied to
     the part makes the candidates independent of the object's yaw."""
-    empty = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
     P = np.asarray(P, float).reshape(-1, 3)
     if len(P) < 3:
-        return empty
+        return _no_candidates()
     low = P[P[:, 2] <= P[:, 2].min() + max_height, :2]
     q = low - low.mean(axis=0)
     _, vec = np.linalg.eigh(q.T @ q)
@@ -88,7 +91,7 @@ def planar_pairs(P: np.ndarray, voxel: float, max_width: float, min_quality: flo
 def _grid_pairs(P: np.ndarray, voxel: float, max_width: float, min_quality: float, min_height: float,
                 max_height: float) -> Candidates:
     """planar_pairs on the axis-aligned top-view grid of P (world m)."""
-    empty = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    empty = _no_candidates()
     z0 = float(P[:, 2].min())
     lo = P[:, :2].min(axis=0) - 2 * voxel
     cell = np.floor((P[:, :2] - lo) / voxel).astype(np.int64)

@@ -343,16 +343,13 @@ def generate_task(task: Task, config: AvConfig | None = None, params: GenParams 
     the same (object, stable pose, yaw) (avlib.study.dispatch.pose_scene; the runner hands a worker every pose of a
     scene in a row): 2000 training poses hold about 800 distinct scenes. Rows do not depend on it (a fused state
     and its grasp depend only on the view set); n_views and n_syntheses count what this pose added."""
-    from avlib.study.dispatch import default_config, drop_pose_scene, pose_scene
+    from avlib.study.dispatch import default_config, dropping_scene_on_error, pose_scene
 
     cfg = config or default_config()
     t0 = time.perf_counter()
     _, cache = pose_scene(task, cfg)
-    try:
+    with dropping_scene_on_error():
         out = generate_pose(cache, task.seed, params)
-    except BaseException:
-        drop_pose_scene()  # a scene the generation failed in is not reused
-        raise
     return {"success": True, "n_rows": len(out["rows"]), **out,
             "time_s": time.perf_counter() - t0}
 

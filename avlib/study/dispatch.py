@@ -13,8 +13,9 @@ result folder's manifest, so rows of two presets are never mixed in one folder.
 """
 from __future__ import annotations
 
+import contextlib
 import functools
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 from avlib.config import AvConfig, paper
 from avlib.episode.bfs import run_bfs_episode
@@ -88,10 +89,7 @@ def pose_scene(task: Task, config: AvConfig) -> tuple[Scene, ViewCache]:
     wc = worker_cache()
     key = (task.object, task.pose_index, round(float(task.yaw_deg), 6), id(config))
     if wc.get("scene_key") != key:
-        old = wc.pop("scene", None)
-        if old is not None:
-            old.close()
-        wc["scene_key"] = None
+        drop_pose_scene()
         try:
             wc["scene"] = Scene(task.object, yaw_deg=task.yaw_deg, pose_index=task.pose_index, config=config)
         except SettleError:
@@ -104,13 +102,23 @@ def pose_scene(task: Task, config: AvConfig) -> tuple[Scene, ViewCache]:
 
 
 def drop_pose_scene() -> None:
-    """Close and forget the worker's cached scene (after an episode raised: the next task builds a fresh one)."""
+    """Close and forget the worker's cached scene (the next task builds a fresh one)."""
     wc = worker_cache()
     old = wc.pop("scene", None)
     wc["scene_key"] = None
     wc.pop("view_cache", None)
     if old is not None:
         old.close()
+
+
+@contextlib.contextmanager
+def dropping_scene_on_error() -> Iterator[None]:
+    """Around work on the cached scene: if it raises, the scene is dropped, not reused by the next task."""
+    try:
+        yield
+    except BaseException:
+        drop_pose_scene()
+        raise
 
 
 def _run_task(task: Task, config: AvConfig | None, preset: str) -> dict:
@@ -121,17 +129,13 @@ def _run_task(task: Task, config: AvConfig | None, preset: str) -> dict:
     scene, cache = pose_scene(task, cfg)
     synth = preset_synthesizer(preset)
     if task.policy == BFS:
-        run = functools.partial(run_bfs_episode, scene, seed=task.seed, config=cfg, cache=cache, synthesizer=synth)
+        with dropping_scene_on_error():
+            rec = run_bfs_episode(scene, seed=task.seed, config=cfg, cache=cache, synthesizer=synth)
     else:
         try:
             policy = make_policy(task.policy, cfg)
         except PolicyError as exc:
             raise setup_error(task, exc) from None
-        run = functools.partial(run_episode, scene, policy, seed=task.seed, config=cfg, cache=cache,
-                                synthesizer=synth)
-    try:
-        rec = run()
-    except BaseException:
-        drop_pose_scene()  # a scene an episode failed in is not reused
-        raise
+        with dropping_scene_on_error():
+            rec = run_episode(scene, policy, seed=task.seed, config=cfg, cache=cache, synthesizer=synth)
     return record_to_row(rec)
