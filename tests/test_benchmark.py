@@ -317,6 +317,26 @@ def test_manifest_and_refusal_to_mix(tmp_path):
         run_benchmark(tasks, tmp_path / "m2", episode_fn=fe.fake_episode, progress=False)
 
 
+def test_the_manifest_records_the_models_of_learned_rows_and_refuses_another(tmp_path, monkeypatch):
+    """A learned policy's rows name the model file they were made with (path, sha256); rows of a retrained model
+    are not mixed with them (the heuristics, which have no model, are not affected)."""
+    import hashlib
+
+    models = tmp_path / "models"
+    (models / "dqn").mkdir(parents=True)
+    (models / "dqn" / "dqn.pt").write_bytes(b"first")
+    monkeypatch.setenv("AVLIB_MODELS", str(models))
+    out = tmp_path / "out"
+    run_benchmark(make_tasks("prism_6x6x6", 3, "random,dqn"), out, episode_fn=fe.fake_episode, progress=False)
+    rec = store.read_manifest(out)["runs"][0]["models"]
+    assert rec == {"dqn": {"path": str(models / "dqn" / "dqn.pt"), "sha256": hashlib.sha256(b"first").hexdigest()}}
+    (models / "dqn" / "dqn.pt").write_bytes(b"retrained")
+    with pytest.raises(IncompatibleResultsError, match="dqn rows were made with another model"):
+        run_benchmark(make_tasks("prism_20x6x5", 3, "dqn"), out, episode_fn=fe.fake_episode, progress=False)
+    df = run_benchmark(make_tasks("prism_20x6x5", 3, "random"), out, episode_fn=fe.fake_episode, progress=False)
+    assert len(df) == 9 and "models" not in store.read_manifest(out)["runs"][-1]
+
+
 def test_lock_refuses_a_concurrent_run(tmp_path):
     with store._locked(tmp_path):
         with pytest.raises(ResultsLockedError, match="another avlib bench run"):

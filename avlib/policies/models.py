@@ -74,3 +74,24 @@ def load_dqn_model(path: str | Path) -> tuple[QNetwork, dict]:
     q.load_state_dict(d["state_dict"])
     q.eval()
     return q, meta
+
+
+def model_files(policies) -> dict[str, dict[str, str]]:
+    """The trained model file each of `policies` would load now, for provenance: policy -> {"path", "sha256"}.
+    Policies without a model (random, the heuristics, BFS) and models not trained yet are left out."""
+    from avlib.files import file_sha256
+    from avlib.policies import DQN_VARIANTS
+
+    out: dict[str, dict[str, str]] = {}
+    for name in dict.fromkeys(policies):
+        if name in SSL_ALL_KINDS:
+            p = ssl_model_path(name)
+        elif name == "dqn":
+            p = dqn_model_path()
+        elif name in DQN_VARIANTS:
+            p = dqn_model_path(models_dir(name))
+        else:
+            continue
+        if p.is_file():
+            out[name] = {"path": str(p), "sha256": file_sha256(p)}
+    return out

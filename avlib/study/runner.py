@@ -14,6 +14,7 @@ import pickle
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Sequence
 
+from avlib.policies.models import model_files
 from avlib.study.dispatch import run_task
 from avlib.study.executors import _run_process, _run_ray, _Sink, fn_ref, run_one
 from avlib.study.schedule import given_order, pose_groups
@@ -92,7 +93,8 @@ def run_benchmark(tasks: Sequence[Task], out_dir: str | Path, config: "AvConfig 
         run: dict = {"executor": executor, "workers": workers, "status": "running", "ycb_root": ycb}
         cfg = json.loads(json.dumps(dataclasses.asdict(config), default=_plain))
         retry = error_keys(out_dir) & {t.key for t in tasks} if retry_errors else set()
-        man, done = _open_manifest(out_dir, tasks, cfg, ref, force, run, meshes=meshes, retry=retry)
+        man, done = _open_manifest(out_dir, tasks, cfg, ref, force, run, meshes=meshes, retry=retry,
+                                   models=model_files(t.policy for t in tasks))
         if retry:
             drop_rows(out_dir, retry)
         todo = [t for t in tasks if t.key not in done]

@@ -19,9 +19,10 @@ Result store (``out_dir``):
     episode that raises gives a failure row (success False, steps 6, error "Type: message", traceback); the run
     carries on. A worker process that dies is retried alone once, then recorded as error "WorkerCrash: ...".
   * ``manifest.json``: configuration, grid (seed, n_poses, objects, policies), episode function, code and package
-    versions, host, start/finish times and one entry per run. A run whose configuration, grid seed, n_poses or
-    episode function differs is refused (IncompatibleResultsError; ``force=True`` mixes anyway, recorded). Adding
-    objects or policies is allowed: rows are keyed, and equal (seed, n_poses) give equal pose sets.
+    versions, host, start/finish times and one entry per run (with the path and sha256 of each learned policy's
+    model file). A run whose configuration, grid seed, n_poses, episode function or a learned policy's model file
+    differs is refused (IncompatibleResultsError; ``force=True`` mixes anyway, recorded). Adding objects or
+    policies is allowed: rows are keyed, and equal (seed, n_poses) give equal pose sets.
   * ``.lock``: an flock held while a run writes; a second concurrent run into the folder is refused.
 """
 from __future__ import annotations
@@ -502,10 +503,12 @@ def _write_manifest(out_dir: Path, man: dict) -> None:
 
 
 def _open_manifest(out_dir: Path, tasks: list[Task], cfg: dict, ref: str, force: bool, run: dict,
-                   meshes: dict | None = None, retry: set | None = None) -> tuple[dict, set]:
+                   meshes: dict | None = None, retry: set | None = None,
+                   models: dict | None = None) -> tuple[dict, set]:
     """Check the folder against this run (refuse to mix) and record the run; returns (manifest, stored keys).
     meshes: object -> {"source", "path", "sha256"} of this run (a YCB mesh whose digest differs from the recorded
-    one is refused); retry: stored keys that are run again (their rows were dropped)."""
+    one is refused); retry: stored keys that are run again (their rows were dropped); models: policy -> {"path",
+    "sha256"} of the trained models in use (rows of a policy made with another model file are refused)."""
     seeds, ns = {t.grid_seed for t in tasks}, {t.n_poses for t in tasks}
     if len(seeds) > 1 or len(ns) > 1:
         raise ValueError(f"the tasks come from several grids (seeds {sorted(seeds)}, n_poses {sorted(ns)}); "
@@ -528,6 +531,12 @@ def _open_manifest(out_dir: Path, tasks: list[Task], cfg: dict, ref: str, force:
             f" != {m['sha256'][:12]}, {m['path']})" for o, m in (meshes or {}).items()
             if m.get("source") == "ycb" and o in old_meshes and old_meshes[o].get("sha256") != m["sha256"]
             and any(k.split("|", 1)[0] == o for k in done)]
+    recorded: dict = {}  # policy -> the model file its rows were made with (the latest run that recorded one)
+    for r in (old or {}).get("runs") or []:
+        recorded.update(r.get("models") or {})
+    why += [f"the {k} rows were made with another model (sha256 {m.get('sha256', '')[:12]} != "
+            f"{models[k]['sha256'][:12]}, {models[k]['path']})" for k, m in recorded.items()
+            if k in (models or {}) and m.get("sha256") != models[k]["sha256"]]
     if why and not force:
         raise IncompatibleResultsError(f"{out_dir} holds results of a different run: {'; '.join(why)}. Refusing to "
                                        "mix them: use a new --out folder (or --force, in Python force=True, to mix "
@@ -536,6 +545,8 @@ def _open_manifest(out_dir: Path, tasks: list[Task], cfg: dict, ref: str, force:
     if meshes:
         man["meshes"] = {**(man.get("meshes") or {}), **meshes}
         run["meshes"] = {o: m["sha256"] for o, m in meshes.items()}
+    if models:
+        run["models"] = models
     if retry:
         run["retried_errors"] = len(retry)
     mg = man.setdefault("grid", grid)
