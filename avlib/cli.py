@@ -5,6 +5,7 @@ import argparse
 import contextlib
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -538,9 +539,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+EXIT_TERMINATED = 143  # 128 + SIGTERM, as a shell reports a process killed by it
+
+
+def _raise_interrupt() -> None:
+    """SIGTERM handler body: stop as Ctrl-C does (rows saved, the run recorded as interrupted, the lock freed)."""
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; every error is one `error: <what> (<what to do>)` line and exit code 2, Ctrl-C exit code
-    130 (avlib.cli_errors; AVLIB_DEBUG=1 shows the traceback instead)."""
+    130, SIGTERM the same clean stop with exit code 143 (avlib.cli_errors; AVLIB_DEBUG=1 shows the traceback
+    instead)."""
     argv = fix_negative_values(list(sys.argv[1:] if argv is None else argv))
     try:
         args = build_parser().parse_args(argv)
@@ -548,18 +558,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exc.code or 0)
     if getattr(args, "command", None) == "bench" and args.executor is None:
         args.executor = "serial" if args.workers <= 1 else "process"
+    terminated: list[bool] = []
+    previous = None
+    with contextlib.suppress(ValueError):  # not the main thread (main() called from a thread): keep the default
+        previous = signal.signal(signal.SIGTERM, lambda *_: (terminated.append(True), _raise_interrupt()))
     try:
         return int(args.func(args) or 0)
     except SystemExit as exc:  # parser.error() inside a handler: the message is printed
         return int(exc.code or 0) if isinstance(exc.code, int) or exc.code is None else print_error(exc)
-    except KeyboardInterrupt as exc:
-        return print_interrupted(exc)
+    except KeyboardInterrupt as exc:  # Ctrl-C (130), or SIGTERM (kill PID; 143): the same clean stop
+        code = print_interrupted(exc)
+        return EXIT_TERMINATED if terminated else code
     except BrokenPipeError:  # the reader went away (e.g. `| head`): nothing to say; as a tool killed by SIGPIPE
         with contextlib.suppress(OSError):
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
     except Exception as exc:  # noqa: BLE001 - the contract: one line, never a traceback
         return print_error(exc)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -139,8 +139,11 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
-@pytest.mark.parametrize("workers", ["1", "2"])  # serial, and spawned worker processes (stopped by the parent)
-def test_ctrl_c_during_bench_saves_rows_and_says_how_many(tmp_path, workers):
+@pytest.mark.parametrize(("workers", "sig", "code"), [("1", signal.SIGINT, 130), ("2", signal.SIGINT, 130),
+                                                       ("2", signal.SIGTERM, 143)])  # serial; spawned workers
+def test_ctrl_c_during_bench_saves_rows_and_says_how_many(tmp_path, workers, sig, code):
+    """Ctrl-C, or SIGTERM (`kill PID`, which reaches a background job that ignores Ctrl-C), stops a bench run
+    cleanly: the rows so far are saved and the run is recorded as interrupted."""
     out = tmp_path / "b"
     args = ["bench", "--objects", "prism_6x6x6", "--poses", "8", "--policies", "random,brick", "--workers", workers,
             "--out", str(out)]
@@ -152,15 +155,18 @@ def test_ctrl_c_during_bench_saves_rows_and_says_how_many(tmp_path, workers):
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not list(out.glob("part-*.parquet")):
         time.sleep(0.1)  # the first rows are saved (every 5 s or 8 rows); 1 s per episode leaves ~10 s to stop it
-    p.send_signal(signal.SIGINT)
+    p.send_signal(sig)
     _, err = p.communicate(timeout=60)
-    assert p.returncode == 130, err
+    assert p.returncode == code, err
     assert "Traceback" not in err
     from avlib.study.store import load_results
 
     n = len(load_results(out))
     assert 0 < n < 16, err
     assert f"interrupted: {n} of 16 episodes saved, rerun the same command to resume" in err
+    from avlib.study.store import read_manifest
+
+    assert read_manifest(out)["runs"][-1]["status"] == "interrupted"
 
 
 def test_the_episode_record_is_printed_even_when_the_recording_cannot_be_written(tmp_path, capsys, monkeypatch):
