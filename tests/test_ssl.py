@@ -202,6 +202,7 @@ def test_save_load_round_trip(tmp_path):
         for k in ("data_sha256", "n_rows", "label_counts", "n_components", "train_accuracy", "held_out_accuracy",
                   "sklearn_version", "date"):
             assert k in m
+        assert m["git"] and m["git"] != "unknown"  # the commit that fitted it (tests run in a git checkout)
     # the registry builds the policy from a folder; its folded affine form predicts like the pipeline
     rng = np.random.default_rng(3)
     Xr = np.vstack([X, rng.normal(0, 8, (500, 52))])

@@ -41,6 +41,7 @@ from torch import nn
 from avlib.files import atomic_write
 from avlib.policies.models import DQN_METADATA_FILE, DQN_MODEL_FILE
 from avlib.policies.qnetwork import QNetwork
+from avlib.study.store import code_commit
 from avlib.study.tasks import derive_seed
 
 CURVE_FILE = "learning_curve.csv"
@@ -210,8 +211,8 @@ class DQNAgent:
 def versions() -> dict[str, str]:
     from avlib import __version__
 
-    out = {"avlib": str(__version__), "python": platform.python_version(), "torch": str(torch.__version__),
-           "numpy": str(np.__version__)}
+    out = {"avlib": str(__version__), "git": code_commit(), "python": platform.python_version(),
+           "torch": str(torch.__version__), "numpy": str(np.__version__)}
     try:
         import gymnasium
 

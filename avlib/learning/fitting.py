@@ -32,6 +32,7 @@ from avlib.learning.selfsup import (
 )
 from avlib.paths import REPO_ROOT
 from avlib.policies.models import SSL_ALL_KINDS, SSL_MULTI_KINDS, SSL_TRAIN_HINT, ssl_model_dir
+from avlib.study.store import code_commit
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -203,7 +204,7 @@ def train_all(out: str | Path | None = None, n_components: int | float = 26, see
                 "steps_counts": {str(k): int(v) for k, v in sorted(df["steps"].value_counts().items())},
                 "n_components": parse_components(n_components), **m, "seed": seed,
                 "generation": gen, "sklearn_version": sklearn.__version__, "numpy_version": np.__version__,
-                "python": sys.version.split()[0],
+                "python": sys.version.split()[0], "git": code_commit(),
                 "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
         (out / f"{kind}.json").write_text(json.dumps(meta, indent=2))
         res[kind] = meta

@@ -443,16 +443,23 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def environment_info() -> dict:
-    """Code version (avlib.__version__, `git describe --always --dirty` or "unknown"), package versions, host."""
-    from importlib import metadata
-
-    from avlib import __version__
-    git, pkgs = "unknown", {}
+def code_commit() -> str:
+    """`git describe --always --dirty` of the avlib checkout (a "-dirty" suffix: uncommitted changes), else
+    "unknown" (an installed copy without git)."""
+    git = "unknown"
     with contextlib.suppress(OSError, subprocess.SubprocessError):
         r = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).resolve().parent,
                            capture_output=True, text=True, timeout=10)
         git = r.stdout.strip() if r.returncode == 0 and r.stdout.strip() else git
+    return git
+
+
+def environment_info() -> dict:
+    """Code version (avlib.__version__, code_commit()), package versions, host."""
+    from importlib import metadata
+
+    from avlib import __version__
+    git, pkgs = code_commit(), {}
     for name in ("numpy", "pandas", "pyarrow", "pybullet", "open3d", "scipy", "torch"):
         try:
             pkgs[name] = metadata.version(name)
