@@ -542,11 +542,6 @@ def build_parser() -> argparse.ArgumentParser:
 EXIT_TERMINATED = 143  # 128 + SIGTERM, as a shell reports a process killed by it
 
 
-def _raise_interrupt() -> None:
-    """SIGTERM handler body: stop as Ctrl-C does (rows saved, the run recorded as interrupted, the lock freed)."""
-    raise KeyboardInterrupt
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; every error is one `error: <what> (<what to do>)` line and exit code 2, Ctrl-C exit code
     130, SIGTERM the same clean stop with exit code 143 (avlib.cli_errors; AVLIB_DEBUG=1 shows the traceback
@@ -559,9 +554,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, "command", None) == "bench" and args.executor is None:
         args.executor = "serial" if args.workers <= 1 else "process"
     terminated: list[bool] = []
-    previous = None
+    installed, previous = False, None
+
+    def on_term(*_) -> None:  # once: a second SIGTERM kills at once (the default)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        terminated.append(True)
+        raise KeyboardInterrupt
+
     with contextlib.suppress(ValueError):  # not the main thread (main() called from a thread): keep the default
-        previous = signal.signal(signal.SIGTERM, lambda *_: (terminated.append(True), _raise_interrupt()))
+        previous, installed = signal.signal(signal.SIGTERM, on_term), True
     try:
         return int(args.func(args) or 0)
     except SystemExit as exc:  # parser.error() inside a handler: the message is printed
@@ -576,8 +577,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - the contract: one line, never a traceback
         return print_error(exc)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        if installed:  # None: a handler set outside Python; the default is the closest
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
 if __name__ == "__main__":
     sys.exit(main())

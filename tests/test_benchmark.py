@@ -335,6 +335,13 @@ def test_the_manifest_records_the_models_of_learned_rows_and_refuses_another(tmp
         run_benchmark(make_tasks("prism_20x6x5", 3, "dqn"), out, episode_fn=fe.fake_episode, progress=False)
     df = run_benchmark(make_tasks("prism_20x6x5", 3, "random"), out, episode_fn=fe.fake_episode, progress=False)
     assert len(df) == 9 and "models" not in store.read_manifest(out)["runs"][-1]
+    empty = tmp_path / "empty"  # a run that recorded the first model but saved no dqn row refuses nothing
+    run_benchmark(make_tasks("prism_6x6x6", 3, "random"), empty, episode_fn=fe.fake_episode, progress=False)
+    man = store.read_manifest(empty)
+    man["runs"][0]["models"] = rec
+    (empty / "manifest.json").write_text(json.dumps(man))
+    assert len(run_benchmark(make_tasks("prism_6x6x6", 3, "dqn"), empty, episode_fn=fe.fake_episode,
+                             progress=False)) == 6
 
 
 def test_lock_refuses_a_concurrent_run(tmp_path):

@@ -107,7 +107,9 @@ def test_training_outputs(corridor_run):
     assert len(curve) == 120 and list(curve[0])[:5] == ["episode", "return", "steps", "epsilon", "loss"]
     meta = json.loads((out / "dqn.json").read_text())
     assert meta["episodes"] == 120 and meta["settings"]["gamma"] == 0.9 and "torch" in meta["versions"]
-    assert meta["versions"]["git"] not in ("", "unknown")  # the commit that trained it
+    from avlib.study.store import code_commit
+
+    assert meta["versions"]["git"] == code_commit()  # the commit that trained it ("unknown" outside git)
     assert meta["wall_time_s"] > 0 and meta["obs_dim"] == 5 and meta["n_actions"] == 2
     q, meta2 = load_model(out / "dqn.pt")  # the trained model round-trips (weights_only loading)
     assert meta2 == meta

@@ -18,7 +18,7 @@ from avlib.policies.learned import PCAPolicy
 from avlib.sim.scene import Scene
 from avlib.study import presets
 from avlib.study.dispatch import drop_pose_scene
-from avlib.study.store import load_results, read_manifest
+from avlib.study.store import code_commit, load_results, read_manifest
 
 OBJ = ("prism_10x8x4",)
 LIGHT = selfsup.GenParams(tree="d1", rounds=0)  # start + 8 one-step home poses, one-step search only: fast
@@ -202,7 +202,7 @@ def test_save_load_round_trip(tmp_path):
         for k in ("data_sha256", "n_rows", "label_counts", "n_components", "train_accuracy", "held_out_accuracy",
                   "sklearn_version", "date"):
             assert k in m
-        assert m["git"] and m["git"] != "unknown"  # the commit that fitted it (tests run in a git checkout)
+        assert m["git"] == code_commit()  # the commit that fitted it ("unknown" outside a git checkout)
     # the registry builds the policy from a folder; its folded affine form predicts like the pipeline
     rng = np.random.default_rng(3)
     Xr = np.vstack([X, rng.normal(0, 8, (500, 52))])

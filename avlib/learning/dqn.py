@@ -208,10 +208,11 @@ class DQNAgent:
 
 
 # ---- model files ----------------------------------------------------------------------------------------------
-def versions() -> dict[str, str]:
+def versions(git: str | None = None) -> dict[str, str]:
+    """Versions of avlib (and its commit: `git`, else code_commit() now), Python, torch, numpy, gymnasium."""
     from avlib import __version__
 
-    out = {"avlib": str(__version__), "git": code_commit(), "python": platform.python_version(),
+    out = {"avlib": str(__version__), "git": git or code_commit(), "python": platform.python_version(),
            "torch": str(torch.__version__), "numpy": str(np.__version__)}
     try:
         import gymnasium
@@ -307,6 +308,7 @@ def train_dqn(env, episodes: int = 1300, seed: int = 0, out_dir: str | Path = Pa
     """Train a DQN on a gymnasium env for `episodes` episodes (resuming from out_dir/checkpoint.pt if present);
     writes the model, metadata, learning curve and plot to out_dir. Returns (agent, learning-curve rows)."""
     settings = settings or DQNSettings()
+    commit = code_commit()  # the code this run starts with (the model's files are written into the tree later)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     obs_dim = int(np.prod(env.observation_space.shape))
@@ -365,7 +367,7 @@ def train_dqn(env, episodes: int = 1300, seed: int = 0, out_dir: str | Path = Pa
     meta = {"algorithm": "DQN (Natarajan, Brown & Calli 2021, 4.3.2; docs/method.md M4.9)",
             "settings": asdict(settings), "seed": seed, "episodes": len(rows),
             "learning_steps": agent.learn_steps, "transitions": agent.buffer.n, "final_epsilon": agent.epsilon,
-            "wall_time_s": round(wall(), 2), "env": desc, "versions": versions(),
+            "wall_time_s": round(wall(), 2), "env": desc, "versions": versions(commit),
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "last_100": curve_summary(rows[-100:])}
     save_model(out / DQN_MODEL_FILE, agent.q, meta)

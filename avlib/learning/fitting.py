@@ -184,6 +184,7 @@ def train_all(out: str | Path | None = None, n_components: int | float = 26, see
     from avlib.geometry import DIRECTIONS
 
     out = ssl_model_dir(out)
+    commit = code_commit()  # before the models are written into the tree
     data_path = Path(data) if data is not None else out / DATA_FILE
     df = load_data(data_path)
     if len(df) == 0:
@@ -204,7 +205,7 @@ def train_all(out: str | Path | None = None, n_components: int | float = 26, see
                 "steps_counts": {str(k): int(v) for k, v in sorted(df["steps"].value_counts().items())},
                 "n_components": parse_components(n_components), **m, "seed": seed,
                 "generation": gen, "sklearn_version": sklearn.__version__, "numpy_version": np.__version__,
-                "python": sys.version.split()[0], "git": code_commit(),
+                "python": sys.version.split()[0], "git": commit,
                 "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
         (out / f"{kind}.json").write_text(json.dumps(meta, indent=2))
         res[kind] = meta

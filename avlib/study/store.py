@@ -444,14 +444,20 @@ def _now() -> str:
 
 
 def code_commit() -> str:
-    """`git describe --always --dirty` of the avlib checkout (a "-dirty" suffix: uncommitted changes), else
-    "unknown" (an installed copy without git)."""
-    git = "unknown"
+    """The commit of the avlib checkout (`git rev-parse --short HEAD`), with "-dirty" when the code (avlib/,
+    pyproject.toml) has uncommitted changes: results and models written into the tree do not count. "unknown"
+    for an installed copy without git."""
+    def git(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", *args], cwd=Path(__file__).resolve().parent, capture_output=True, text=True,
+                              timeout=10)
+
     with contextlib.suppress(OSError, subprocess.SubprocessError):
-        r = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).resolve().parent,
-                           capture_output=True, text=True, timeout=10)
-        git = r.stdout.strip() if r.returncode == 0 and r.stdout.strip() else git
-    return git
+        head = git("rev-parse", "--short", "HEAD")
+        if head.returncode == 0 and head.stdout.strip():
+            top = git("rev-parse", "--show-toplevel").stdout.strip()
+            st = git("-C", top, "status", "--porcelain", "--untracked-files=no", "--", "avlib", "pyproject.toml")
+            return head.stdout.strip() + ("-dirty" if st.returncode == 0 and st.stdout.strip() else "")
+    return "unknown"
 
 
 def environment_info() -> dict:
@@ -541,9 +547,10 @@ def _open_manifest(out_dir: Path, tasks: list[Task], cfg: dict, ref: str, force:
     recorded: dict = {}  # policy -> the model file its rows were made with (the latest run that recorded one)
     for r in (old or {}).get("runs") or []:
         recorded.update(r.get("models") or {})
+    stored = {k.rsplit("|", 1)[-1] for k in done if k not in (retry or ())}  # policies with rows kept
     why += [f"the {k} rows were made with another model (sha256 {m.get('sha256', '')[:12]} != "
             f"{models[k]['sha256'][:12]}, {models[k]['path']})" for k, m in recorded.items()
-            if k in (models or {}) and m.get("sha256") != models[k]["sha256"]]
+            if k in (models or {}) and k in stored and m.get("sha256") != models[k]["sha256"]]
     if why and not force:
         raise IncompatibleResultsError(f"{out_dir} holds results of a different run: {'; '.join(why)}. Refusing to "
                                        "mix them: use a new --out folder (or --force, in Python force=True, to mix "
