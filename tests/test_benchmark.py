@@ -412,6 +412,21 @@ def test_ray_executor_control_flow_with_a_fake_ray(tmp_path, monkeypatch):
     assert fake.inits[0]["num_cpus"] == 2 and fake.inits[0]["runtime_env"]["env_vars"]["OMP_NUM_THREADS"] == "1"
 
 
+def test_a_ray_that_cannot_start_is_a_clear_error_and_no_row(tmp_path, monkeypatch):
+    """ray.init's startup timeout (a bare Exception, seen on an overloaded machine) becomes one BenchmarkError
+    that says what to do; no row is written."""
+    fake = _FakeRay()
+
+    def init(**kw):
+        raise Exception("The current node timed out during startup.")
+
+    fake.init = init
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    with pytest.raises(store.BenchmarkError, match="ray could not start a local node .*use executor 'process'"):
+        run_benchmark(_tasks(1), tmp_path, episode_fn=fe.fake_episode, executor="ray", workers=2, progress=False)
+    assert len(load_results(tmp_path)) == 0
+
+
 def test_ray_executor_matches_serial(tmp_path):
     """A real local Ray instance runs an episode function defined in the tests folder (its import path and
     AVLIB_* variables reach the workers) and gives the serial executor's rows."""

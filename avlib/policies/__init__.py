@@ -15,6 +15,7 @@ from typing import Callable
 
 from avlib.config import AvConfig
 from avlib.policies.base import BrickPolicy, Decision, Policy, PolicyError, RandomPolicy
+from avlib.policies.models import DQN_VARIANTS  # re-exported: defined beside the model locations
 
 POLICY_NAMES: tuple[str, ...] = ("random", "brick", "bfs", "heuristic2d", "heuristic3d", "infogain", "pca_lda",
                                  "pca_lr", "dqn")
@@ -138,11 +139,6 @@ def make_policy(name: str, config: AvConfig | None = None, **kwargs) -> Policy:
     if getattr(policy, "name", None) != name:
         policy.name = name
     return policy
-
-
-DQN_VARIANTS: dict[str, str] = {"dqn_double": "--target-sync 100 --double --huber"}
-"""Q-network variants beyond the paper: policy name -> the `train dqn` options of its model, which lives in
-models_dir(<name>)/dqn.pt (results/models/<name>)."""
 
 
 def _dqn_variant(name: str) -> Callable[..., Policy]:

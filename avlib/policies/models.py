@@ -26,6 +26,9 @@ SSL_TRAIN_HINT = "python -m avlib train ssl --poses 1000"
 DQN_TRAIN_HINT = "python -m avlib train dqn --episodes 1300"
 DQN_MODEL_FILE = "dqn.pt"
 DQN_METADATA_FILE = "dqn.json"
+DQN_VARIANTS: dict[str, str] = {"dqn_double": "--target-sync 100 --double --huber"}
+"""Q-network variants beyond the paper: policy name -> the `train dqn` options of its model, which lives in
+models_dir(<name>)/dqn.pt (results/models/<name>)."""
 
 
 def ssl_model_dir(path: str | Path | None = None) -> Path:
@@ -80,7 +83,6 @@ def model_files(policies) -> dict[str, dict[str, str]]:
     """The trained model file each of `policies` would load now, for provenance: policy -> {"path", "sha256"}.
     Policies without a model (random, the heuristics, BFS) and models not trained yet are left out."""
     from avlib.files import file_sha256
-    from avlib.policies import DQN_VARIANTS
 
     out: dict[str, dict[str, str]] = {}
     for name in dict.fromkeys(policies):

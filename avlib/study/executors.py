@@ -250,8 +250,12 @@ def _run_ray(units: list[list[Task]], fn_bytes: bytes, cfg_bytes: bytes, workers
     except ImportError:
         raise BenchmarkError("executor 'ray' needs ray: pip install 'avlib[ray]' (or use executor 'process')") from None
     if not ray.is_initialized():  # call ray.init(address=..., runtime_env=ray_runtime_env()) first for a cluster
-        ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False,
-                 runtime_env=ray_runtime_env())
+        try:
+            ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False,
+                     runtime_env=ray_runtime_env())
+        except Exception as exc:  # noqa: BLE001 - ray raises bare Exception (e.g. its 30 s node-startup timeout)
+            raise BenchmarkError(f"ray could not start a local node ({exc}); on a busy machine its startup can time "
+                                 "out: rerun when the machine is less loaded, or use executor 'process'") from None
     remote = ray.remote(num_cpus=1)(_worker_run)
     queue, inflight = deque(units), {}
     while queue or inflight:
