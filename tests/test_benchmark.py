@@ -427,6 +427,17 @@ def test_a_ray_that_cannot_start_is_a_clear_error_and_no_row(tmp_path, monkeypat
     assert len(load_results(tmp_path)) == 0
 
 
+def _or_skip_when_ray_cannot_start(run):
+    """run(); skipped (with ray's reason) when ray's local node does not start: its 30 s startup timeout is
+    hard-coded in ray 2.60 and is met on an overloaded machine, which says nothing about avlib's rows."""
+    try:
+        return run()
+    except store.BenchmarkError as exc:
+        if "ray could not start a local node" in str(exc):
+            pytest.skip(f"ray did not start on this machine: {exc}")
+        raise
+
+
 def test_ray_executor_matches_serial(tmp_path):
     """A real local Ray instance runs an episode function defined in the tests folder (its import path and
     AVLIB_* variables reach the workers) and gives the serial executor's rows."""
@@ -434,8 +445,8 @@ def test_ray_executor_matches_serial(tmp_path):
     tasks = _tasks(2)
     a = run_benchmark(tasks, tmp_path / "s", episode_fn=fe.fake_episode, progress=False)
     try:
-        b = run_benchmark(tasks, tmp_path / "r", episode_fn=fe.fake_episode, executor="ray", workers=2,
-                          progress=False)
+        b = _or_skip_when_ray_cannot_start(lambda: run_benchmark(tasks, tmp_path / "r", episode_fn=fe.fake_episode,
+                                                                 executor="ray", workers=2, progress=False))
     finally:
         ray.shutdown()
     pd.testing.assert_frame_equal(a, b)
@@ -450,7 +461,8 @@ def test_a_real_local_ray_gives_the_rows_of_the_process_executor(tmp_path):
     proc = tmp_path / "process"
     run_benchmark(tasks, proc, executor="process", workers=2, progress=False)
     try:
-        run_benchmark(tasks, tmp_path / "ray", executor="ray", workers=2, progress=False)
+        _or_skip_when_ray_cannot_start(lambda: run_benchmark(tasks, tmp_path / "ray", executor="ray", workers=2,
+                                                             progress=False))
     finally:
         ray.shutdown()
     rows = load_results(tmp_path / "ray")
