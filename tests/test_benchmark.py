@@ -329,6 +329,12 @@ def test_the_manifest_records_the_models_of_learned_rows_and_refuses_another(tmp
     out = tmp_path / "out"
     run_benchmark(make_tasks("prism_6x6x6", 3, "random,dqn"), out, episode_fn=fe.fake_episode, progress=False)
     rec = store.read_manifest(out)["runs"][0]["models"]
+    from avlib.policies.models import model_files
+
+    (models / "ssl").mkdir()
+    (models / "ssl" / "pca_lda.joblib").write_bytes(b"pca")  # a self-supervised model; dqn_double not trained
+    assert model_files(["random", "pca_lda", "dqn_double", "pca_lda"]) == {
+        "pca_lda": {"path": str(models / "ssl" / "pca_lda.joblib"), "sha256": hashlib.sha256(b"pca").hexdigest()}}
     assert rec == {"dqn": {"path": str(models / "dqn" / "dqn.pt"), "sha256": hashlib.sha256(b"first").hexdigest()}}
     (models / "dqn" / "dqn.pt").write_bytes(b"retrained")
     with pytest.raises(IncompatibleResultsError, match="dqn rows were made with another model"):

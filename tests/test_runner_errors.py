@@ -169,3 +169,22 @@ def test_report_says_a_run_that_holds_the_lock_is_still_running(tmp_path):
     assert missing_episodes(tmp_path, df) == (5, 8, "running")
     with store._locked(tmp_path):
         assert missing_episodes(tmp_path, df) == (5, 8, "still running")
+
+
+def test_code_commit_is_head_and_dirty_only_for_uncommitted_code():
+    """store.code_commit: the checkout's HEAD (short hash), with -dirty exactly when avlib/ or pyproject.toml has
+    uncommitted changes (results written into the tree do not count)."""
+    import subprocess
+    from pathlib import Path
+
+    from avlib.study.store import code_commit
+
+    root = Path(__file__).resolve().parents[1]
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True)
+    if head.returncode != 0:
+        pytest.skip("not a git checkout")
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "avlib", "pyproject.toml"],
+                           cwd=root, capture_output=True, text=True).stdout.strip() != ""
+    got = code_commit()
+    assert head.stdout.strip().startswith(got.removesuffix("-dirty")) and len(got.removesuffix("-dirty")) >= 7
+    assert got.endswith("-dirty") == dirty
