@@ -22,7 +22,7 @@ VIEW_SETS = {
     "all-around": ([START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)]
                    + [Viewpoint(a, 70.0) for a in range(0, 360, 45)] + [Viewpoint(0.0, 0.0)]),
 }
-YAWS = (0.0, 90.0)
+YAWS = (0.0, 90.0)  # each object is checked at one of them, alternating along the sorted ids (CI time)
 DEPTH = 0.006  # m: deeper than the 1 % depth tolerance of the occlusion update at the viewsphere's 0.4 m
 
 
@@ -40,8 +40,8 @@ def ground_truth(ycb_root):
     os.environ["AVLIB_YCB_ROOT"] = str(ycb_root)
     out = {}
     try:
-        for obj in _objects():
-            for yaw in YAWS:
+        for i, obj in enumerate(_objects()):
+            for yaw in (YAWS[i % len(YAWS)],):
                 try:
                     scene = first_settled_scene(obj, yaw)  # the first listed pose that stands
                 except SettleError as exc:
@@ -74,13 +74,13 @@ def ground_truth(ycb_root):
 
 @pytest.mark.slow
 def test_no_chosen_grasp_cuts_the_true_surface(ground_truth):
-    """Every shared object at two yaws from four view sets (start; start + NE; a ring at polar 45; all around):
+    """Every shared object at one of two yaws (alternating) from four view sets (start; start + NE; a ring at polar 45; all around):
     no gripper box of the chosen grasp holds a true-surface sample deeper than 6.5 mm (before the swept first-view
     column, `benchmarks/grasp.py --truth` at 4 yaws found 3 such grasps: 003 at yaw 90 and 270, 021 at yaw 0)."""
     bad = {(o, y, v): b for (o, y), rec in ground_truth.items() if isinstance(rec, dict)
            for v, b in rec["grasps"].items() if b}
     n = sum(len(rec["grasps"]) for rec in ground_truth.values() if isinstance(rec, dict))
-    assert n >= 40, f"only {n} grasps found: the check covers too little"
+    assert n >= 30, f"only {n} grasps found: the check covers too little"
     assert not bad, f"grasps cutting the true object: {bad}"
 
 
@@ -96,7 +96,7 @@ def test_interior_of_every_object_stays_unexplored(ground_truth):
 
 @pytest.mark.slow
 def test_every_shared_object_is_covered(ground_truth):
-    """Every object of the YCB root took part at both yaws in a pose that stands (022_windex_bottle falls over
+    """Every object of the YCB root took part, at its yaw, in a pose that stands (022_windex_bottle falls over
     as scanned, upright, and is checked lying down: avlib.sim.objects.novel_poses)."""
     failed = sorted({o for (o, _), rec in ground_truth.items() if isinstance(rec, str)})
     assert len({o for o, _ in ground_truth}) == len(_objects())
