@@ -54,13 +54,14 @@ class Plan:
     table2_trials: int
     workers: int
     seed: int = 0
+    dqn_seed: int = 0  # the Q-network's training seed (full size: presets.DQN_SEED, the committed model's)
 
     def params(self, stage: str) -> dict:
         """The parameters a finished stage is recorded with (a change re-runs it)."""
         p = {"data": {"objects": self.ssl_objects, "poses": self.ssl_poses, "seed": self.seed},
              "fit": {"components": self.ssl_components, "seed": self.seed},
              "dqn": {"objects": self.dqn_objects, "episodes": self.dqn_episodes, "max_moves": self.dqn_max_moves,
-                     "seed": self.seed},
+                     "seed": self.dqn_seed},
              "bench": {"objects": self.bench_objects, "poses": self.bench_poses, "policies": self.policies,
                        "seed": self.seed},
              "table2": {"objects": self.table2_objects, "policies": self.table2_policies,
@@ -91,7 +92,7 @@ def make_plan(smoke: bool = False, out: str | Path | None = None, workers: int =
                 dqn_objects=train.dqn_objects, dqn_episodes=train.dqn_episodes, dqn_max_moves=train.dqn_max_moves,
                 bench_objects=bench.objects, bench_poses=bench.poses, policies=bench.policies,
                 table2_objects=t2.objects, table2_policies=t2.policies, table2_trials=t2.trials,
-                workers=workers)
+                workers=workers, dqn_seed=train.dqn_seed)
 
 
 def _load_state(path: Path) -> dict:
@@ -145,7 +146,7 @@ def run_stage(stage: str, plan: Plan, progress: bool = True) -> dict:
 
         env = ActiveVisionEnv(list(plan.dqn_objects), max_moves=plan.dqn_max_moves)
         try:
-            _, rows = train_dqn(env, episodes=plan.dqn_episodes, seed=plan.seed, out_dir=plan.models / "dqn",
+            _, rows = train_dqn(env, episodes=plan.dqn_episodes, seed=plan.dqn_seed, out_dir=plan.models / "dqn",
                                 log=print if progress else None)
         finally:
             env.close()

@@ -219,7 +219,7 @@ def test_missing_model_gives_clear_error(tmp_path, monkeypatch):
     with pytest.raises(PolicyError) as e:
         make_policy("dqn", model=tmp_path / "nope" / "dqn.pt")
     msg = str(e.value)
-    assert "python -m avlib train dqn --episodes 1300" in msg and str(tmp_path / "nope" / "dqn.pt") in msg
+    assert "python -m avlib train dqn --episodes 1300 --seed 1" in msg and str(tmp_path / "nope" / "dqn.pt") in msg
     monkeypatch.setenv("AVLIB_MODELS", str(tmp_path / "models"))
     with pytest.raises(PolicyError) as e:
         make_policy("dqn")
@@ -276,5 +276,5 @@ def test_the_double_dqn_variant_says_how_to_train_its_missing_model(tmp_path, mo
     from avlib.policies import PolicyError, make_policy
 
     monkeypatch.setenv("AVLIB_MODELS", str(tmp_path))
-    with pytest.raises(PolicyError, match="train dqn --episodes 1300 --target-sync 100 --double --huber --out"):
+    with pytest.raises(PolicyError, match="train dqn --episodes 1300 --target-sync 100 --double --huber --seed 1 --out"):
         make_policy("dqn_double")

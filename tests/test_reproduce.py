@@ -94,3 +94,15 @@ def test_reproduce_command_line_errors(tmp_path, capsys):
     assert "unknown stage(s) bogus" in capsys.readouterr().err
     assert main(["reproduce", "--smoke", "--out", str(tmp_path), "--workers", "0"]) == 2
     assert not (tmp_path / "reproduce.json").exists()
+
+
+def test_the_full_size_chain_trains_the_committed_q_networks_seed():
+    """The committed Q-networks were trained with presets' DQN seed (chosen on the training objects, C29), and the
+    full-size chain's dqn stage trains with it, so `reproduce` rebuilds the model in use, not another seed's."""
+    from avlib.paths import models_root
+    from avlib.policies.models import DQN_SEED
+
+    for kind in ("dqn", "dqn_double"):
+        meta = json.loads((models_root() / kind / "dqn.json").read_text())
+        assert meta["seed"] == DQN_SEED, kind
+    assert make_plan().params("dqn")["seed"] == DQN_SEED

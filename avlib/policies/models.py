@@ -23,7 +23,10 @@ SSL_KINDS: tuple[str, ...] = ("pca_lda", "pca_lr")  # the paper's: trained on th
 SSL_MULTI_KINDS: tuple[str, ...] = ("pca_lda_multi", "pca_lr_multi")
 SSL_ALL_KINDS: tuple[str, ...] = SSL_KINDS + SSL_MULTI_KINDS
 SSL_TRAIN_HINT = "python -m avlib train ssl --poses 1000"
-DQN_TRAIN_HINT = "python -m avlib train dqn --episodes 1300"
+# The training seed of the committed Q-networks (results/models/dqn and dqn_double): the best of seeds 0-2 on a
+# validation grid of the training objects, never the benchmark (docs/choices.md C29, benchmarks/dqn_seeds.py).
+DQN_SEED = 1
+DQN_TRAIN_HINT = f"python -m avlib train dqn --episodes 1300 --seed {DQN_SEED}"
 DQN_MODEL_FILE = "dqn.pt"
 DQN_METADATA_FILE = "dqn.json"
 DQN_VARIANTS: dict[str, str] = {"dqn_double": "--target-sync 100 --double --huber"}

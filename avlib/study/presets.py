@@ -16,6 +16,7 @@ from pathlib import Path
 from avlib.config import MAX_MOVES
 from avlib.paths import REPO_ROOT, RESULTS_DIR, models_dir
 from avlib.policies import POLICY_NAMES
+from avlib.policies.models import DQN_SEED
 from avlib.sim.objects import PAPER12, TRAIN_OBJECTS, available_objects, ycb_ids
 
 SMOKE_ENV = "AVLIB_SMOKE"
@@ -45,7 +46,7 @@ class Study:
 @dataclass(frozen=True)
 class Training:
     """Self-supervised data generation (`poses` per object of `objects`) and DQN training (`dqn_episodes`
-    episodes on `dqn_objects`, at most `dqn_max_moves` moves each)."""
+    episodes on `dqn_objects`, at most `dqn_max_moves` moves each, training seed `dqn_seed`)."""
 
     objects: tuple[str, ...]
     poses: int
@@ -53,6 +54,7 @@ class Training:
     workers: int = 2
     dqn_objects: tuple[str, ...] = TRAIN_OBJECTS  # the six training objects of the paper's Figure 6
     dqn_max_moves: int = MAX_MOVES
+    dqn_seed: int = 0  # training seed of the Q-network
 
 
 @dataclass(frozen=True)
@@ -89,11 +91,11 @@ def benchmark(smoke: bool) -> Study:
 
 def training(smoke: bool) -> Training:
     """Training data for the learned policies: 1000 poses of each of the paper's two training prisms and 1300 DQN
-    episodes on the six training objects (paper §4.3). Smoke: one pose of the 6 cm cube (the fastest training
+    episodes on the six training objects (paper §4.3) with the committed model's seed (DQN_SEED). Smoke: one pose of the 6 cm cube (the fastest training
     object: about 5 s, against 20 s for a pose of a paper prism) and 3 DQN episodes of at most 2 moves."""
     if smoke:
         return Training(("prism_6x6x6",), 1, 3, workers=1, dqn_objects=("prism_6x6x6",), dqn_max_moves=2)
-    return Training(TRAIN_PRISMS, 1000, 1300, workers=2)
+    return Training(TRAIN_PRISMS, 1000, 1300, workers=2, dqn_seed=DQN_SEED)
 
 
 def table2(smoke: bool) -> Table2:
