@@ -394,6 +394,7 @@ def _add_report_parser(sub) -> None:
 
 def _add_train_parsers(sub) -> None:
     from avlib.paths import models_dir
+    from avlib.policies.models import DQN_SEED
     from avlib.study.presets import TRAIN_PRISMS
 
     t = sub.add_parser("train", help="train the learned policies: train ssl [--poses N] | train dqn [--episodes N]",
@@ -421,7 +422,8 @@ def _add_train_parsers(sub) -> None:
                         description="Train the paper's deep Q-learning viewpoint policy on "
                                     "avlib/ActiveVision-v0 (resumes from OUT/checkpoint.pt).")
     p.add_argument("--episodes", type=int, default=1300, help="training episodes (paper: about 1300)")
-    p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
+    p.add_argument("--seed", type=int, default=DQN_SEED,
+                   help=f"training seed (default {DQN_SEED}, the committed model's; docs/choices.md C29)")
     p.add_argument("--out", default=str(models_dir("dqn")), help="output folder")
     p.add_argument("--objects", default="train",
                    help="comma-separated object ids, or train / paper12 / all (default: the six training objects)")

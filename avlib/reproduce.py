@@ -25,6 +25,7 @@ from typing import Callable
 
 from avlib.files import atomic_write
 from avlib.paths import FIGURES_DIR, MODELS_ENV, RESULTS_DIR, models_root
+from avlib.policies.models import DQN_SEED
 
 STAGES: tuple[str, ...] = ("data", "fit", "dqn", "bench", "table2", "report")
 STATE_FILE = "reproduce.json"
@@ -54,7 +55,7 @@ class Plan:
     table2_trials: int
     workers: int
     seed: int = 0
-    dqn_seed: int = 0  # the Q-network's training seed (full size: presets.DQN_SEED, the committed model's)
+    dqn_seed: int = DQN_SEED  # the Q-network's training seed (the committed model's; smoke: 0)
 
     def params(self, stage: str) -> dict:
         """The parameters a finished stage is recorded with (a change re-runs it)."""

@@ -1,7 +1,8 @@
 """Choose a Q-network among several trainings (seeds, options) without looking at the benchmark (issue 11 item 3).
 
 A DQN's greedy policy on the benchmark objects changes a lot from one training seed to the next, while the
-learning curves look alike (success over the last 100 episodes 0.67-0.69). Picking the seed with the best
+learning curves do not tell which seed moves best (success over the last 100 episodes 0.56-0.67 for
+the committed candidates, and the best curve is not the best policy). Picking the seed with the best
 benchmark score would tune on the test set. This script scores each candidate on a validation grid of the
 *training* objects instead (the six of `train dqn`, fixed poses from another grid seed than the benchmark's) and
 names the best one; `--objects paper12` then reports, for the record, how every candidate does on the benchmark.

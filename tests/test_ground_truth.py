@@ -22,7 +22,13 @@ VIEW_SETS = {
     "all-around": ([START] + [Viewpoint(a, 45.0) for a in range(0, 360, 45)]
                    + [Viewpoint(a, 70.0) for a in range(0, 360, 45)] + [Viewpoint(0.0, 0.0)]),
 }
-YAWS = (0.0, 90.0)  # each object is checked at one of them, alternating along the sorted ids (CI time)
+YAWS = (0.0, 90.0)  # each object is checked at one of them, alternating along the sorted ids (CI time) ...
+KNOWN_BAD = {"003_cracker_box": 90.0, "021_bleach_cleanser": 0.0}  # ... except where a bad grasp was once found
+
+
+def _yaw(i: int, obj: str) -> float:
+    """The yaw (deg) object `obj`, the i-th of the sorted ids, is checked at."""
+    return KNOWN_BAD.get(obj, YAWS[i % len(YAWS)])
 DEPTH = 0.006  # m: deeper than the 1 % depth tolerance of the occlusion update at the viewsphere's 0.4 m
 
 
@@ -41,29 +47,29 @@ def ground_truth(ycb_root):
     out = {}
     try:
         for i, obj in enumerate(_objects()):
-            for yaw in (YAWS[i % len(YAWS)],):
-                try:
-                    scene = first_settled_scene(obj, yaw)  # the first listed pose that stands
-                except SettleError as exc:
-                    out[obj, yaw] = str(exc)
-                    continue
-                with scene:
-                    samples = truth.surface_samples(scene.mesh.vertices, scene.mesh.faces, scene.object_pose)
-                    rec = {"grasps": {}, "lost": {}, "n_inside": 0}
-                    for name, views in VIEW_SETS.items():
-                        cap = capture(scene, views)
-                        st = cap.state
-                        if name == "start":
-                            pts = st.lattice.all_points()
-                            inside = pts[truth.signed_distance(scene.mesh.vertices, scene.mesh.faces, scene.object_pose,
-                                                                pts) < -DEPTH]
-                            rec["n_inside"] = len(inside)
-                        unexp = {tuple(p) for p in np.round(st.unexplored_points, 6)}
-                        rec["lost"][name] = sum(tuple(p) not in unexp for p in np.round(inside, 6))
-                        g = synthesize(st, GraspConfig())
-                        if g is not None:
-                            rec["grasps"][name] = {k: c for k, c in truth.box_intrusions(g, samples).items() if c}
-                    out[obj, yaw] = rec
+            yaw = _yaw(i, obj)
+            try:
+                scene = first_settled_scene(obj, yaw)  # the first listed pose that stands
+            except SettleError as exc:
+                out[obj, yaw] = str(exc)
+                continue
+            with scene:
+                samples = truth.surface_samples(scene.mesh.vertices, scene.mesh.faces, scene.object_pose)
+                rec = {"grasps": {}, "lost": {}, "n_inside": 0}
+                for name, views in VIEW_SETS.items():
+                    cap = capture(scene, views)
+                    st = cap.state
+                    if name == "start":
+                        pts = st.lattice.all_points()
+                        inside = pts[truth.signed_distance(scene.mesh.vertices, scene.mesh.faces, scene.object_pose,
+                                                            pts) < -DEPTH]
+                        rec["n_inside"] = len(inside)
+                    unexp = {tuple(p) for p in np.round(st.unexplored_points, 6)}
+                    rec["lost"][name] = sum(tuple(p) not in unexp for p in np.round(inside, 6))
+                    g = synthesize(st, GraspConfig())
+                    if g is not None:
+                        rec["grasps"][name] = {k: c for k, c in truth.box_intrusions(g, samples).items() if c}
+                out[obj, yaw] = rec
     finally:
         if old is None:
             os.environ.pop("AVLIB_YCB_ROOT", None)
@@ -74,8 +80,8 @@ def ground_truth(ycb_root):
 
 @pytest.mark.slow
 def test_no_chosen_grasp_cuts_the_true_surface(ground_truth):
-    """Every shared object at one of two yaws (alternating) from four view sets (start; start + NE; a ring at polar 45; all around):
-    no gripper box of the chosen grasp holds a true-surface sample deeper than 6.5 mm (before the swept first-view
+    """Every shared object at one of two yaws (alternating; 003 and 021 at their once-bad yaws) from four view sets
+    (start; start + NE; a ring at polar 45; all around): no gripper box of the chosen grasp holds a true-surface sample deeper than 6.5 mm (before the swept first-view
     column, `benchmarks/grasp.py --truth` at 4 yaws found 3 such grasps: 003 at yaw 90 and 270, 021 at yaw 0)."""
     bad = {(o, y, v): b for (o, y), rec in ground_truth.items() if isinstance(rec, dict)
            for v, b in rec["grasps"].items() if b}

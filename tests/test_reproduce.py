@@ -96,13 +96,36 @@ def test_reproduce_command_line_errors(tmp_path, capsys):
     assert not (tmp_path / "reproduce.json").exists()
 
 
-def test_the_full_size_chain_trains_the_committed_q_networks_seed():
-    """The committed Q-networks were trained with presets' DQN seed (chosen on the training objects, C29), and the
-    full-size chain's dqn stage trains with it, so `reproduce` rebuilds the model in use, not another seed's."""
-    from avlib.paths import models_root
+def test_the_full_size_chain_trains_the_committed_q_networks_seed(tmp_path, monkeypatch):
+    """The committed Q-networks (results/models, not $AVLIB_MODELS) were trained with the DQN seed chosen on the
+    training objects (C29), and the full-size chain's dqn stage hands that seed to train_dqn, so `reproduce`
+    rebuilds the model in use, not another seed's."""
+    import avlib.learning.dqn as dqn_mod
+    import avlib.learning.gym_env as gym_mod
+    from avlib.paths import RESULTS_DIR
     from avlib.policies.models import DQN_SEED
+    from avlib.reproduce import run_stage
 
     for kind in ("dqn", "dqn_double"):
-        meta = json.loads((models_root() / kind / "dqn.json").read_text())
+        meta = json.loads((RESULTS_DIR / "models" / kind / "dqn.json").read_text())
         assert meta["seed"] == DQN_SEED, kind
-    assert make_plan().params("dqn")["seed"] == DQN_SEED
+    seen: dict = {}
+
+    class NoEnv:
+        def __init__(self, objects, max_moves):
+            seen["objects"] = tuple(objects)
+
+        def close(self):
+            pass
+
+    def fake_train(env, episodes, seed, out_dir, log=None):
+        seen.update(episodes=episodes, seed=seed)
+        return None, [{"success": True, "return": 4.0, "moves": 1}] * 100
+
+    monkeypatch.setattr(gym_mod, "ActiveVisionEnv", NoEnv)
+    monkeypatch.setattr(dqn_mod, "train_dqn", fake_train)
+    monkeypatch.setattr(dqn_mod, "curve_summary", lambda rows: {"n": len(rows)})
+    plan = make_plan(False, tmp_path)
+    run_stage("dqn", plan, progress=False)
+    assert seen["seed"] == DQN_SEED
+    assert seen["episodes"] == 1300
