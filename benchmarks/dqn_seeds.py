@@ -12,8 +12,8 @@ For each candidate folder (holding dqn.pt and dqn.json, written by `python -m av
     AVLIB_MODELS=<tmp> python -m avlib bench --objects OBJECTS --poses N --policies dqn --seed SEED --out OUT/<name>
 
 with <tmp>/dqn a link to the candidate (resumable: a rerun skips stored episodes), and prints per candidate the
-learning curve's last 100 episodes, the average steps (failures = 6 moves), the success rate, the average steps per object, and the candidate
-with the fewest average steps (ties: higher success). No assertions.
+learning curve's last 100 episodes, the average steps (failures = 6 moves), the success rate, the average steps
+per object, and the candidate with the fewest average steps (ties: higher success). No assertions.
 
 Usage: python benchmarks/dqn_seeds.py DIR [DIR ...] [--objects train] [--poses 50] [--seed 7] [--workers 1]
        [--out /tmp/avlib_dqn_seeds]

@@ -276,5 +276,6 @@ def test_the_double_dqn_variant_says_how_to_train_its_missing_model(tmp_path, mo
     from avlib.policies import PolicyError, make_policy
 
     monkeypatch.setenv("AVLIB_MODELS", str(tmp_path))
-    with pytest.raises(PolicyError, match="train dqn --episodes 1300 --target-sync 100 --double --huber --seed 1 --out"):
+    with pytest.raises(PolicyError,
+                       match="train dqn --episodes 1300 --target-sync 100 --double --huber --seed 1 --out"):
         make_policy("dqn_double")

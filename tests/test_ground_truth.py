@@ -24,12 +24,12 @@ VIEW_SETS = {
 }
 YAWS = (0.0, 90.0)  # each object is checked at one of them, alternating along the sorted ids (CI time) ...
 KNOWN_BAD = {"003_cracker_box": 90.0, "021_bleach_cleanser": 0.0}  # ... except where a bad grasp was once found
+DEPTH = 0.006  # m: deeper than the 1 % depth tolerance of the occlusion update at the viewsphere's 0.4 m
 
 
 def _yaw(i: int, obj: str) -> float:
     """The yaw (deg) object `obj`, the i-th of the sorted ids, is checked at."""
     return KNOWN_BAD.get(obj, YAWS[i % len(YAWS)])
-DEPTH = 0.006  # m: deeper than the 1 % depth tolerance of the occlusion update at the viewsphere's 0.4 m
 
 
 def _objects() -> list[str]:
@@ -81,8 +81,9 @@ def ground_truth(ycb_root):
 @pytest.mark.slow
 def test_no_chosen_grasp_cuts_the_true_surface(ground_truth):
     """Every shared object at one of two yaws (alternating; 003 and 021 at their once-bad yaws) from four view sets
-    (start; start + NE; a ring at polar 45; all around): no gripper box of the chosen grasp holds a true-surface sample deeper than 6.5 mm (before the swept first-view
-    column, `benchmarks/grasp.py --truth` at 4 yaws found 3 such grasps: 003 at yaw 90 and 270, 021 at yaw 0)."""
+    (start; start + NE; a ring at polar 45; all around): no gripper box of the chosen grasp holds a true-surface
+    sample deeper than 6.5 mm (before the swept first-view column, `benchmarks/grasp.py --truth` at 4 yaws found 3
+    such grasps: 003 at yaw 90 and 270, 021 at yaw 0)."""
     bad = {(o, y, v): b for (o, y), rec in ground_truth.items() if isinstance(rec, dict)
            for v, b in rec["grasps"].items() if b}
     n = sum(len(rec["grasps"]) for rec in ground_truth.values() if isinstance(rec, dict))

@@ -113,7 +113,7 @@ def test_the_full_size_chain_trains_the_committed_q_networks_seed(tmp_path, monk
 
     class NoEnv:
         def __init__(self, objects, max_moves):
-            seen["objects"] = tuple(objects)
+            pass
 
         def close(self):
             pass

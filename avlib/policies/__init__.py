@@ -152,7 +152,8 @@ def _dqn_variant(name: str) -> Callable[..., Policy]:
             model = models_dir(name)
             if not dqn_model_path(model).is_file():
                 raise PolicyError(f"no trained model for {name} at {dqn_model_path(model)}: train it with `python -m "
-                                  f"avlib train dqn --episodes 1300 {DQN_VARIANTS[name]} --seed {DQN_SEED} --out {model}`")
+                                  f"avlib train dqn --episodes 1300 {DQN_VARIANTS[name]} --seed {DQN_SEED} "
+                                  f"--out {model}`")
         return DQNPolicy(config, model=model, **kwargs)
     build.__qualname__ = f"dqn_variant_{name}"
     return build

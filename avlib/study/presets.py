@@ -91,8 +91,9 @@ def benchmark(smoke: bool) -> Study:
 
 def training(smoke: bool) -> Training:
     """Training data for the learned policies: 1000 poses of each of the paper's two training prisms and 1300 DQN
-    episodes on the six training objects (paper §4.3) with the committed model's seed (DQN_SEED). Smoke: one pose of the 6 cm cube (the fastest training
-    object: about 5 s, against 20 s for a pose of a paper prism) and 3 DQN episodes of at most 2 moves."""
+    episodes on the six training objects (paper §4.3) with the committed model's seed (DQN_SEED). Smoke: one pose
+    of the 6 cm cube (the fastest training object: about 5 s, against 20 s for a pose of a paper prism) and 3 DQN
+    episodes of at most 2 moves (seed 0)."""
     if smoke:
         return Training(("prism_6x6x6",), 1, 3, workers=1, dqn_objects=("prism_6x6x6",), dqn_max_moves=2)
     return Training(TRAIN_PRISMS, 1000, 1300, workers=2, dqn_seed=DQN_SEED)
