@@ -180,9 +180,10 @@ def run_stage(stage: str, plan: Plan, progress: bool = True) -> dict:
 # what each stage reads from the stages before it (a stage is stale when one of them changes)
 DEPENDS: dict[str, tuple[str, ...]] = {"data": (), "fit": ("data",), "dqn": (), "bench": ("fit", "dqn"),
                                        "table2": ("dqn",), "report": ("bench", "table2")}
-LEARNED = ("pca_lda", "pca_lr", "dqn", "pca_lda_multi", "pca_lr_multi", "dqn_double")
-"""Policies whose rows depend on trained models (the paper's three and the registered variants; a store holding
-rows of any of them is not mixed with rows of retrained models)."""
+_MODEL_POLICIES = ("pca_lda", "pca_lr", "dqn", "pca_lda_multi", "pca_lr_multi", "dqn_double")
+LEARNED = _MODEL_POLICIES + tuple(f"{p}_nr" for p in _MODEL_POLICIES)
+"""Policies whose rows depend on trained models (the paper's three, the registered variants and their no-revisit
+forms; a store holding rows of any of them is not mixed with rows of retrained models)."""
 
 
 def _dependents(stage: str) -> set[str]:

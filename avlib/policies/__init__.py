@@ -166,6 +166,26 @@ for _kind in ("pca_lda_multi", "pca_lr_multi"):
 for _name in DQN_VARIANTS:
     register_policy(_name, _dqn_variant(_name))
 
+#: the learned policies that also come with the no-revisit rule, as "<name>_nr" (avlib.policies.revisit)
+NO_REVISIT: tuple[str, ...] = ("pca_lda", "pca_lr", "dqn", "pca_lda_multi", "pca_lr_multi", *DQN_VARIANTS)
 
-__all__ = ["Policy", "Decision", "PolicyError", "RandomPolicy", "BrickPolicy", "make_policy", "POLICY_NAMES",
+
+def _no_revisit(inner: str) -> Callable[..., Policy]:
+    """The factory of "<inner>_nr": `inner` (built with the same keywords) under the no-revisit rule."""
+    def build(config: AvConfig | None = None, min_sep_deg: float | None = None, **kwargs) -> Policy:
+        from avlib.policies.revisit import NoRevisit
+
+        if float(kwargs.get("epsilon") or 0.0) > 0.0:
+            raise PolicyError(f"{inner}_nr ranks the greedy Q-values; epsilon-greedy exploration is not supported "
+                              f"with the no-revisit rule (use {inner} with epsilon=...)")
+        return NoRevisit(make_policy(inner, config, **kwargs), config, min_sep_deg)
+    build.__qualname__ = f"no_revisit_{inner}"
+    return build
+
+
+for _name in NO_REVISIT:
+    register_policy(_name + "_nr", _no_revisit(_name))
+
+
+__all__ = ["Policy", "Decision", "PolicyError", "RandomPolicy", "BrickPolicy", "make_policy", "POLICY_NAMES", "NO_REVISIT",
            "POLICY_MODULES_ENV", "register_policy", "unregister_policy", "available_policies", "load_policy_modules"]

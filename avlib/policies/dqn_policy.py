@@ -66,6 +66,10 @@ class DQNPolicy:
         with self._torch.inference_mode():
             return self.q(x)[0].numpy()
 
+    def scores(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> np.ndarray:
+        """The Q-values of the 8 directions from path[-1] (greedy scores; epsilon plays no part)."""
+        return self.q_values(state, path[-1])
+
     def choose(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> int:
         if self.epsilon > 0.0 and self.rng.random() < self.epsilon:
             self.last_q = None

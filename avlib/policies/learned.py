@@ -41,6 +41,22 @@ class PCAPolicy:
     def choose(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> int:
         return int(self.predict(self.vector(state, path[-1])[None, :])[0])
 
+    def scores(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> np.ndarray:
+        """(8,) decision-function values of the directions for the state seen from path[-1]; a direction the
+        model never saw in training scores -inf. argmax is `choose`'s direction (avlib.policies.revisit)."""
+        x = self.vector(state, path[-1])[None, :]
+        if self._affine is not None:
+            W, b, classes = self._affine
+            s = (np.asarray(x, float) @ W + b)[0]
+        else:
+            classes = np.asarray(self.model.classes_)
+            s = np.asarray(self.model.decision_function(x), float).reshape(-1)
+            if len(classes) == 2:  # binary decision function: one value for classes[1]
+                s = np.array([-s[0], s[0]])
+        out = np.full(8, -np.inf)
+        out[np.asarray(classes, int)] = s
+        return out
+
     def predict(self, X: np.ndarray) -> np.ndarray:
         """Directions of HAF vectors (rows): the folded affine map when available, else model.predict."""
         if self._affine is None:

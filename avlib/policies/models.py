@@ -88,7 +88,8 @@ def model_files(policies) -> dict[str, dict[str, str]]:
     from avlib.files import file_sha256
 
     out: dict[str, dict[str, str]] = {}
-    for name in dict.fromkeys(policies):
+    for policy in dict.fromkeys(policies):
+        name = policy[:-3] if policy.endswith("_nr") else policy  # a no-revisit variant reads its inner model
         if name in SSL_ALL_KINDS:
             p = ssl_model_path(name)
         elif name == "dqn":
@@ -98,5 +99,5 @@ def model_files(policies) -> dict[str, dict[str, str]]:
         else:
             continue
         if p.is_file():
-            out[name] = {"path": str(p), "sha256": file_sha256(p)}
+            out[policy] = {"path": str(p), "sha256": file_sha256(p)}
     return out
