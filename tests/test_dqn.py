@@ -277,5 +277,5 @@ def test_the_double_dqn_variant_says_how_to_train_its_missing_model(tmp_path, mo
 
     monkeypatch.setenv("AVLIB_MODELS", str(tmp_path))
     with pytest.raises(PolicyError,
-                       match="train dqn --episodes 1300 --target-sync 100 --double --huber --seed 1 --out"):
+                       match="train dqn --episodes 1300 --seed 1 --target-sync 100 --double --huber --out"):
         make_policy("dqn_double")

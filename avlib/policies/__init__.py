@@ -146,14 +146,13 @@ def _dqn_variant(name: str) -> Callable[..., Policy]:
     def build(config: AvConfig | None = None, model=None, **kwargs) -> Policy:
         from avlib.paths import models_dir
         from avlib.policies.dqn_policy import DQNPolicy
-        from avlib.policies.models import DQN_SEED, dqn_model_path
+        from avlib.policies.models import dqn_model_path, dqn_train_hint
 
         if model is None:
             model = models_dir(name)
             if not dqn_model_path(model).is_file():
-                raise PolicyError(f"no trained model for {name} at {dqn_model_path(model)}: train it with `python -m "
-                                  f"avlib train dqn --episodes 1300 {DQN_VARIANTS[name]} --seed {DQN_SEED} "
-                                  f"--out {model}`")
+                raise PolicyError(f"no trained model for {name} at {dqn_model_path(model)}: train it with "
+                                  f"`{dqn_train_hint(DQN_VARIANTS[name], model)}`")
         return DQNPolicy(config, model=model, **kwargs)
     build.__qualname__ = f"dqn_variant_{name}"
     return build

@@ -26,7 +26,16 @@ SSL_TRAIN_HINT = "python -m avlib train ssl --poses 1000"
 # The training seed of the committed Q-networks (results/models/dqn and dqn_double): the best of seeds 0-2 on a
 # validation grid of the training objects, never the benchmark (docs/choices.md C29, benchmarks/dqn_seeds.py).
 DQN_SEED = 1
-DQN_TRAIN_HINT = f"python -m avlib train dqn --episodes 1300 --seed {DQN_SEED}"
+
+
+def dqn_train_hint(options: str = "", out: str | Path | None = None) -> str:
+    """The command that trains the committed Q-network (the paper's settings, DQN_SEED), with extra `train dqn`
+    options (a DQN_VARIANTS entry) and an output folder if given."""
+    cmd = f"python -m avlib train dqn --episodes 1300 --seed {DQN_SEED}"
+    return cmd + (f" {options}" if options else "") + (f" --out {out}" if out is not None else "")
+
+
+DQN_TRAIN_HINT = dqn_train_hint()
 DQN_MODEL_FILE = "dqn.pt"
 DQN_METADATA_FILE = "dqn.json"
 DQN_VARIANTS: dict[str, str] = {"dqn_double": "--target-sync 100 --double --huber"}
