@@ -165,3 +165,26 @@ def test_ssl_scores_argmax_is_the_prediction(tmp_path):
         pol._affine = None
         st = _state(9)
         assert int(np.argmax(pol.scores(st, [START]))) == pol.choose(st, [START])
+
+
+@pytest.mark.parametrize("name", ["pca_lr_nr", "dqn_nr"])
+def test_episode_with_the_committed_models_never_returns_near_a_visited_viewpoint(name):
+    """In real episodes (committed models, the engine's fallback for invalid moves) every move of a no-revisit
+    policy lands at least half a step from every earlier viewpoint, unless all 8 directions would have."""
+    from avlib.episode.engine import ViewCache, run_episode
+    from avlib.sim.scene import Scene
+    from avlib.study.tasks import pose_set
+
+    pol = make_policy(name)
+    moves = 0
+    for ps in pose_set("gasket", 3, 0):  # a training object that no policy solves: episodes of 5 moves
+        with Scene(ps.object, yaw_deg=ps.yaw_deg, pose_index=ps.pose_index) as scene:
+            rec = run_episode(scene, pol, seed=0, cache=ViewCache(scene))
+        for k in range(1, len(rec.path)):
+            seen, landed = rec.path[:k], rec.path[k]
+            near = min(arc_deg(landed, v) for v in seen) < pol.min_sep_deg
+            every = all(min(arc_deg(move_with_fallback(seen[-1], d, VCFG)[0], v) for v in seen) < pol.min_sep_deg
+                        for d in range(8))
+            assert not near or every, (name, ps, k)
+            moves += 1
+    assert moves >= 10
