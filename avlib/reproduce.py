@@ -25,6 +25,7 @@ from typing import Callable
 
 from avlib.files import atomic_write
 from avlib.paths import FIGURES_DIR, MODELS_ENV, RESULTS_DIR, models_root
+from avlib.policies import NO_REVISIT, NR_SUFFIX
 from avlib.policies.models import DQN_SEED
 
 STAGES: tuple[str, ...] = ("data", "fit", "dqn", "bench", "table2", "report")
@@ -180,8 +181,7 @@ def run_stage(stage: str, plan: Plan, progress: bool = True) -> dict:
 # what each stage reads from the stages before it (a stage is stale when one of them changes)
 DEPENDS: dict[str, tuple[str, ...]] = {"data": (), "fit": ("data",), "dqn": (), "bench": ("fit", "dqn"),
                                        "table2": ("dqn",), "report": ("bench", "table2")}
-_MODEL_POLICIES = ("pca_lda", "pca_lr", "dqn", "pca_lda_multi", "pca_lr_multi", "dqn_double")
-LEARNED = _MODEL_POLICIES + tuple(f"{p}_nr" for p in _MODEL_POLICIES)
+LEARNED = NO_REVISIT + tuple(f"{p}{NR_SUFFIX}" for p in NO_REVISIT)
 """Policies whose rows depend on trained models (the paper's three, the registered variants and their no-revisit
 forms; a store holding rows of any of them is not mixed with rows of retrained models)."""
 

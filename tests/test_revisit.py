@@ -59,8 +59,6 @@ def test_a_move_straight_back_is_a_revisit_and_the_next_best_direction_is_taken(
     assert d == 6
     target, _ = move_with_fallback(north, d, VCFG)
     assert min(arc_deg(target, v) for v in path) >= pol.min_sep_deg
-    # the unwrapped inner policy would have gone back
-    assert int(np.argmax(pol.scores(None, path))) == 4
 
 
 def test_the_cycle_over_the_pole_is_broken():
@@ -80,8 +78,10 @@ def test_every_direction_a_revisit_keeps_the_inner_choice():
     cur = Viewpoint(180.0, 45.0)
     targets = [move_with_fallback(cur, d, VCFG)[0] for d in range(8)]
     path = targets + [cur]  # every neighbour already visited
-    scores = np.arange(8.0)[::-1]  # N best
-    assert NoRevisit(_Scripted(scores)).choose(None, path) == 0
+    scores = np.array([0.0, 1.0, 2.0, 7.0, 3.0, 4.0, 5.0, 6.0])  # SE best
+    assert NoRevisit(_Scripted(scores)).choose(None, path) == 3
+    with pytest.raises(PolicyError, match="NaN"):
+        NoRevisit(_Scripted([np.nan] + [0.0] * 7)).choose(None, [cur])
 
 
 def test_invalid_moves_are_judged_where_the_fallback_lands():
@@ -127,12 +127,16 @@ def test_registered_variants_rank_the_models_own_decision_first(tmp_path, monkey
     save_model(tmp_path / "dqn" / "dqn.pt", QNetwork(52, 8), {})
     monkeypatch.setenv("AVLIB_MODELS", str(tmp_path))
     assert {f"{n}_nr" for n in NO_REVISIT} <= set(available_policies())
-    path = [START]
+    inner, nr = make_policy("dqn"), make_policy("dqn_nr")
+    assert nr.name == "dqn_nr"
     for s in range(5):
         st = _state(s)
-        inner, nr = make_policy("dqn"), make_policy("dqn_nr")
-        assert nr.name == "dqn_nr"
-        assert int(np.argmax(nr.scores(st, path))) == inner.choose(st, path) == nr.choose(st, path)
+        best = inner.choose(st, [START])
+        assert nr.choose(st, [START]) == best  # nothing visited nearby: the model's own choice
+        # with the viewpoint the model's choice lands on already visited, the next-ranked direction
+        path = [move(START, best), START]
+        second = ranked(inner.q_values(st, START))[1]
+        assert nr.choose(st, path) == second != best
     with pytest.raises(PolicyError, match="epsilon"):
         make_policy("dqn_nr", epsilon=0.1)
     files = models.model_files(["dqn", "dqn_nr", "random"])
@@ -156,35 +160,67 @@ def test_ssl_scores_argmax_is_the_prediction(tmp_path):
     fitting.train_all(tmp_path)
     for kind in models.SSL_KINDS:
         pol = make_policy(kind, model=tmp_path)
-        nr = make_policy(f"{kind}_nr", model=tmp_path)
+        nr = make_policy(f"{kind}_nr", model=tmp_path, min_sep_deg=5.0)
+        assert nr.min_sep_deg == 5.0
         for s in range(5):
             st = _state(s)
             sc = pol.scores(st, [START])
             assert sc.shape == (8,) and int(np.argmax(sc)) == pol.choose(st, [START]) == nr.choose(st, [START])
+            best = pol.choose(st, [START])
+            assert nr.choose(st, [move(START, best), START]) == ranked(sc)[1]
         # without the folded affine form the decision function gives the same ranking
         pol._affine = None
         st = _state(9)
         assert int(np.argmax(pol.scores(st, [START]))) == pol.choose(st, [START])
 
 
-@pytest.mark.parametrize("name", ["pca_lr_nr", "dqn_nr"])
+def _near_moves(rec, sep: float) -> list[bool]:
+    """Per move of an episode: does it land within `sep` deg of an earlier viewpoint of the path?"""
+    return [min(arc_deg(rec.path[k], v) for v in rec.path[:k]) < sep for k in range(1, len(rec.path))]
+
+
+@pytest.mark.parametrize("name", ["pca_lr_nr", "dqn_double_nr"])
 def test_episode_with_the_committed_models_never_returns_near_a_visited_viewpoint(name):
     """In real episodes (committed models, the engine's fallback for invalid moves) every move of a no-revisit
-    policy lands at least half a step from every earlier viewpoint, unless all 8 directions would have."""
+    policy lands at least half a step from every earlier viewpoint, unless all 8 directions would have; on the
+    same poses the paper's policy with the same model does return near a visited viewpoint."""
     from avlib.episode.engine import ViewCache, run_episode
     from avlib.sim.scene import Scene
     from avlib.study.tasks import pose_set
 
-    pol = make_policy(name)
-    moves = 0
+    pol, inner = make_policy(name), make_policy(name.removesuffix("_nr"))
+    moves = inner_near = 0
     for ps in pose_set("gasket", 3, 0):  # a training object that no policy solves: episodes of 5 moves
         with Scene(ps.object, yaw_deg=ps.yaw_deg, pose_index=ps.pose_index) as scene:
-            rec = run_episode(scene, pol, seed=0, cache=ViewCache(scene))
-        for k in range(1, len(rec.path)):
-            seen, landed = rec.path[:k], rec.path[k]
-            near = min(arc_deg(landed, v) for v in seen) < pol.min_sep_deg
+            cache = ViewCache(scene)
+            rec = run_episode(scene, pol, seed=0, cache=cache)
+            inner_near += sum(_near_moves(run_episode(scene, inner, seed=0, cache=cache), pol.min_sep_deg))
+        for k, near in enumerate(_near_moves(rec, pol.min_sep_deg), start=1):
+            seen = rec.path[:k]
             every = all(min(arc_deg(move_with_fallback(seen[-1], d, VCFG)[0], v) for v in seen) < pol.min_sep_deg
                         for d in range(8))
             assert not near or every, (name, ps, k)
             moves += 1
     assert moves >= 10
+    if inner_near == 0:
+        pytest.skip(f"{inner.name} (the committed model) never returns near a visited viewpoint on these poses: "
+                    "the check above did not exercise the rule")
+
+
+def test_ssl_scores_of_a_model_that_never_saw_some_directions(tmp_path):
+    """A PCA model fitted on three of the eight directions scores the other five -inf, its argmax is its
+    prediction, and the no-revisit rule reaches them only after every direction the model knows."""
+    from avlib.learning import fitting
+
+    rng = np.random.default_rng(1)
+    classes = np.array([1, 4, 6])
+    centres = rng.normal(0, 6, (3, 52))
+    k = rng.integers(0, 3, 200)
+    X = centres[k] + rng.normal(0, 1, (200, 52))
+    for kind in models.SSL_KINDS:
+        pol = make_policy(kind, model=fitting.fit(kind, X, classes[k], 0.85))
+        for i in range(5):
+            sc = pol.scores(_state(i), [START])
+            assert np.isinf(sc[[0, 2, 3, 5, 7]]).all() and np.isfinite(sc[classes]).all()
+            assert int(np.argmax(sc)) == pol.choose(_state(i), [START]) in classes
+            assert set(ranked(sc)[:3]) == set(classes.tolist())

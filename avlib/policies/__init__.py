@@ -15,7 +15,7 @@ from typing import Callable
 
 from avlib.config import AvConfig
 from avlib.policies.base import BrickPolicy, Decision, Policy, PolicyError, RandomPolicy
-from avlib.policies.models import DQN_VARIANTS  # re-exported: defined beside the model locations
+from avlib.policies.models import DQN_VARIANTS, NR_SUFFIX  # re-exported: defined beside the model locations
 
 POLICY_NAMES: tuple[str, ...] = ("random", "brick", "bfs", "heuristic2d", "heuristic3d", "infogain", "pca_lda",
                                  "pca_lr", "dqn")
@@ -174,17 +174,18 @@ def _no_revisit(inner: str) -> Callable[..., Policy]:
     def build(config: AvConfig | None = None, min_sep_deg: float | None = None, **kwargs) -> Policy:
         from avlib.policies.revisit import NoRevisit
 
-        if float(kwargs.get("epsilon") or 0.0) > 0.0:
-            raise PolicyError(f"{inner}_nr ranks the greedy Q-values; epsilon-greedy exploration is not supported "
-                              f"with the no-revisit rule (use {inner} with epsilon=...)")
+        if (inner == "dqn" or inner in DQN_VARIANTS) and float(kwargs.get("epsilon") or 0.0) > 0.0:
+            raise PolicyError(f"{inner}{NR_SUFFIX} ranks the greedy Q-values; epsilon-greedy exploration is not "
+                              f"supported with the no-revisit rule (use {inner} with epsilon=...)")
         return NoRevisit(make_policy(inner, config, **kwargs), config, min_sep_deg)
     build.__qualname__ = f"no_revisit_{inner}"
     return build
 
 
 for _name in NO_REVISIT:
-    register_policy(_name + "_nr", _no_revisit(_name))
+    register_policy(_name + NR_SUFFIX, _no_revisit(_name))
 
 
-__all__ = ["Policy", "Decision", "PolicyError", "RandomPolicy", "BrickPolicy", "make_policy", "POLICY_NAMES", "NO_REVISIT",
-           "POLICY_MODULES_ENV", "register_policy", "unregister_policy", "available_policies", "load_policy_modules"]
+__all__ = ["Policy", "Decision", "PolicyError", "RandomPolicy", "BrickPolicy", "make_policy", "POLICY_NAMES",
+           "NO_REVISIT", "NR_SUFFIX", "POLICY_MODULES_ENV", "register_policy", "unregister_policy",
+           "available_policies", "load_policy_modules"]

@@ -38,6 +38,7 @@ def dqn_train_hint(options: str = "", out: str | Path | None = None) -> str:
 DQN_TRAIN_HINT = dqn_train_hint()
 DQN_MODEL_FILE = "dqn.pt"
 DQN_METADATA_FILE = "dqn.json"
+NR_SUFFIX = "_nr"  # "<learned policy>_nr": the same model under the no-revisit rule (avlib.policies.revisit)
 DQN_VARIANTS: dict[str, str] = {"dqn_double": "--target-sync 100 --double --huber"}
 """Q-network variants beyond the paper: policy name -> the `train dqn` options of its model, which lives in
 models_dir(<name>)/dqn.pt (results/models/<name>)."""
@@ -98,7 +99,7 @@ def model_files(policies) -> dict[str, dict[str, str]]:
 
     out: dict[str, dict[str, str]] = {}
     for policy in dict.fromkeys(policies):
-        name = policy[:-3] if policy.endswith("_nr") else policy  # a no-revisit variant reads its inner model
+        name = policy.removesuffix(NR_SUFFIX)  # a no-revisit variant reads its inner model
         if name in SSL_ALL_KINDS:
             p = ssl_model_path(name)
         elif name == "dqn":

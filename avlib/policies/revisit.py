@@ -1,7 +1,8 @@
 """The no-revisit rule for the learned policies (beyond the paper; docs/choices.md C30).
 
-A revisited viewpoint adds no view: the fused state, hence the grasp, depends only on the set of views taken
-(avlib.perception.state), so a move back to where the camera has been spends a step and learns nothing. The
+A viewpoint revisited exactly adds no view: the fused state, hence the grasp, depends only on the set of views
+taken (avlib.perception.state); one within half a step of a visited viewpoint adds an almost identical view. Such
+a move spends a step and learns (almost) nothing. The
 learned policies of the paper score the 8 directions from the current state alone and so can cycle: two
 directions that undo each other near the pole (E from one viewpoint, W from the next) send the camera back and
 forth until the episode ends. The original code has the hook for a revisit check (`checkIfNewPose`) but it
@@ -11,7 +12,9 @@ returns true unconditionally (docs/choices.md C30).
 better) and returns the best-scoring direction whose move, after the engine's fallback for invalid moves
 (avlib.geometry.move_with_fallback), lands at least `min_sep_deg` (default half a step, 10 deg of arc on the
 viewsphere) from every viewpoint of the path. When every direction lands near a visited viewpoint it returns
-the inner policy's own choice (the best score). Ties keep the lower direction index, as argmax does.
+the inner policy's own choice (the best score). Ties keep the lower direction index, as argmax does; directions
+the model can never predict (a class absent from its training data, score -inf) come last, in index order. The
+viewsphere is the state's (`state.config`, the one the episode engine moves on), else the constructor's.
 
 Registered as `<name>_nr` for pca_lda, pca_lr, dqn, their multi-label variants and dqn_double
 (avlib.policies.NO_REVISIT); the paper's policies keep their names and behaviour.
@@ -26,11 +29,11 @@ import numpy as np
 from avlib.config import AvConfig, ViewsphereConfig
 from avlib.geometry import Viewpoint, move_with_fallback, unit_vector_from_angles
 from avlib.policies.base import PolicyError
+from avlib.policies.models import NR_SUFFIX
 
 if TYPE_CHECKING:
     from avlib.perception.state import EnvironmentState
 
-NR_SUFFIX = "_nr"
 HALF_STEP = 0.5  # the default separation, in steps of the viewsphere
 
 
@@ -56,6 +59,9 @@ def ranked(scores: np.ndarray) -> list[int]:
     s = np.asarray(scores, float).reshape(-1)
     if s.shape != (8,):
         raise PolicyError(f"a scoring policy must return 8 direction scores, got shape {np.shape(scores)}")
+    if np.isnan(s).any():
+        raise PolicyError(f"direction scores hold NaN ({s.tolist()}): the model gives no ranking for this state; "
+                          "check the model file (retrain it) and the state vector")
     return [int(d) for d in sorted(range(8), key=lambda d: (-s[d], d))]
 
 
@@ -81,11 +87,18 @@ class NoRevisit:
                               f" {getattr(inner, 'name', type(inner).__name__)} has none")
         self.inner = inner
         self.vcfg = config.viewsphere if config is not None else ViewsphereConfig()
-        sep = HALF_STEP * self.vcfg.step_deg if min_sep_deg is None else float(min_sep_deg)
-        if not 0.0 <= sep < self.vcfg.step_deg:
-            raise PolicyError(f"min_sep_deg must be in [0, {self.vcfg.step_deg}) (one step), got {sep}")
-        self.min_sep_deg = sep
+        self._sep = None if min_sep_deg is None else float(min_sep_deg)
+        if self._sep is not None and not 0.0 <= self._sep < self.vcfg.step_deg:
+            raise PolicyError(f"min_sep_deg must be in [0, {self.vcfg.step_deg}) (one step), got {self._sep}")
         self.name = f"{inner.name}{NR_SUFFIX}"
+
+    @property
+    def min_sep_deg(self) -> float:
+        """The separation on the constructor's viewsphere (deg of arc): half a step unless given."""
+        return self._separation(self.vcfg)
+
+    def _separation(self, vcfg: ViewsphereConfig) -> float:
+        return HALF_STEP * vcfg.step_deg if self._sep is None else self._sep
 
     def reset(self, seed: int) -> None:
         self.inner.reset(seed)
@@ -94,4 +107,5 @@ class NoRevisit:
         return self.inner.scores(state, path)
 
     def choose(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> int:
-        return first_new(ranked(self.inner.scores(state, path)), path, self.vcfg, self.min_sep_deg)
+        vcfg = getattr(getattr(state, "config", None), "viewsphere", None) or self.vcfg
+        return first_new(ranked(self.inner.scores(state, path)), path, vcfg, self._separation(vcfg))
