@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from _states import fake_state
 from gymnasium import spaces
 
 from avlib.cli import main
@@ -206,13 +207,6 @@ def test_replay_buffer_ring_and_sampling():
 
 
 # ---- model files and the policy --------------------------------------------------------------------------------
-def _fake_state(seed: int = 0):
-    rng = np.random.default_rng(seed)
-
-    class S:
-        object_points = np.c_[rng.uniform(0.40, 0.50, (300, 2)), rng.uniform(0.125, 0.2, 300)]
-        unexplored_points = np.c_[rng.uniform(0.3, 0.6, (500, 2)) - [0, 0.15], rng.uniform(0.12, 0.25, 500)]
-    return S()
 
 
 def test_missing_model_gives_clear_error(tmp_path, monkeypatch):
@@ -237,7 +231,7 @@ def test_saved_then_loaded_model_gives_identical_q_values(tmp_path, monkeypatch)
     assert meta["hidden"] == [128] * 4
     monkeypatch.setenv("AVLIB_MODELS", str(tmp_path))
     pol = make_policy("dqn")  # found through AVLIB_MODELS
-    state, vp = _fake_state(), Viewpoint(180.0, 180 / 7)
+    state, vp = fake_state(), Viewpoint(180.0, 180 / 7)
     from avlib.policies.haf import haf_observation
 
     obs = haf_observation(state, vp)
@@ -259,7 +253,7 @@ def test_repeated_greedy_decisions_are_the_argmax(tmp_path):
     Q-values every time. (Decision time is measured by benchmarks/learned.py, not asserted in a test.)"""
     save_model(tmp_path / "dqn.pt", QNetwork(52, 8), {})
     pol = make_policy("dqn", model=tmp_path / "dqn.pt")
-    state, path = _fake_state(), [Viewpoint(180.0, 180 / 7)]
+    state, path = fake_state(), [Viewpoint(180.0, 180 / 7)]
     pol.reset(0)
     best = int(np.argmax(pol.q_values(state, path[-1])))
     assert [pol.choose(state, path) for _ in range(50)] == [best] * 50

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from _states import fake_state
 
 from avlib.config import ViewsphereConfig
 from avlib.geometry import Viewpoint, move, move_with_fallback
@@ -111,15 +112,6 @@ def test_reset_reaches_the_inner_policy_and_bad_separations_are_refused():
         NoRevisit(NoScores())
 
 
-def _state(seed=0):
-    rng = np.random.default_rng(seed)
-
-    class S:
-        object_points = np.c_[rng.uniform(0.40, 0.50, (300, 2)), rng.uniform(0.125, 0.2, 300)]
-        unexplored_points = np.c_[rng.uniform(0.3, 0.6, (500, 2)) - [0, 0.15], rng.uniform(0.12, 0.25, 500)]
-    return S()
-
-
 def test_registered_variants_rank_the_models_own_decision_first(tmp_path, monkeypatch):
     """Each "<name>_nr" wraps <name> with the same model: the inner argmax is its choice on a fresh path, and its
     scores' argmax is exactly what the paper's policy decides."""
@@ -130,7 +122,7 @@ def test_registered_variants_rank_the_models_own_decision_first(tmp_path, monkey
     inner, nr = make_policy("dqn"), make_policy("dqn_nr")
     assert nr.name == "dqn_nr"
     for s in range(5):
-        st = _state(s)
+        st = fake_state(s)
         best = inner.choose(st, [START])
         assert nr.choose(st, [START]) == best  # nothing visited nearby: the model's own choice
         # with the viewpoint the model's choice lands on already visited, the next-ranked direction
@@ -163,14 +155,14 @@ def test_ssl_scores_argmax_is_the_prediction(tmp_path):
         nr = make_policy(f"{kind}_nr", model=tmp_path, min_sep_deg=5.0)
         assert nr.min_sep_deg == 5.0
         for s in range(5):
-            st = _state(s)
+            st = fake_state(s)
             sc = pol.scores(st, [START])
             assert sc.shape == (8,) and int(np.argmax(sc)) == pol.choose(st, [START]) == nr.choose(st, [START])
             best = pol.choose(st, [START])
             assert nr.choose(st, [move(START, best), START]) == ranked(sc)[1]
         # without the folded affine form the decision function gives the same ranking
         pol._affine = None
-        st = _state(9)
+        st = fake_state(9)
         assert int(np.argmax(pol.scores(st, [START]))) == pol.choose(st, [START])
 
 
@@ -220,7 +212,7 @@ def test_ssl_scores_of_a_model_that_never_saw_some_directions(tmp_path):
     for kind in models.SSL_KINDS:
         pol = make_policy(kind, model=fitting.fit(kind, X, classes[k], 0.85))
         for i in range(5):
-            sc = pol.scores(_state(i), [START])
+            sc = pol.scores(fake_state(i), [START])
             assert np.isinf(sc[[0, 2, 3, 5, 7]]).all() and np.isfinite(sc[classes]).all()
-            assert int(np.argmax(sc)) == pol.choose(_state(i), [START]) in classes
+            assert int(np.argmax(sc)) == pol.choose(fake_state(i), [START]) in classes
             assert set(ranked(sc)[:3]) == set(classes.tolist())
