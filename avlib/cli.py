@@ -463,8 +463,8 @@ def _policy_help() -> str:
     from avlib.policies.models import SSL_MULTI_KINDS
 
     extra = [*SSL_MULTI_KINDS, *DQN_VARIANTS, *(f"{n}{NR_SUFFIX}" for n in NO_REVISIT)]
-    return (f"Policies: the paper's {', '.join(POLICY_NAMES)}; beyond the paper {', '.join(extra)} (README); or one "
-            "registered through AVLIB_POLICY_MODULES")
+    return (f"Policies: {', '.join(POLICY_NAMES)} (the paper's); beyond the paper {', '.join(extra)} (README); or "
+            "one registered through AVLIB_POLICY_MODULES")
 
 
 def build_parser() -> argparse.ArgumentParser:
