@@ -216,3 +216,18 @@ def test_ssl_scores_of_a_model_that_never_saw_some_directions(tmp_path):
             assert np.isinf(sc[[0, 2, 3, 5, 7]]).all() and np.isfinite(sc[classes]).all()
             assert int(np.argmax(sc)) == pol.choose(fake_state(i), [START]) in classes
             assert set(ranked(sc)[:3]) == set(classes.tolist())
+
+
+def test_a_users_scoring_policy_registered_under_the_rule_as_docs_extending_shows():
+    """docs/extending.md: a registered NoRevisit(MyPolicy) gets the registered name and the rule."""
+    from avlib.policies import register_policy, unregister_policy
+
+    register_policy("mine_nr", lambda config=None, **kw: NoRevisit(_Scripted([0, 0, 0, 0, 5.0, 0, 4.0, 0]), config))
+    try:
+        pol = make_policy("mine_nr")
+        north = move(START, "N")
+        assert pol.name == "mine_nr"
+        assert pol.choose(None, [START]) == 4  # S from the start: new
+        assert pol.choose(None, [START, north]) == 6  # S from north: back to the start, so W
+    finally:
+        unregister_policy("mine_nr")
