@@ -193,6 +193,50 @@ def test_worker_crash_is_isolated_and_recorded(tmp_path):
     pd.testing.assert_frame_equal(ok.drop(columns=[c for c in ok if c not in clean]), clean, check_dtype=False)
 
 
+def test_a_pool_that_breaks_between_waits_is_handled_like_a_crash(tmp_path, monkeypatch):
+    """A worker may die after one wait and before the next submit: the pool then refuses the submit
+    (BrokenProcessPool from submit, not from a future). The refused unit never ran and waits its turn, the unit
+    that was running when the pool broke is retried alone, and every task gets exactly its normal row."""
+    import concurrent.futures
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+
+    from avlib.study.executors import run_one
+
+    pools = []
+
+    class BreakingPool:  # runs units in this process; the first pool breaks on its second unit
+        def __init__(self, max_workers, mp_context=None, initializer=None, initargs=()):
+            self.fn, self.cfg = pickle.loads(initargs[0]), pickle.loads(initargs[1])
+            self.n, self.broken, self.first = 0, False, not pools
+            pools.append(self)
+
+        def submit(self, fn, unit):
+            if self.broken:
+                raise BrokenProcessPool("a child process terminated abruptly")
+            self.n += 1
+            f = Future()
+            if self.first and self.n == 2:
+                self.broken = True
+                f.set_exception(BrokenProcessPool("a child process terminated abruptly"))
+            else:
+                f.set_result([run_one(self.fn, self.cfg, t) for t in unit])
+            return f
+
+        def shutdown(self, wait=True, cancel_futures=False):
+            pass
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", BreakingPool)
+    tasks = make_tasks("prism_6x6x6", 6, "random,brick")
+    df = run_benchmark(tasks, tmp_path / "p", episode_fn=fe.fake_episode, executor="process", workers=2,
+                       progress=False)
+    assert len(pools) >= 2 and pools[0].broken and pools[0].n == 2  # the third submit was refused
+    clean = run_benchmark(tasks, tmp_path / "s", episode_fn=fe.fake_episode, progress=False)
+    assert len(df) == len(tasks) and df.key.is_unique and not df.error.astype(bool).any()
+    pd.testing.assert_frame_equal(df.sort_values("key").reset_index(drop=True)[list(clean)],
+                                  clean.sort_values("key").reset_index(drop=True), check_dtype=False)
+
+
 KILL_DRIVER = """
 import sys
 import _fake_episode as fe

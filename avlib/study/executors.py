@@ -170,8 +170,9 @@ class _Sink:
 
 def _run_process(units: list[list[Task]], fn_bytes: bytes, cfg_bytes: bytes, workers: int, sink: _Sink) -> None:
     """Spawned process pool, bounded in-flight window of units, started in the order given (a free worker takes
-    the next one). A dead worker (segfault, OOM kill) breaks the pool: the tasks of the units in flight are
-    retried one at a time in a fresh pool; a task that kills a worker alone is a failure row."""
+    the next one). A dead worker (segfault, OOM kill) breaks the pool, which shows as failed futures or as a
+    refused submit: the tasks of the units in flight are retried one at a time in a fresh pool (a refused unit
+    never started and keeps its place in the queue); a task that kills a worker alone is a failure row."""
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -190,7 +191,15 @@ def _run_process(units: list[list[Task]], fn_bytes: bytes, cfg_bytes: bytes, wor
         while queue or inflight:
             while queue and len(inflight) < 2 * workers and not (queue[0][0].key in suspects and inflight):
                 u = queue.popleft()
-                inflight[pool.submit(_worker_run, u)] = u
+                try:
+                    inflight[pool.submit(_worker_run, u)] = u
+                except BrokenProcessPool:  # a worker died since the last wait: u never started
+                    queue.appendleft(u)
+                    if not inflight:  # nothing in flight to report the crash: start over in a fresh pool
+                        pool.shutdown(wait=True, cancel_futures=True)
+                        pool = new_pool()
+                        continue
+                    break  # the in-flight futures fail with BrokenProcessPool and are handled below
                 if u[0].key in suspects:
                     break  # suspects run alone
             done, _ = wait(list(inflight), timeout=sink.flush_s, return_when=FIRST_COMPLETED)
