@@ -2,11 +2,11 @@
 
 A viewpoint revisited exactly adds no view: the fused state, hence the grasp, depends only on the set of views
 taken (avlib.perception.state); one within half a step of a visited viewpoint adds an almost identical view. Such
-a move spends a step and learns (almost) nothing. The
-learned policies of the paper score the 8 directions from the current state alone and so can cycle: two
-directions that undo each other near the pole (E from one viewpoint, W from the next) send the camera back and
-forth until the episode ends. The original code has the hook for a revisit check (`checkIfNewPose`) but it
-returns true unconditionally (docs/choices.md C30).
+a move spends a step and learns (almost) nothing. The learned policies of the paper score the 8 directions from
+the current state alone and so can cycle: near the pole two moves that nearly undo each other (NE from one
+viewpoint, NW from the next, in the study's bowl episodes) send the camera back and forth until the episode
+ends. The original code has the hook for a revisit check (`checkIfNewPose`) but it returns true
+unconditionally (docs/choices.md C30).
 
 `NoRevisit(inner)` takes the inner policy's direction scores (`inner.scores(state, path)`, 8 values, higher is
 better) and returns the best-scoring direction whose move, after the engine's fallback for invalid moves
