@@ -18,8 +18,14 @@ python benchmarks/ssl_generator.py --json before.json`) and `--against before.js
 that every pose gives the same rows (labels, steps, paths, qualities to 1e-9, known steps, state vectors). The
 machine may be shared, so times are indicative; labels are deterministic.
 
+`--stages` also prints the time per call and share of rendering, perception, the occlusion keep mask and grasp
+synthesis (measured at d95ac4d with `--poses 3`: 6 poses, median 8.65 s each with the timers on, 1410 new views
+and 1437 syntheses in all, 235 views per pose on average; render 8.9 ms, perception 11.1 ms, keep mask 0.5 ms,
+synthesis 15.7 ms per call, 24 / 29 / 1 / 42 % of the time). At 235 views per pose the 1.8 s target leaves
+7.7 ms for a view and its synthesis together.
+
 Usage: python benchmarks/ssl_generator.py [--objects prism_10x8x4,prism_20x6x5] [--poses 10] [--json FILE]
-       [--against FILE]
+       [--against FILE] [--stages]
 """
 from __future__ import annotations
 
@@ -49,6 +55,35 @@ def select(objects: list[str], n_poses: int, scenes: int) -> list:
                 keep.setdefault(k, []).append(t)
         tasks = [t for g in keep.values() for t in g]
     return [t for g in pose_groups(tasks) for t in g]
+
+
+def stage_timers() -> dict:
+    """Wrap rendering (Scene.render), perception (observe), the occlusion keep mask and grasp synthesis so that
+    each call adds its wall time to the returned {stage: [seconds, calls]} (for --stages; rows are unchanged)."""
+    import avlib.episode.engine as engine
+    import avlib.grasp.synthesis as synthesis
+    import avlib.perception.state as state
+    import avlib.sim.scene as scene
+
+    out: dict = {}
+
+    def timed(fn, label):
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                acc = out.setdefault(label, [0.0, 0])
+                acc[0] += time.perf_counter() - t0
+                acc[1] += 1
+        return wrapper
+
+    scene.Scene.render = timed(scene.Scene.render, "render")
+    engine.observe = timed(engine.observe, "perception (observe)")
+    state.keep_mask = timed(state.keep_mask, "occlusion keep mask")
+    synthesis.synthesize = timed(synthesis.synthesize, "grasp synthesis")
+    engine.default_synthesizer = lambda grasp_config=None: synthesis.synthesize  # the generator's default
+    return out
 
 
 def run(tasks: list) -> list[dict]:
@@ -101,9 +136,18 @@ def main() -> None:
                     help="instead: every pose of the first N scenes per object holding >= 2 of the 1000 poses")
     ap.add_argument("--json", default=None, help="write every pose's numbers here")
     ap.add_argument("--against", default=None, help="a --json file of another run: compare times and rows")
+    ap.add_argument("--stages", action="store_true",
+                    help="also time rendering, perception, the keep mask and grasp synthesis per call")
     a = ap.parse_args()
+    timers = stage_timers() if a.stages else None
+    t0 = time.perf_counter()
     rows = run(select([o.strip() for o in a.objects.split(",") if o.strip()], a.poses, a.scenes))
+    total = time.perf_counter() - t0
     summary(rows)
+    if timers is not None:
+        print(f"stages over {len(rows)} poses ({total:.1f} s in all):")
+        for k, (sec, n) in timers.items():
+            print(f"  {k:22s} {n:6d} calls  {sec / n * 1e3:6.2f} ms per call  {100 * sec / total:5.1f} % of the time")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh)
