@@ -207,8 +207,6 @@ def test_replay_buffer_ring_and_sampling():
 
 
 # ---- model files and the policy --------------------------------------------------------------------------------
-
-
 def test_missing_model_gives_clear_error(tmp_path, monkeypatch):
     with pytest.raises(PolicyError) as e:
         make_policy("dqn", model=tmp_path / "nope" / "dqn.pt")

@@ -15,7 +15,12 @@ from typing import Callable
 
 from avlib.config import AvConfig
 from avlib.policies.base import BrickPolicy, Decision, Policy, PolicyError, RandomPolicy
-from avlib.policies.models import DQN_VARIANTS, NR_SUFFIX  # re-exported: defined beside the model locations
+from avlib.policies.models import (  # re-exported: defined beside the model locations
+    DQN_VARIANTS,
+    NR_SUFFIX,
+    SSL_KINDS,
+    SSL_MULTI_KINDS,
+)
 
 POLICY_NAMES: tuple[str, ...] = ("random", "brick", "bfs", "heuristic2d", "heuristic3d", "infogain", "pca_lda",
                                  "pca_lr", "dqn")
@@ -160,13 +165,13 @@ def _dqn_variant(name: str) -> Callable[..., Policy]:
 
 # beyond the paper's nine: the self-supervised policies trained on every direction that works (avlib.learning.fitting)
 # and a Q-network trained with a target network, double DQN and the Huber loss
-for _kind in ("pca_lda_multi", "pca_lr_multi"):
+for _kind in SSL_MULTI_KINDS:
     register_policy(_kind, _learned(_kind))
 for _name in DQN_VARIANTS:
     register_policy(_name, _dqn_variant(_name))
 
 #: the learned policies that also come with the no-revisit rule, as "<name>_nr" (avlib.policies.revisit)
-NO_REVISIT: tuple[str, ...] = ("pca_lda", "pca_lr", "dqn", "pca_lda_multi", "pca_lr_multi", *DQN_VARIANTS)
+NO_REVISIT: tuple[str, ...] = (*SSL_KINDS, "dqn", *SSL_MULTI_KINDS, *DQN_VARIANTS)
 
 
 def _no_revisit(inner: str) -> Callable[..., Policy]:

@@ -46,8 +46,8 @@ class PCAPolicy:
         model never saw in training scores -inf. argmax is `choose`'s direction (avlib.policies.revisit)."""
         x = self.vector(state, path[-1])[None, :]
         if self._affine is not None:
-            W, b, classes = self._affine
-            s = (np.asarray(x, float) @ W + b)[0]
+            classes = self._affine[2]
+            s = self._affine_scores(x)[0]
         else:
             classes = np.asarray(self.model.classes_)
             s = np.asarray(self.model.decision_function(x), float).reshape(-1)
@@ -61,8 +61,12 @@ class PCAPolicy:
         """Directions of HAF vectors (rows): the folded affine map when available, else model.predict."""
         if self._affine is None:
             return np.asarray(self.model.predict(X))
-        W, b, classes = self._affine
-        return classes[np.argmax(np.asarray(X, float) @ W + b, axis=1)]
+        return self._affine[2][np.argmax(self._affine_scores(X), axis=1)]
+
+    def _affine_scores(self, X: np.ndarray) -> np.ndarray:
+        """(rows, classes) decision values of the folded affine map (self._affine must exist)."""
+        W, b, _ = self._affine
+        return np.asarray(X, float) @ W + b
 
     @cached_property
     def _affine(self):
