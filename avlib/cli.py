@@ -459,10 +459,10 @@ def _object_help() -> str:
 
 
 def _policy_help() -> str:
-    from avlib.policies import DQN_VARIANTS, NO_REVISIT, NR_SUFFIX, POLICY_NAMES
+    from avlib.policies import DQN_ENSEMBLES, DQN_VARIANTS, NO_REVISIT, NR_SUFFIX, POLICY_NAMES
     from avlib.policies.models import SSL_MULTI_KINDS
 
-    extra = [*SSL_MULTI_KINDS, *DQN_VARIANTS, *(f"{n}{NR_SUFFIX}" for n in NO_REVISIT)]
+    extra = [*SSL_MULTI_KINDS, *DQN_VARIANTS, *DQN_ENSEMBLES, *(f"{n}{NR_SUFFIX}" for n in NO_REVISIT)]
     return (f"Policies: {', '.join(POLICY_NAMES)} (the paper's); beyond the paper {', '.join(extra)} (README); or "
             "one registered through AVLIB_POLICY_MODULES")
 

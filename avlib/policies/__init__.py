@@ -16,6 +16,7 @@ from typing import Callable
 from avlib.config import AvConfig
 from avlib.policies.base import BrickPolicy, Decision, Policy, PolicyError, RandomPolicy
 from avlib.policies.models import (  # re-exported: defined beside the model locations
+    DQN_ENSEMBLES,
     DQN_VARIANTS,
     NR_SUFFIX,
     SSL_KINDS,
@@ -163,15 +164,30 @@ def _dqn_variant(name: str) -> Callable[..., Policy]:
     return build
 
 
-# beyond the paper's nine: the self-supervised policies trained on every direction that works (avlib.learning.fitting)
-# and a Q-network trained with a target network, double DQN and the Huber loss
+def _dqn_ensemble(name: str) -> Callable[..., Policy]:
+    """The factory of a DQN_ENSEMBLES policy (avlib.policies.ensemble)."""
+    def build(config: AvConfig | None = None, threads: int | None = None, **kwargs) -> Policy:
+        from avlib.policies.ensemble import build_ensemble
+
+        if kwargs:
+            raise PolicyError(f"{name} is a greedy seed ensemble and takes no {', '.join(sorted(kwargs))} "
+                              "(epsilon, model: use dqn or a single variant)")
+        return build_ensemble(name, config, threads=threads)
+    build.__qualname__ = f"dqn_ensemble_{name}"
+    return build
+
+
+# beyond the paper's nine: the self-supervised policies trained on every direction that works (avlib.learning.fitting),
+# a Q-network trained with a target network, double DQN and the Huber loss, and seed ensembles of Q-networks
 for _kind in SSL_MULTI_KINDS:
     register_policy(_kind, _learned(_kind))
 for _name in DQN_VARIANTS:
     register_policy(_name, _dqn_variant(_name))
+for _name in DQN_ENSEMBLES:
+    register_policy(_name, _dqn_ensemble(_name))
 
 #: the learned policies that also come with the no-revisit rule, as "<name>_nr" (avlib.policies.revisit)
-NO_REVISIT: tuple[str, ...] = (*SSL_KINDS, "dqn", *SSL_MULTI_KINDS, *DQN_VARIANTS)
+NO_REVISIT: tuple[str, ...] = (*SSL_KINDS, "dqn", *SSL_MULTI_KINDS, *DQN_VARIANTS, *DQN_ENSEMBLES)
 
 
 def _no_revisit(inner: str) -> Callable[..., Policy]:
@@ -192,5 +208,5 @@ for _name in NO_REVISIT:
 
 
 __all__ = ["Policy", "Decision", "PolicyError", "RandomPolicy", "BrickPolicy", "make_policy", "POLICY_NAMES",
-           "NO_REVISIT", "NR_SUFFIX", "POLICY_MODULES_ENV", "register_policy", "unregister_policy",
+           "NO_REVISIT", "DQN_ENSEMBLES", "DQN_VARIANTS", "NR_SUFFIX", "POLICY_MODULES_ENV", "register_policy", "unregister_policy",
            "available_policies", "load_policy_modules"]

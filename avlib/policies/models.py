@@ -28,10 +28,10 @@ SSL_TRAIN_HINT = "python -m avlib train ssl --poses 1000"
 DQN_SEED = 1
 
 
-def dqn_train_hint(options: str = "", out: str | Path | None = None) -> str:
+def dqn_train_hint(options: str = "", out: str | Path | None = None, seed: int = DQN_SEED) -> str:
     """The command that trains the committed Q-network (the paper's settings, DQN_SEED), with extra `train dqn`
-    options (a DQN_VARIANTS entry) and an output folder if given."""
-    cmd = f"python -m avlib train dqn --episodes 1300 --seed {DQN_SEED}"
+    options (a DQN_VARIANTS entry), an output folder and another seed if given."""
+    cmd = f"python -m avlib train dqn --episodes 1300 --seed {seed}"
     return cmd + (f" {options}" if options else "") + (f" --out {out}" if out is not None else "")
 
 
@@ -42,6 +42,10 @@ NR_SUFFIX = "_nr"  # "<learned policy>_nr": the same model under the no-revisit 
 DQN_VARIANTS: dict[str, str] = {"dqn_double": "--target-sync 100 --double --huber"}
 """Q-network variants beyond the paper: policy name -> the `train dqn` options of its model, which lives in
 models_dir(<name>)/dqn.pt (results/models/<name>)."""
+DQN_ENSEMBLES: dict[str, tuple[str, tuple[int, ...]]] = {"dqn_ens": ("dqn", (0, 1, 2)),
+                                                          "dqn_double_ens": ("dqn_double", (0, 1, 2))}
+"""Seed ensembles beyond the paper (avlib.policies.ensemble): policy name -> (the Q-network it repeats, the
+training seeds averaged). The DQN_SEED member is the base's own model; the others are models_dir(<name>)/seed<S>."""
 
 
 def ssl_model_dir(path: str | Path | None = None) -> Path:
@@ -106,6 +110,13 @@ def model_files(policies) -> dict[str, dict[str, str]]:
             p = dqn_model_path()
         elif name in DQN_VARIANTS:
             p = dqn_model_path(models_dir(name))
+        elif name in DQN_ENSEMBLES:
+            from avlib.policies.ensemble import member_paths, members_sha256
+
+            paths = [q for _, q in member_paths(name)]
+            if all(q.is_file() for q in paths):
+                out[policy] = {"path": ";".join(str(q) for q in paths), "sha256": members_sha256(paths)}
+            continue
         else:
             continue
         if p.is_file():

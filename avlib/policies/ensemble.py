@@ -1,0 +1,106 @@
+"""Seed ensembles of Q-networks (beyond the paper; docs/choices.md C31).
+
+A Q-network's greedy policy on objects it was never trained on changes a lot with the training seed alone
+(docs/choices.md C29: the same settings give 2.17-2.76 average steps on three benchmark objects). Averaging the
+Q-values of several trainings that differ only in their seed, and taking the argmax, is the usual way to cut that
+variance without choosing one seed. `DQNEnsemble` does this; its `scores` are the mean Q-values (so the
+no-revisit rule, avlib.policies.revisit, ranks them like a single network's).
+
+Registered ensembles (avlib.policies.models.DQN_ENSEMBLES): `<name>` = the trainings of the Q-network `base`
+(`dqn` or a DQN_VARIANTS entry) with the listed seeds. The member of seed DQN_SEED is the committed model of
+`base` itself (models_dir(base)/dqn.pt); the others live in models_dir(<name>)/seed<S>/dqn.pt. A member whose
+recorded seed, settings, episode count or environment differ from the base model's is refused: the ensemble is
+exactly "the same training, other seeds".
+"""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+from avlib.config import AvConfig
+from avlib.paths import models_dir
+from avlib.policies.base import PolicyError
+from avlib.policies.models import DQN_ENSEMBLES, DQN_SEED, DQN_VARIANTS, dqn_model_path, dqn_train_hint
+
+if TYPE_CHECKING:
+    from avlib.geometry import Viewpoint
+    from avlib.perception.state import EnvironmentState
+    from avlib.policies.dqn_policy import DQNPolicy
+
+_SAME = ("settings", "episodes", "env")  # metadata every member shares with the base model
+
+
+def member_paths(name: str) -> list[tuple[int, Path]]:
+    """(seed, dqn.pt path) of every member of the registered ensemble `name`, in seed order."""
+    if name not in DQN_ENSEMBLES:
+        raise PolicyError(f"unknown Q-network ensemble {name!r}: {', '.join(DQN_ENSEMBLES)}")
+    base, seeds = DQN_ENSEMBLES[name]
+    return [(s, dqn_model_path(models_dir(base) if s == DQN_SEED else models_dir(name) / f"seed{s}"))
+            for s in seeds]
+
+
+def members_sha256(paths: Sequence[Path]) -> str:
+    """One provenance hash for several model files: sha256 of their sha256s, in order."""
+    from avlib.files import file_sha256
+
+    return hashlib.sha256("\n".join(file_sha256(p) for p in paths).encode()).hexdigest()
+
+
+def member_hint(name: str, seed: int) -> str:
+    """The command that trains the member of `seed` of ensemble `name`."""
+    base, _ = DQN_ENSEMBLES[name]
+    out = models_dir(base) if seed == DQN_SEED else models_dir(name) / f"seed{seed}"
+    return dqn_train_hint(DQN_VARIANTS.get(base, ""), out, seed=seed)
+
+
+class DQNEnsemble:
+    """Greedy argmax of the mean Q-values of several DQNPolicy members (greedy only: no epsilon)."""
+
+    def __init__(self, members: Sequence[DQNPolicy], name: str = "dqn_ensemble"):
+        if len(members) < 2:
+            raise PolicyError(f"an ensemble needs at least 2 Q-networks, got {len(members)}")
+        self.members = list(members)
+        self.name = name
+
+    def reset(self, seed: int) -> None:
+        for m in self.members:
+            m.reset(seed)
+
+    def q_values(self, state: EnvironmentState, viewpoint: Viewpoint) -> np.ndarray:
+        """(8,) mean of the members' Q-values for `state` seen from `viewpoint`."""
+        return np.mean([m.q_values(state, viewpoint) for m in self.members], axis=0)
+
+    def scores(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> np.ndarray:
+        return self.q_values(state, path[-1])
+
+    def choose(self, state: EnvironmentState, path: Sequence[Viewpoint]) -> int:
+        return int(np.argmax(self.scores(state, path)))
+
+
+def build_ensemble(name: str, config: AvConfig | None = None, threads: int | None = None) -> DQNEnsemble:
+    """The registered ensemble `name` with its members checked (module docstring); missing or mismatched members
+    are a PolicyError that says how to train them."""
+    from avlib.policies.dqn_policy import DQNPolicy
+
+    paths = member_paths(name)
+    missing = [(s, p) for s, p in paths if not p.is_file()]
+    if missing:
+        raise PolicyError(f"{name} averages the Q-networks of seeds {', '.join(str(s) for s, _ in paths)}; "
+                          f"missing {', '.join(str(p) for _, p in missing)}: train "
+                          + " and ".join(f"`{member_hint(name, s)}`" for s, _ in missing))
+    members = [DQNPolicy(config, model=p, threads=threads) for _, p in paths]
+    ref = members[[s for s, _ in paths].index(DQN_SEED)] if DQN_SEED in [s for s, _ in paths] else members[0]
+    for (s, p), m in zip(paths, members):
+        bad = [k for k in _SAME if m.metadata.get(k) != ref.metadata.get(k)]
+        if m.metadata.get("seed") != s:
+            what = f"it records seed {m.metadata.get('seed')}"
+        elif bad:
+            what = f"its {', '.join(bad)} differ from those of {ref.model_path}"
+        else:
+            continue
+        raise PolicyError(f"{p} is not the seed-{s} member of {name} ({what}): retrain it with "
+                          f"`{member_hint(name, s)}`")
+    return DQNEnsemble(members, name)
