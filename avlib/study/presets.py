@@ -118,7 +118,7 @@ class NoiseStudy:
 NOISE_OBJECTS: tuple[str, ...] = ("003_cracker_box", "006_mustard_bottle", "021_bleach_cleanser", "035_power_drill")
 """Two hard and two medium benchmark objects (paper classes); the easy ones are solved in one move by every
 policy, and the toy airplane's BFS alone would cost more than the other four together."""
-NOISE_LEARNED = "dqn_double_nr"
+NOISE_LEARNED = "dqn_double_ens_nr"
 """The learned policy of the noise study: the one (of avlib.reproduce.LEARNED) with the fewest average steps in the
 committed results/paper12 (tested)."""
 
