@@ -12,6 +12,7 @@ from avlib.metrics.tables import (
     paper_class,
     per_object_bfs_ratios,
     policy_bfs_ratios,
+    steps_ratio_interval,
     success_curves,
     table1,
     table2_sim,
@@ -227,3 +228,33 @@ def test_table2_sim():
 def test_table2_missing_columns():
     with pytest.raises(ValueError, match=r"\['lift', 'shake'\]"):
         table2_sim(trials().drop(columns=["lift", "shake"]))
+
+
+def _pair_table(ref_steps: dict, pol_steps: dict) -> pd.DataFrame:
+    """Episodes of "ref" and "pol": {object: [steps per pose]} (0 = failure)."""
+    rows = []
+    for name, table in (("ref", ref_steps), ("pol", pol_steps)):
+        for obj, steps in table.items():
+            rows += [{"object": obj, "pose_number": i, "policy": name, "success": s > 0, "steps": s}
+                     for i, s in enumerate(steps)]
+    return pd.DataFrame(rows)
+
+
+def test_steps_ratio_interval_is_the_ratio_of_per_object_means():
+    # ref: 1 step everywhere; pol: a failure (6) on object a's second pose, 2 steps elsewhere;
+    # object b has 4 poses, a has 2: the average is over objects, not episodes
+    ref = {"a": [1, 1], "b": [1, 1, 1, 1]}
+    pol = {"a": [2, 0], "b": [2, 2, 2, 2]}
+    ratio, lo, hi = steps_ratio_interval(_pair_table(ref, pol), "pol", "ref", n_boot=500)
+    assert ratio == pytest.approx(((2 + 6) / 2 + 2) / 2 / 1.0)
+    assert 2.0 <= lo <= ratio <= hi <= 4.0  # a resample of a holds 0, 1 or 2 failures
+    same = steps_ratio_interval(_pair_table(ref, {"a": [2, 2], "b": [2, 2, 2, 2]}), "pol", "ref")
+    assert same == pytest.approx((2.0, 2.0, 2.0))  # no spread between poses: no interval
+
+
+def test_steps_ratio_interval_needs_both_policies_and_pose_numbers():
+    t = _pair_table({"a": [1]}, {"a": [2]})
+    with pytest.raises(ValueError, match="both"):
+        steps_ratio_interval(t, "other", "ref")
+    with pytest.raises(ValueError, match="pose_number"):
+        steps_ratio_interval(t.drop(columns="pose_number"), "pol", "ref")

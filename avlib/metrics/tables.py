@@ -183,6 +183,30 @@ def class_ratio_interval(df: pd.DataFrame, object_id: str, step: int = CLASS_STE
     return (float(lo), float(hi))
 
 
+def steps_ratio_interval(df: pd.DataFrame, policy: str, reference: str = "heuristic3d", n_boot: int = 2000,
+                         level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
+    """(ratio, low, high): `policy`'s average steps over all objects (failures = 6, the mean of the per-object
+    means, as `average_steps` by policy over a full grid) divided by `reference`'s, and a percentile bootstrap
+    interval at `level`. Each object's poses (pose_number) are resampled with replacement, each
+    keeping both policies' episodes, so the interval is the sampling noise of the poses; it says nothing about the
+    spread between training seeds of a learned policy. Poses lacking either policy are dropped."""
+    keys = ["object", "pose_number"]
+    if "pose_number" not in df.columns:
+        raise ValueError("the table has no pose_number column (a benchmark table from avlib.study.load_results has)")
+    d = df[df["policy"].isin([policy, reference])]
+    w = d.assign(_s=lane_steps(d).to_numpy()).pivot_table(index=keys, columns="policy", values="_s", aggfunc="mean")
+    if not {policy, reference} <= set(w.columns):
+        raise ValueError(f"the table needs rows of both {policy!r} and {reference!r}")
+    w = w.dropna()
+    rng = np.random.default_rng(seed)
+    groups = [g[[policy, reference]].to_numpy() for _, g in w.groupby(level="object")]
+    point = np.mean([g.mean(0) for g in groups], axis=0)
+    boot = np.mean([g[rng.integers(0, len(g), size=(n_boot, len(g)))].mean(1) for g in groups], axis=0)
+    ratios = boot[:, 0] / boot[:, 1]
+    lo, hi = np.percentile(ratios, [50 * (1 - level), 50 * (1 + level)])
+    return (float(point[0] / point[1]), float(lo), float(hi))
+
+
 def difficulty_classes(df: pd.DataFrame, step: int = CLASS_STEP) -> pd.DataFrame:
     """Per object: random_step2, bfs_step2, ratio = random/bfs, class (see module doc), paper_class, agrees
     (class == paper_class; None for objects the paper did not test).
