@@ -69,17 +69,30 @@ def test_missing_member_says_which_seed_and_how_to_train_it(models):
 
 
 @pytest.mark.parametrize("meta, why", [({0: {"seed": 5}}, "records seed 5"),
-                                       ({2: {"episodes": 200}}, "episodes differ")])
+                                       ({2: {"episodes": 200}}, "episodes differ"),
+                                       ({0: {"settings": {"loss": "mse"}}}, "settings differ"),
+                                       ({2: {"env": {"objects": ["gasket"]}}}, "env differ")])
 def test_member_of_another_training_is_refused(models, meta, why):
     _write_members(models, meta=meta)
     with pytest.raises(PolicyError, match=why):
         make_policy(NAME)
 
 
+def test_corrupt_member_says_how_to_retrain_that_member(models):
+    paths = _write_members(models)
+    paths[0].write_bytes(b"not a model")
+    with pytest.raises(PolicyError, match=r"seed-0 member .*--seed 0 .*--double"):
+        make_policy(NAME)
+
+
 def test_ensemble_takes_no_epsilon_and_needs_two_members(models):
     _write_members(models)
-    with pytest.raises(PolicyError, match="epsilon"):
-        make_policy(NAME, epsilon=0.1)
+    for name in (NAME, NAME + "_nr"):
+        with pytest.raises(PolicyError, match="epsilon"):
+            make_policy(name, epsilon=0.1)
+    with pytest.raises(PolicyError, match="takes only threads"):
+        make_policy(NAME, min_sep_deg=5.0)
+    assert len(make_policy(NAME + "_nr", threads=1, min_sep_deg=5.0).inner.members) == 3
     with pytest.raises(PolicyError, match="at least 2"):
         DQNEnsemble([make_policy("dqn_double")])
 

@@ -247,14 +247,29 @@ def test_steps_ratio_interval_is_the_ratio_of_per_object_means():
     pol = {"a": [2, 0], "b": [2, 2, 2, 2]}
     ratio, lo, hi = steps_ratio_interval(_pair_table(ref, pol), "pol", "ref", n_boot=500)
     assert ratio == pytest.approx(((2 + 6) / 2 + 2) / 2 / 1.0)
-    assert 2.0 <= lo <= ratio <= hi <= 4.0  # a resample of a holds 0, 1 or 2 failures
-    same = steps_ratio_interval(_pair_table(ref, {"a": [2, 2], "b": [2, 2, 2, 2]}), "pol", "ref")
-    assert same == pytest.approx((2.0, 2.0, 2.0))  # no spread between poses: no interval
+    assert 2.0 <= lo < ratio < hi <= 4.0  # a resample of a holds 0, 1 or 2 failures
 
 
-def test_steps_ratio_interval_needs_both_policies_and_pose_numbers():
-    t = _pair_table({"a": [1]}, {"a": [2]})
+def test_steps_ratio_interval_pairs_the_policies_and_resamples_within_objects():
+    # pol takes twice ref's steps on every pose while ref varies between poses: a paired resample always gives
+    # exactly 2, an unpaired one would not
+    assert steps_ratio_interval(_pair_table({"a": [1, 2, 1, 2, 1]}, {"a": [2, 4, 2, 4, 2]}), "pol", "ref"
+                                ) == pytest.approx((2.0, 2.0, 2.0))
+    # every pose of an object alike, objects unlike: resampled within objects there is nothing to vary (pooled
+    # over objects, the share of a and b would)
+    t = _pair_table({"a": [1] * 4, "b": [1] * 4}, {"a": [1] * 4, "b": [3] * 4})
+    assert steps_ratio_interval(t, "pol", "ref") == pytest.approx((2.0, 2.0, 2.0))
+
+
+def test_steps_ratio_interval_refuses_what_it_cannot_compare():
+    t = _pair_table({"a": [1], "b": [1]}, {"a": [2], "b": [2]})
     with pytest.raises(ValueError, match="both"):
         steps_ratio_interval(t, "other", "ref")
     with pytest.raises(ValueError, match="pose_number"):
         steps_ratio_interval(t.drop(columns="pose_number"), "pol", "ref")
+    with pytest.raises(ValueError, match="different objects.*b"):
+        steps_ratio_interval(t[~((t["policy"] == "pol") & (t["object"] == "b"))], "pol", "ref")
+    with pytest.raises(ValueError, match="jumps"):
+        steps_ratio_interval(t.replace({"policy": {"pol": "infogain"}}), "infogain", "ref")
+    with pytest.raises(ValueError, match="level"):
+        steps_ratio_interval(t, "pol", "ref", level=95)

@@ -187,19 +187,32 @@ def steps_ratio_interval(df: pd.DataFrame, policy: str, reference: str = "heuris
                          level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
     """(ratio, low, high): `policy`'s average steps over all objects (failures = 6, the mean of the per-object
     means, as `average_steps` by policy over a full grid) divided by `reference`'s, and a percentile bootstrap
-    interval at `level`. Each object's poses (pose_number) are resampled with replacement, each
-    keeping both policies' episodes, so the interval is the sampling noise of the poses; it says nothing about the
-    spread between training seeds of a learned policy. Poses lacking either policy are dropped."""
-    keys = ["object", "pose_number"]
+    interval at `level`. Each object's poses (pose_number) are resampled with replacement, each keeping both
+    policies' episodes, so the interval is the sampling noise of the poses; it says nothing about the spread
+    between training seeds of a learned policy. Both policies must be step-wise and have rows on the same objects;
+    poses that lack either policy are dropped."""
     if "pose_number" not in df.columns:
         raise ValueError("the table has no pose_number column (a benchmark table from avlib.study.load_results has)")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level is a probability in (0, 1), e.g. 0.95; got {level}")
+    jumps = [p for p in (policy, reference) if not is_stepwise(p)]
+    if jumps:
+        raise ValueError(f"{', '.join(jumps)} jumps between fixed viewpoints: its steps are not comparable with a "
+                         "step-wise policy's")
     d = df[df["policy"].isin([policy, reference])]
-    w = d.assign(_s=lane_steps(d).to_numpy()).pivot_table(index=keys, columns="policy", values="_s", aggfunc="mean")
-    if not {policy, reference} <= set(w.columns):
+    objs = {p: set(d.loc[d["policy"] == p, "object"]) for p in (policy, reference)}
+    if not objs[policy] or not objs[reference]:
         raise ValueError(f"the table needs rows of both {policy!r} and {reference!r}")
-    w = w.dropna()
-    rng = np.random.default_rng(seed)
+    if objs[policy] != objs[reference]:
+        odd = sorted(objs[policy] ^ objs[reference])
+        raise ValueError(f"{policy!r} and {reference!r} were run on different objects ({', '.join(odd)} only one of "
+                         "them): select the common objects first")
+    w = d.assign(_s=lane_steps(d).to_numpy()).pivot_table(index=["object", "pose_number"], columns="policy",
+                                                         values="_s", aggfunc="mean").dropna()
     groups = [g[[policy, reference]].to_numpy() for _, g in w.groupby(level="object")]
+    if len(groups) < len(objs[policy]):
+        raise ValueError(f"{policy!r} and {reference!r} share no pose on some object: compare runs of the same grid")
+    rng = np.random.default_rng(seed)
     point = np.mean([g.mean(0) for g in groups], axis=0)
     boot = np.mean([g[rng.integers(0, len(g), size=(n_boot, len(g)))].mean(1) for g in groups], axis=0)
     ratios = boot[:, 0] / boot[:, 1]

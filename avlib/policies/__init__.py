@@ -170,8 +170,9 @@ def _dqn_ensemble(name: str) -> Callable[..., Policy]:
         from avlib.policies.ensemble import build_ensemble
 
         if kwargs:
-            raise PolicyError(f"{name} is a greedy seed ensemble and takes no {', '.join(sorted(kwargs))} "
-                              "(epsilon, model: use dqn or a single variant)")
+            raise PolicyError(f"{name} is a greedy seed ensemble and takes only threads= (got "
+                              f"{', '.join(sorted(kwargs))}): for epsilon-greedy play or another model file use "
+                              f"{DQN_ENSEMBLES[name][0]}, for the no-revisit rule {name}{NR_SUFFIX}")
         return build_ensemble(name, config, threads=threads)
     build.__qualname__ = f"dqn_ensemble_{name}"
     return build

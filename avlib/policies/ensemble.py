@@ -10,7 +10,9 @@ Registered ensembles (avlib.policies.models.DQN_ENSEMBLES): `<name>` = the train
 (`dqn` or a DQN_VARIANTS entry) with the listed seeds. The member of seed DQN_SEED is the committed model of
 `base` itself (models_dir(base)/dqn.pt); the others live in models_dir(<name>)/seed<S>/dqn.pt. A member whose
 recorded seed, settings, episode count or environment differ from the base model's is refused: the ensemble is
-exactly "the same training, other seeds".
+exactly "the same training, other seeds". The code version a member was trained with is not compared (for the
+committed members no file the training depends on changed between their commits, docs/choices.md C31): retraining
+the base model with other code is the user's call, and the study manifest's model hash records it.
 """
 from __future__ import annotations
 
@@ -91,7 +93,13 @@ def build_ensemble(name: str, config: AvConfig | None = None, threads: int | Non
         raise PolicyError(f"{name} averages the Q-networks of seeds {', '.join(str(s) for s, _ in paths)}; "
                           f"missing {', '.join(str(p) for _, p in missing)}: train "
                           + " and ".join(f"`{member_hint(name, s)}`" for s, _ in missing))
-    members = [DQNPolicy(config, model=p, threads=threads) for _, p in paths]
+    members = []
+    for s, p in paths:
+        try:
+            members.append(DQNPolicy(config, model=p, threads=threads))
+        except PolicyError as exc:  # corrupt or foreign file: say how to retrain this member, not the paper's dqn
+            raise PolicyError(f"{name}: the seed-{s} member {p} cannot be used ({str(exc).split('. ')[0]}); "
+                              f"retrain it with `{member_hint(name, s)}`") from exc
     ref = members[[s for s, _ in paths].index(DQN_SEED)] if DQN_SEED in [s for s, _ in paths] else members[0]
     for (s, p), m in zip(paths, members):
         bad = [k for k in _SAME if m.metadata.get(k) != ref.metadata.get(k)]

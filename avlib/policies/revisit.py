@@ -16,8 +16,8 @@ the inner policy's own choice (the best score). Ties keep the lower direction in
 the model can never predict (a class absent from its training data, score -inf) come last, in index order. The
 viewsphere is the state's (`state.config`, the one the episode engine moves on), else the constructor's.
 
-Registered as `<name>_nr` for pca_lda, pca_lr, dqn, their multi-label variants and dqn_double
-(avlib.policies.NO_REVISIT); the paper's policies keep their names and behaviour.
+Registered as `<name>_nr` for pca_lda, pca_lr, dqn, their multi-label variants, dqn_double and the Q-network
+seed ensembles dqn_ens, dqn_double_ens (avlib.policies.NO_REVISIT); the paper's policies keep their names and behaviour.
 """
 from __future__ import annotations
 
