@@ -16,8 +16,6 @@ the base model with other code is the user's call, and the study manifest's mode
 """
 from __future__ import annotations
 
-import hashlib
-from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -25,7 +23,13 @@ import numpy as np
 from avlib.config import AvConfig
 from avlib.paths import models_dir
 from avlib.policies.base import PolicyError
-from avlib.policies.models import DQN_ENSEMBLES, DQN_SEED, DQN_VARIANTS, dqn_model_path, dqn_train_hint
+from avlib.policies.models import (  # member_paths: defined beside the model locations
+    DQN_ENSEMBLES,
+    DQN_SEED,
+    DQN_VARIANTS,
+    dqn_train_hint,
+    member_paths,
+)
 
 if TYPE_CHECKING:
     from avlib.geometry import Viewpoint
@@ -33,22 +37,6 @@ if TYPE_CHECKING:
     from avlib.policies.dqn_policy import DQNPolicy
 
 _SAME = ("settings", "episodes", "env")  # metadata every member shares with the base model
-
-
-def member_paths(name: str) -> list[tuple[int, Path]]:
-    """(seed, dqn.pt path) of every member of the registered ensemble `name`, in seed order."""
-    if name not in DQN_ENSEMBLES:
-        raise PolicyError(f"unknown Q-network ensemble {name!r}: {', '.join(DQN_ENSEMBLES)}")
-    base, seeds = DQN_ENSEMBLES[name]
-    return [(s, dqn_model_path(models_dir(base) if s == DQN_SEED else models_dir(name) / f"seed{s}"))
-            for s in seeds]
-
-
-def members_sha256(paths: Sequence[Path]) -> str:
-    """One provenance hash for several model files: sha256 of their sha256s, in order."""
-    from avlib.files import file_sha256
-
-    return hashlib.sha256("\n".join(file_sha256(p) for p in paths).encode()).hexdigest()
 
 
 def member_hint(name: str, seed: int) -> str:

@@ -96,6 +96,25 @@ def load_dqn_model(path: str | Path) -> tuple[QNetwork, dict]:
     return q, meta
 
 
+def member_paths(name: str) -> list[tuple[int, Path]]:
+    """(seed, dqn.pt path) of every member of the DQN_ENSEMBLES entry `name`, in seed order: the DQN_SEED member
+    is the base's own model (models_dir(base)), the others models_dir(name)/seed<S>."""
+    if name not in DQN_ENSEMBLES:
+        raise PolicyError(f"unknown Q-network ensemble {name!r}: {', '.join(DQN_ENSEMBLES)}")
+    base, seeds = DQN_ENSEMBLES[name]
+    return [(s, dqn_model_path(models_dir(base) if s == DQN_SEED else models_dir(name) / f"seed{s}"))
+            for s in seeds]
+
+
+def members_sha256(paths) -> str:
+    """One provenance hash for several model files: sha256 of their sha256s, in order."""
+    import hashlib
+
+    from avlib.files import file_sha256
+
+    return hashlib.sha256("\n".join(file_sha256(p) for p in paths).encode()).hexdigest()
+
+
 def model_files(policies) -> dict[str, dict[str, str]]:
     """The trained model file each of `policies` would load now, for provenance: policy -> {"path", "sha256"}.
     Policies without a model (random, the heuristics, BFS) and models not trained yet are left out."""
@@ -111,8 +130,6 @@ def model_files(policies) -> dict[str, dict[str, str]]:
         elif name in DQN_VARIANTS:
             p = dqn_model_path(models_dir(name))
         elif name in DQN_ENSEMBLES:
-            from avlib.policies.ensemble import member_paths, members_sha256
-
             paths = [q for _, q in member_paths(name)]
             if all(q.is_file() for q in paths):
                 out[policy] = {"path": ";".join(str(q) for q in paths), "sha256": members_sha256(paths)}
