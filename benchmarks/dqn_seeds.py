@@ -15,7 +15,7 @@ with <tmp>/dqn a link to the candidate (resumable: a rerun skips stored episodes
 learning curve's last 100 episodes, the average steps (failures = 6 moves), the success rate, the average steps
 per object, and the candidate with the fewest average steps (ties: higher success). No assertions.
 
-Usage: python benchmarks/dqn_seeds.py DIR [DIR ...] [--objects train] [--poses 50] [--seed 7] [--workers 1]
+Usage: python benchmarks/dqn_seeds.py [DIR ...] [--objects train] [--poses 50] [--seed 7] [--workers 1]
        [--out /tmp/avlib_dqn_seeds]
 """
 from __future__ import annotations
@@ -36,13 +36,18 @@ def main() -> None:
     from avlib.study.store import load_results
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("models", nargs="+", help="folders holding a dqn.pt")
+    p.add_argument("models", nargs="*", help="folders holding a dqn.pt (default: the committed dqn and dqn_double, "
+                                             "so that `make bench` runs it)")
     p.add_argument("--objects", default="train", help="validation objects (default: the six training objects)")
     p.add_argument("--poses", type=int, default=50)
     p.add_argument("--seed", type=int, default=7, help="grid seed (the benchmark's is 0)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--out", default=str(Path(tempfile.gettempdir()) / "avlib_dqn_seeds"))
     args = p.parse_args()
+    if not args.models:
+        from avlib.paths import models_dir
+
+        args.models = [str(models_dir("dqn")), str(models_dir("dqn_double"))]
     rows, per = [], []
     for m in args.models:
         d = Path(m).resolve()
