@@ -38,16 +38,15 @@ def _register() -> None:
     module by the benchmark's processes)."""
     from avlib.policies import PolicyError, register_policy
     from avlib.policies.dqn_policy import DQNPolicy
-    from avlib.policies.ensemble import DQNEnsemble
+    from avlib.policies.ensemble import DQNEnsemble, metadata_mismatch
     from avlib.policies.revisit import NoRevisit
 
     dirs = [d for d in os.environ.get(MEMBERS_ENV, "").split(os.pathsep) if d]
 
     def members(config=None):
         pols = [DQNPolicy(config, model=d) for d in dirs]
-        ref = pols[0].metadata
         for p in pols[1:]:
-            bad = [k for k in ("settings", "episodes", "env") if p.metadata.get(k) != ref.get(k)]
+            bad = metadata_mismatch(p, pols[0])
             if bad:
                 raise PolicyError(f"{p.model_path}: {', '.join(bad)} differ from {pols[0].model_path}")
         seeds = [p.metadata.get("seed") for p in pols]

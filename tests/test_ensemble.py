@@ -104,3 +104,12 @@ def test_provenance_hash_changes_with_any_member(models):
     torch.manual_seed(7)
     save_model(paths[-1], QNetwork(52, 8), {**META, "seed": 2})
     assert model_files([NAME])[NAME]["sha256"] != before[NAME]["sha256"]
+
+
+def test_metadata_mismatch_names_what_differs_besides_the_seed(models):
+    from avlib.policies.ensemble import metadata_mismatch
+
+    paths = _write_members(models, meta={2: {"episodes": 200, "env": {"objects": ["gasket"]}}})
+    a, b, c = (DQNPolicy(model=p) for p in paths)
+    assert metadata_mismatch(b, a) == []  # seeds 0 and 1 differ only in their seed
+    assert metadata_mismatch(c, a) == ["episodes", "env"]

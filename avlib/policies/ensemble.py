@@ -21,7 +21,6 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from avlib.config import AvConfig
-from avlib.paths import models_dir
 from avlib.policies.base import PolicyError
 from avlib.policies.models import (  # member_paths: defined beside the model locations
     DQN_ENSEMBLES,
@@ -40,10 +39,15 @@ _SAME = ("settings", "episodes", "env")  # metadata every member shares with the
 
 
 def member_hint(name: str, seed: int) -> str:
-    """The command that trains the member of `seed` of ensemble `name`."""
-    base, _ = DQN_ENSEMBLES[name]
-    out = models_dir(base) if seed == DQN_SEED else models_dir(name) / f"seed{seed}"
-    return dqn_train_hint(DQN_VARIANTS.get(base, ""), out, seed=seed)
+    """The command that trains the member of `seed` of ensemble `name` into its folder (member_paths)."""
+    return dqn_train_hint(DQN_VARIANTS.get(DQN_ENSEMBLES[name][0], ""), dict(member_paths(name))[seed].parent,
+                          seed=seed)
+
+
+def metadata_mismatch(member: DQNPolicy, ref: DQNPolicy) -> list[str]:
+    """The metadata keys (settings, episodes, env) in which `member` was trained unlike `ref`: an ensemble's
+    members must differ only in their seed."""
+    return [k for k in _SAME if member.metadata.get(k) != ref.metadata.get(k)]
 
 
 class DQNEnsemble:
@@ -88,9 +92,10 @@ def build_ensemble(name: str, config: AvConfig | None = None, threads: int | Non
         except PolicyError as exc:  # corrupt or foreign file: say how to retrain this member, not the paper's dqn
             raise PolicyError(f"{name}: the seed-{s} member {p} cannot be used ({str(exc).split('. ')[0]}); "
                               f"retrain it with `{member_hint(name, s)}`") from exc
-    ref = members[[s for s, _ in paths].index(DQN_SEED)] if DQN_SEED in [s for s, _ in paths] else members[0]
+    seeds = [s for s, _ in paths]
+    ref = members[seeds.index(DQN_SEED)] if DQN_SEED in seeds else members[0]
     for (s, p), m in zip(paths, members):
-        bad = [k for k in _SAME if m.metadata.get(k) != ref.metadata.get(k)]
+        bad = metadata_mismatch(m, ref)
         if m.metadata.get("seed") != s:
             what = f"it records seed {m.metadata.get('seed')}"
         elif bad:
