@@ -1,0 +1,57 @@
+"""benchmarks/reproduce_check.py: the stage-by-stage comparison of a reproduce run with the committed results."""
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def rc():
+    spec = importlib.util.spec_from_file_location("reproduce_check", ROOT / "benchmarks" / "reproduce_check.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_compare_matches_by_key_and_finds_each_difference(rc):
+    old = pd.DataFrame({"k": [1, 2, 3, 4], "label": [0, 1, 2, 3], "q": [1.0, 2.0, float("nan"), 4.0],
+                        "path": [[1, 2], [3], [], [5]]})
+    new = old.iloc[[3, 2, 1, 0]].copy()  # another order: rows are matched by key, not position
+    new.loc[new["k"] == 2, "q"] = 2.0 + 1e-6  # over the 1e-9 tolerance
+    new.loc[new["k"] == 4, "path"] = pd.Series([[5, 6]], index=new.index[new["k"] == 4])
+    new = pd.concat([new[new["k"] != 1], pd.DataFrame({"k": [9], "label": [0], "q": [0.0], "path": [[0]]})])
+    res = rc.compare(new, old, ["k"], ["label", "q", "path"])
+    assert (res["matched"], res["only_new"], res["only_old"]) == (3, 1, 1)
+    assert res["per_column"] == {"label": 3, "q": 2, "path": 2}  # NaN == NaN; k=2's q and k=4's path differ
+    assert res["identical"] == 1  # k=3 only
+
+
+def test_committed_results_agree_with_themselves(rc, tmp_path):
+    """A 'run' that is the committed results themselves agrees on every row of every stage."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "models").symlink_to(ROOT / "results" / "models")
+    (run / "paper12").symlink_to(ROOT / "results" / "paper12")
+    models, bench = ROOT / "results" / "models", ROOT / "results" / "paper12"
+    data = rc.check_data(run / "models", models)
+    assert data["matched"] == data["identical"] == data["old"] > 20000 and data["only_new"] == 0
+    fit = rc.check_fit(run / "models", models)
+    assert all(v["same_prediction"] == v["states"] for v in fit.values())
+    dqn = rc.check_dqn(run / "models", models)
+    assert dqn["same_weights_file"] and dqn["first_differing_episode"] is None
+    trials = rc.check_trials(run / "paper12", bench)
+    assert trials["matched"] == trials["identical"] == 54
+
+
+def test_refuses_a_folder_without_a_reproduce_record(rc, tmp_path, capsys):
+    assert rc.main([str(tmp_path)]) == 2
+    assert "reproduce.json not found" in capsys.readouterr().err
+    (tmp_path / "reproduce.json").write_text(json.dumps({"stages": {}}))
+    assert rc.main([str(tmp_path)]) == 0
+    assert "not finished in this run" in capsys.readouterr().out
