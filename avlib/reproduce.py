@@ -9,8 +9,10 @@ Stages, in order (full size = the paper's; `smoke=True` = the same chain in minu
     table2  Table 2 in simulation (avlib.study.table2.run_table2; a minute, re-run whole if interrupted)
     report  figures, tables and the comparison with the paper (avlib.metrics.report.write_report)
 
-Each finished stage is recorded in <out>/reproduce.json with its parameters; a rerun skips the finished stages
-whose parameters are unchanged and resumes the one that was interrupted. Folders: at full size the committed
+Each finished stage is recorded in <out>/reproduce.json with its parameters and its wall seconds; a rerun skips the
+finished stages whose parameters are unchanged and resumes the one that was interrupted. The running stage's
+seconds are kept in the record's "running" entry (every HEARTBEAT_S, and at an interrupt), so a resumed stage's
+"seconds" add up all its segments ("segments", "seconds_last_segment"). Folders: at full size the committed
 ones (results/models/{ssl,dqn}, results/paper12, figures/paper12); at smoke size everything goes under `out`
 (default results/reproduce_smoke), and the benchmark's learned policies read the models trained there.
 """
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -282,9 +285,12 @@ def reproduce(plan: Plan, stages: tuple[str, ...] = STAGES, progress: bool = Tru
             "aside and rerun, use --out DIR for a fresh run, or --stages bench,table2,report to keep the models")
     plan.state.parent.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
+    lock = threading.Lock()
 
     def save() -> None:
-        atomic_write(plan.state, lambda fh: fh.write(json.dumps(state, indent=2).encode()))
+        with lock:
+            text = json.dumps(state, indent=2).encode()
+        atomic_write(plan.state, lambda fh: fh.write(text))
 
     for i, stage in enumerate(todo):
         head = f"[{i + 1}/{len(todo)}] {stage}"
@@ -293,18 +299,72 @@ def reproduce(plan: Plan, stages: tuple[str, ...] = STAGES, progress: bool = Tru
             continue
         for later in _dependents(stage) | {stage}:  # their records no longer hold, even if this run stops here
             state["stages"].pop(later, None)
+        before = _earlier_segments(state.get("running"), stage, plan.params(stage))
+        state["running"] = {"stage": stage, "params": plan.params(stage), "segments": before, "seconds": 0.0}
         save()
-        log(f"{head}: running")
+        log(f"{head}: running" + (f" (resumed; {sum(before):.0f} s in {len(before)} earlier segment(s))"
+                                   if before else ""))
         t0 = time.perf_counter()
         inputs = _fingerprints(stage, plan)
-        summary = run_stage(stage, plan, progress)
+        with _Heartbeat(state["running"], t0, lock, save):
+            summary = run_stage(stage, plan, progress)
         secs = time.perf_counter() - t0
+        state.pop("running", None)
+        total = sum(before) + secs
         state["stages"][stage] = {"params": plan.params(stage), "inputs": inputs, "summary": summary,
-                                  "seconds": round(secs, 1), "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+                                  "seconds": round(total, 1), "segments": len(before) + 1,
+                                  "seconds_last_segment": round(secs, 1),
+                                  "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         save()
-        log(f"{head}: done in {secs:.0f} s")
+        log(f"{head}: done in {secs:.0f} s" + (f" ({total:.0f} s in {len(before) + 1} segments)" if before else ""))
     state["seconds_this_run"] = round(time.perf_counter() - t_all, 1)
     return state
+
+
+HEARTBEAT_S = 30.0
+"""How often (s) the running stage's seconds are written to the record: a killed run loses at most this much of
+its last segment's time (an interrupt or an exception records it exactly)."""
+
+
+def _earlier_segments(running: object, stage: str, params: dict) -> list[float]:
+    """Seconds of the earlier, interrupted segments of `stage` (same parameters) in the record's "running" entry."""
+    if not (isinstance(running, dict) and running.get("stage") == stage and running.get("params") == params):
+        return []
+    segs = running.get("segments")
+    last = running.get("seconds")
+    if not isinstance(segs, list) or not all(isinstance(x, (int, float)) for x in segs) or \
+            not isinstance(last, (int, float)):
+        return []
+    return [float(x) for x in segs] + ([float(last)] if last > 0 else [])
+
+
+class _Heartbeat:
+    """While the stage runs, writes its seconds so far into `running["seconds"]` every HEARTBEAT_S (and once more
+    when it ends, also by an exception or Ctrl-C), saving the record each time."""
+
+    def __init__(self, running: dict, t0: float, lock: threading.Lock, save: Callable[[], None]):
+        self.running, self.t0, self.lock, self.save = running, t0, lock, save
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._beat, name="reproduce-heartbeat", daemon=True)
+
+    def _tick(self) -> None:
+        with self.lock:
+            self.running["seconds"] = round(time.perf_counter() - self.t0, 1)
+        self.save()
+
+    def _beat(self) -> None:
+        while not self.stop.wait(HEARTBEAT_S):
+            self._tick()
+
+    def __enter__(self) -> "_Heartbeat":
+        self.thread.start()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.stop.set()
+        self.thread.join()
+        if exc_type is not None:  # the interrupted segment, exactly
+            self._tick()
 
 
 def where(plan: Plan) -> list[str]:

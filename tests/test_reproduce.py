@@ -129,3 +129,53 @@ def test_the_full_size_chain_trains_the_committed_q_networks_seed(tmp_path, monk
     run_stage("dqn", plan, progress=False)
     assert seen["seed"] == DQN_SEED
     assert seen["episodes"] == 1300
+
+
+def test_a_resumed_stage_counts_the_seconds_of_every_segment(tmp_path, monkeypatch):
+    """A stage's recorded seconds add up its segments: one stopped by Ctrl-C (recorded exactly), one killed
+    outright (what the heartbeat last wrote) and the one that finishes it; a stage with other parameters does
+    not inherit them."""
+    import time
+
+    import avlib.reproduce as rp
+
+    monkeypatch.setattr(rp, "HEARTBEAT_S", 0.02)
+    plan = make_plan(True, tmp_path)
+    killed: list[str] = []
+
+    def interrupted(stage, plan, progress):
+        time.sleep(0.3)
+        raise KeyboardInterrupt
+
+    def beat_then_snapshot(stage, plan, progress):
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < 20:  # until the heartbeat has written this segment's seconds
+            rec = json.loads(plan.state.read_text())["running"]
+            if rec["seconds"] > 0 and rec["segments"]:
+                killed.append(plan.state.read_text())  # the record a SIGKILL now would leave
+                break
+            time.sleep(0.01)
+        raise RuntimeError("stop")
+
+    monkeypatch.setattr(rp, "run_stage", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(plan, ("data",), progress=False, log=lambda s: None)
+    first = json.loads(plan.state.read_text())["running"]
+    assert first["stage"] == "data" and first["segments"] == [] and first["seconds"] >= 0.3
+    monkeypatch.setattr(rp, "run_stage", beat_then_snapshot)
+    with pytest.raises(RuntimeError):
+        reproduce(plan, ("data",), progress=False, log=lambda s: None)
+    plan.state.write_text(killed[0])
+    second = json.loads(killed[0])["running"]
+    assert second["segments"] == [first["seconds"]] and second["seconds"] > 0
+
+    monkeypatch.setattr(rp, "run_stage", lambda stage, plan, progress: (time.sleep(0.1), {})[1])
+    lines: list[str] = []
+    state = reproduce(plan, ("data",), progress=False, log=lines.append)
+    done = state["stages"]["data"]
+    assert done["segments"] == 3 and "running" not in state
+    assert done["seconds_last_segment"] >= 0.1
+    assert abs(done["seconds"] - (first["seconds"] + second["seconds"] + done["seconds_last_segment"])) <= 0.11
+    assert any("resumed" in s for s in lines)
+    assert rp._earlier_segments({**second, "params": {"other": 1}}, "data", plan.params("data")) == []
+    assert rp._earlier_segments(second, "fit", plan.params("fit")) == []
