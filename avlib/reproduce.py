@@ -288,9 +288,9 @@ def reproduce(plan: Plan, stages: tuple[str, ...] = STAGES, progress: bool = Tru
     lock = threading.Lock()
 
     def save() -> None:
-        with lock:
+        with lock:  # one writer at a time: the heartbeat thread saves too
             text = json.dumps(state, indent=2).encode()
-        atomic_write(plan.state, lambda fh: fh.write(text))
+            atomic_write(plan.state, lambda fh: fh.write(text))
 
     for i, stage in enumerate(todo):
         head = f"[{i + 1}/{len(todo)}] {stage}"
@@ -350,7 +350,7 @@ class _Heartbeat:
     def _tick(self) -> None:
         with self.lock:
             self.running["seconds"] = round(time.perf_counter() - self.t0, 1)
-        self.save()
+        self.save()  # takes the lock again (not reentrant: released above)
 
     def _beat(self) -> None:
         while not self.stop.wait(HEARTBEAT_S):
