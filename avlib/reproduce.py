@@ -102,7 +102,7 @@ def make_plan(smoke: bool = False, out: str | Path | None = None, workers: int =
 
 def _load_state(path: Path) -> dict:
     if not path.is_file():
-        return {"stages": {}}
+        return {"stages": {}, "running": {}}
     try:
         st = json.loads(path.read_text())
     except ValueError:
@@ -112,6 +112,9 @@ def _load_state(path: Path) -> dict:
             not all(isinstance(v, dict) for v in st["stages"].values()):
         raise ReproduceError(f"{path} is not a reproduce record: move it aside and rerun (finished stages resume "
                              "from their own stores)")
+    run = st.get("running")
+    if not (isinstance(run, dict) and all(isinstance(v, dict) for v in run.values())):
+        st["running"] = {}  # none, or unreadable: earlier segments' seconds are not counted
     return st
 
 
@@ -262,8 +265,11 @@ def plan_stages(plan: Plan, stages: tuple[str, ...], state: dict) -> list[str]:
 def reproduce(plan: Plan, stages: tuple[str, ...] = STAGES, progress: bool = True,
               log: Callable[[str], None] = print) -> dict:
     """Run the stages of `plan` in order, skipping those finished before (same parameters, same input files by
-    sha256, outputs present) unless a stage they read runs now. Returns the record ({"stages": {name: {"params",
-    "inputs", "summary", "seconds", "finished"}}}).
+    sha256, outputs present) unless a stage they read runs now. Returns the record: {"stages": {name: {"params",
+    "inputs", "summary", "seconds", "segments", "seconds_last_segment", "finished"}}, "running": {name: {"params",
+    "inputs", "segments", "seconds"}} for stages begun but not finished, "seconds_this_run"}. A stage's "seconds"
+    is the wall time of all its segments (runs that resumed it with the same parameters and inputs), work redone
+    after an interrupt included (Table 2 restarts whole).
 
     A benchmark store that holds learned-policy rows is never mixed with rows of other models: when the data,
     the fitting or the DQN would run again before the benchmark, nothing runs and a ReproduceError says to move
@@ -275,8 +281,9 @@ def reproduce(plan: Plan, stages: tuple[str, ...] = STAGES, progress: bool = Tru
     todo = [s for s in STAGES if s in stages]
     will = plan_stages(plan, stages, state)
     retrain = [s for s in will if s in ("data", "fit", "dqn")]
-    rec = state["stages"].get("bench")
-    swapped = rec is not None and rec.get("inputs") != _fingerprints("bench", plan)  # models replaced since
+    bench_inputs = _fingerprints("bench", plan)
+    rec = state["stages"].get("bench") or state["running"].get("bench")  # finished, or begun and interrupted
+    swapped = rec is not None and rec.get("inputs") != bench_inputs  # models replaced since
     if "bench" in will and (retrain or swapped) and _stored_learned_rows(plan.bench):
         why = f"this run would train them again ({', '.join(retrain)})" if retrain else \
             "the model files changed since the benchmark ran"
@@ -299,17 +306,18 @@ def reproduce(plan: Plan, stages: tuple[str, ...] = STAGES, progress: bool = Tru
             continue
         for later in _dependents(stage) | {stage}:  # their records no longer hold, even if this run stops here
             state["stages"].pop(later, None)
-        before = _earlier_segments(state.get("running"), stage, plan.params(stage))
-        state["running"] = {"stage": stage, "params": plan.params(stage), "segments": before, "seconds": 0.0}
+        inputs = _fingerprints(stage, plan)
+        before = _earlier_segments(state["running"].get(stage), plan.params(stage), inputs)
+        running = state["running"][stage] = {"params": plan.params(stage), "inputs": inputs, "segments": before,
+                                             "seconds": 0.0}
         save()
         log(f"{head}: running" + (f" (resumed; {sum(before):.0f} s in {len(before)} earlier segment(s))"
                                    if before else ""))
         t0 = time.perf_counter()
-        inputs = _fingerprints(stage, plan)
-        with _Heartbeat(state["running"], t0, lock, save):
+        with _Heartbeat(running, t0, lock, save, log):
             summary = run_stage(stage, plan, progress)
         secs = time.perf_counter() - t0
-        state.pop("running", None)
+        state["running"].pop(stage, None)
         total = sum(before) + secs
         state["stages"][stage] = {"params": plan.params(stage), "inputs": inputs, "summary": summary,
                                   "seconds": round(total, 1), "segments": len(before) + 1,
@@ -326,31 +334,41 @@ HEARTBEAT_S = 30.0
 its last segment's time (an interrupt or an exception records it exactly)."""
 
 
-def _earlier_segments(running: object, stage: str, params: dict) -> list[float]:
-    """Seconds of the earlier, interrupted segments of `stage` (same parameters) in the record's "running" entry."""
-    if not (isinstance(running, dict) and running.get("stage") == stage and running.get("params") == params):
+def _earlier_segments(running: object, params: dict, inputs: dict) -> list[float]:
+    """Seconds (wall) of a stage's earlier, interrupted segments from its "running" entry, when they ran with the
+    same parameters and inputs (else none: that work does not count towards this run). A segment killed before
+    its first heartbeat counts with 0 s."""
+    if not (isinstance(running, dict) and running.get("params") == params and running.get("inputs") == inputs):
         return []
-    segs = running.get("segments")
-    last = running.get("seconds")
+    segs, last = running.get("segments"), running.get("seconds")
     if not isinstance(segs, list) or not all(isinstance(x, (int, float)) for x in segs) or \
             not isinstance(last, (int, float)):
         return []
-    return [float(x) for x in segs] + ([float(last)] if last > 0 else [])
+    return [float(x) for x in segs] + [float(last)]
 
 
 class _Heartbeat:
     """While the stage runs, writes its seconds so far into `running["seconds"]` every HEARTBEAT_S (and once more
-    when it ends, also by an exception or Ctrl-C), saving the record each time."""
+    when it ends by an exception or Ctrl-C), saving the record each time. A failed save (disk full, folder gone)
+    is reported once through `log` and never replaces the stage's own error."""
 
-    def __init__(self, running: dict, t0: float, lock: threading.Lock, save: Callable[[], None]):
-        self.running, self.t0, self.lock, self.save = running, t0, lock, save
+    def __init__(self, running: dict, t0: float, lock: threading.Lock, save: Callable[[], None],
+                 log: Callable[[str], None]):
+        self.running, self.t0, self.lock, self.save, self.log = running, t0, lock, save, log
         self.stop = threading.Event()
+        self.failed = False
         self.thread = threading.Thread(target=self._beat, name="reproduce-heartbeat", daemon=True)
 
     def _tick(self) -> None:
         with self.lock:
             self.running["seconds"] = round(time.perf_counter() - self.t0, 1)
-        self.save()  # takes the lock again (not reentrant: released above)
+        try:
+            self.save()  # takes the lock again (not reentrant: released above)
+        except OSError as e:
+            if not self.failed:
+                self.failed = True
+                self.log(f"warning: could not update the stage record ({e}); the stage goes on, but if this run "
+                         "is killed its time so far is not counted")
 
     def _beat(self) -> None:
         while not self.stop.wait(HEARTBEAT_S):
@@ -360,7 +378,7 @@ class _Heartbeat:
         self.thread.start()
         return self
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(self, exc_type: type | None, exc: BaseException | None, tb: object) -> None:
         self.stop.set()
         self.thread.join()
         if exc_type is not None:  # the interrupted segment, exactly

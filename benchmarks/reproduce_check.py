@@ -3,14 +3,16 @@
 A fresh full run from a clean clone should give what the repository holds: the same training rows
 (results/models/ssl/data.parquet), the same fitted pipelines (their predictions on every committed state), the
 same Q-network training (learning curve and weights), the same benchmark rows for the policies it ran
-(results/paper12) and the same Table 2 trials. This script counts what agrees and prints the seconds per stage
-recorded in DIR/reproduce.json. It reads files only (a few seconds of CPU).
+(results/paper12) and the same Table 2 trials. This script counts what agrees, prints the wall seconds per stage
+recorded in DIR/reproduce.json (all of a resumed stage's segments) and ends with a verdict: exit 0 when every
+stage finished and agrees on every row and column, 1 otherwise. It reads files only (under a minute of CPU).
 
 Rows are matched by key, never by position: training rows by (object, pose_number, home_node), benchmark rows by
 (object, pose_number, policy), trials by (object, pose_label, policy, seed). Floats agree to 1e-9.
 
-A stage that was interrupted and resumed records only the seconds of its last segment in reproduce.json; the data
-stage's poses also carry their own seconds (`time_s`, summed here per core: divide by the workers for wall time).
+A resumed stage's "seconds" add up its segments ("segments" of them; runs from before that record existed kept
+only the last segment's). The data stage's poses also carry their own seconds (`time_s`, per worker process: their
+sum over the workers is about the stage's wall time).
 
 Usage: python benchmarks/reproduce_check.py DIR [--committed-models results/models] [--committed-bench
        results/paper12]
@@ -21,43 +23,63 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, Iterable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 KEY_DATA = ["object", "pose_number", "home_node"]
 KEY_BENCH = ["object", "pose_number", "policy"]
 KEY_TRIALS = ["object", "pose_label", "policy", "seed"]  # three seeded trials per pose and policy
 
 
-def same(a, b) -> np.ndarray:
-    """Elementwise agreement of two columns: floats to 1e-9 (NaN == NaN), anything else by value (lists too)."""
-    a, b = list(a), list(b)
+def _plain(x: object) -> object:
+    return x.tolist() if isinstance(x, np.ndarray) else x
+
+
+def same(a: Iterable, b: Iterable) -> np.ndarray:
+    """Elementwise agreement of two columns: numbers to 1e-9 (NaN == NaN, inf == inf), anything else (lists,
+    arrays, strings) by value."""
+    a, b = [_plain(x) for x in a], [_plain(x) for x in b]
     out = np.zeros(len(a), bool)
     for i, (x, y) in enumerate(zip(a, b)):
-        if isinstance(x, float) or isinstance(y, float):
+        if isinstance(x, (float, np.floating)) or isinstance(y, (float, np.floating)):
             try:
-                out[i] = (np.isnan(x) and np.isnan(y)) or abs(float(x) - float(y)) <= 1e-9
-            except TypeError:
-                out[i] = False
+                fx, fy = float(x), float(y)
+            except (TypeError, ValueError):
+                continue
+            out[i] = (np.isnan(fx) and np.isnan(fy)) or fx == fy or abs(fx - fy) <= 1e-9
         else:
             out[i] = json.dumps(x, default=str, sort_keys=True) == json.dumps(y, default=str, sort_keys=True)
     return out
 
 
-def compare(new, old, key: list[str], columns: list[str]) -> dict:
-    """Rows of `new` found in `old` by `key`, and per column how many of those agree; the keys only one side has."""
-    m = new.merge(old, on=key, how="outer", suffixes=("", "_old"), indicator=True)
+def compare(new: pd.DataFrame, old: pd.DataFrame, key: list[str], columns: list[str]) -> dict:
+    """Rows of `new` matched with `old` by `key` (unique on both sides), per column how many of those agree, how
+    many agree on every column (a column missing on either side makes none identical), and the keys only one side
+    has."""
+    m = new.merge(old, on=key, how="outer", suffixes=("", "_old"), indicator=True, validate="one_to_one")
     both = m[m["_merge"] == "both"]
-    agree = {c: int(same(both[c], both[c + "_old"]).sum()) for c in columns if c in new and c in old}
-    all_ok = np.ones(len(both), bool)
+    missing = [c for c in columns if c not in new or c not in old]
+    agree = {c: int(same(both[c], both[c + "_old"]).sum()) for c in columns if c not in missing}
+    all_ok = np.full(len(both), not missing)
     for c in agree:
         all_ok &= same(both[c], both[c + "_old"])
     return {"new": int(len(new)), "old": int(len(old)), "matched": int(len(both)),
             "only_new": int((m["_merge"] == "left_only").sum()), "only_old": int((m["_merge"] == "right_only").sum()),
-            "identical": int(all_ok.sum()), "per_column": agree}
+            "identical": int(all_ok.sum()), "per_column": agree, "missing_columns": missing}
+
+
+def agrees(res: dict) -> bool:
+    """Whether a `compare` result holds the same rows on both sides, identical in every column."""
+    return (not res["missing_columns"] and res["only_new"] == 0 and res["only_old"] == 0
+            and res["identical"] == res["matched"] == res["new"] == res["old"])
 
 
 def check_data(new_models: Path, old_models: Path) -> dict:
+    """The training table (models/ssl/data.parquet): every row and column."""
     import pandas as pd
 
     from avlib.learning.selfsup import KNOWN_COLUMNS, STATE_COLUMNS
@@ -66,7 +88,8 @@ def check_data(new_models: Path, old_models: Path) -> dict:
     old = pd.read_parquet(old_models / "ssl" / "data.parquet")
     cols = ["pose_index", "yaw_deg", "home_depth", "label", "steps", "quality", "home_path", "path_dirs",
             *KNOWN_COLUMNS, *STATE_COLUMNS]
-    return compare(new, old, KEY_DATA, cols)
+    res = compare(new, old, KEY_DATA, cols)
+    return {**res, "ok": agrees(res)}
 
 
 def check_fit(new_models: Path, old_models: Path) -> dict:
@@ -77,74 +100,90 @@ def check_fit(new_models: Path, old_models: Path) -> dict:
     from avlib.policies.models import load_ssl_model
 
     X = pd.read_parquet(old_models / "ssl" / "data.parquet")[list(STATE_COLUMNS)].to_numpy()
-    out = {}
+    out: dict = {"ok": True}
     for kind in ("pca_lda", "pca_lr"):
         a, b = new_models / "ssl" / f"{kind}.joblib", old_models / "ssl" / f"{kind}.joblib"
         if not a.is_file():
-            out[kind] = "missing in the run"
+            out[kind], out["ok"] = "missing in the run", False
             continue
-        pa, pb = load_ssl_model(kind, a), load_ssl_model(kind, b)
-        ma = json.loads((a.with_suffix(".json")).read_text())
-        mb = json.loads((b.with_suffix(".json")).read_text())
-        out[kind] = {"states": int(len(X)), "same_prediction": int((pa.predict(X) == pb.predict(X)).sum()),
-                     "held_out_accuracy": [ma.get("held_out_accuracy"), mb.get("held_out_accuracy")]}
+        same_pred = int((load_ssl_model(kind, a).predict(X) == load_ssl_model(kind, b).predict(X)).sum())
+        acc = [json.loads(p.with_suffix(".json").read_text()).get("held_out_accuracy") for p in (a, b)]
+        out[kind] = {"states": int(len(X)), "same_prediction": same_pred, "held_out_accuracy": acc}
+        out["ok"] &= same_pred == len(X) and acc[0] == acc[1]
     return out
 
 
 def check_dqn(new_models: Path, old_models: Path) -> dict:
+    """The Q-network's training: its learning curve episode by episode (wall times aside) and its weights file."""
     import pandas as pd
 
     from avlib.files import file_sha256
 
     a, b = new_models / "dqn", old_models / "dqn"
     if not (a / "dqn.pt").is_file():
-        return {"status": "missing in the run"}
+        return {"status": "missing in the run", "ok": False}
     ca, cb = pd.read_csv(a / "learning_curve.csv"), pd.read_csv(b / "learning_curve.csv")
-    cols = [c for c in ("return", "steps", "success", "object", "epsilon", "loss") if c in ca and c in cb]
+    cols = ["return", "steps", "success", "object", "epsilon", "loss"]
+    missing = [c for c in cols if c not in ca or c not in cb]
     n = min(len(ca), len(cb))
-    agree = np.ones(n, bool)
+    agree = np.full(n, not missing)
     for c in cols:
-        agree &= same(ca[c][:n], cb[c][:n])
-    first = int(np.argmin(agree)) + 1 if not agree.all() else None
+        if c not in missing:
+            agree &= same(ca[c][:n], cb[c][:n])
+    first = int(np.argmin(agree)) + 1 if not agree.all() else (n + 1 if len(ca) != len(cb) else None)
+    weights = file_sha256(a / "dqn.pt") == file_sha256(b / "dqn.pt")
     return {"episodes": [int(len(ca)), int(len(cb))], "same_episodes": int(agree.sum()),
-            "first_differing_episode": first,
-            "same_weights_file": file_sha256(a / "dqn.pt") == file_sha256(b / "dqn.pt")}
+            "first_differing_episode": first, "missing_columns": missing, "same_weights_file": weights,
+            "ok": first is None and weights}
 
 
-def check_bench(new_bench: Path, old_bench: Path) -> dict:
+def check_bench(new_bench: Path, old_bench: Path, policies: Iterable[str] | None = None) -> dict:
+    """Benchmark rows of `policies` (default: those `reproduce` runs at full size) in the run against the committed
+    rows of the same policies; a policy the run lacks is reported (and fails), other policies in it are listed."""
     from avlib.study.store import load_results
 
+    if policies is None:
+        from avlib.study import presets
+
+        policies = presets.benchmark(False).policies
+    want = set(policies)
     new, old = load_results(new_bench), load_results(old_bench)
-    old = old[old["policy"].isin(set(new["policy"]))]
-    cols = ["success", "steps", "path", "grasp_quality", "error"]
+    extra = sorted(set(new["policy"]) - want)  # added to the run's store by hand: not compared
+    new, old = new[new["policy"].isin(want)], old[old["policy"].isin(want)]
+    cols = ["pose_index", "yaw_deg", "seed", "success", "steps", "path", "effective_steps", "grasp_quality",
+            "grasp_width", "grasp", "error"]
     res = compare(new, old, KEY_BENCH, cols)
-    res["policies"] = sorted(set(new["policy"]))
-    return res
+    res["policies_missing_in_run"] = sorted(want - set(new["policy"]))
+    res["policies_not_compared"] = extra
+    return {**res, "ok": agrees(res) and not res["policies_missing_in_run"]}
 
 
 def check_trials(new_bench: Path, old_bench: Path) -> dict:
+    """Table 2's trials (trials.parquet) by (object, pose, policy, seed), their times aside."""
     import pandas as pd
 
     a, b = new_bench / "trials.parquet", old_bench / "trials.parquet"
     if not a.is_file():
-        return {"status": "missing in the run"}
-    cols = ["yaw_deg", "success", "steps", "grasp_quality", "lift", "rotate", "shake", "failed_stage"]
-    return compare(pd.read_parquet(a), pd.read_parquet(b), KEY_TRIALS, cols)
+        return {"status": "missing in the run", "ok": False}
+    cols = ["yaw_deg", "success", "steps", "grasp_quality", "lift", "rotate", "shake", "failed_stage", "reason"]
+    res = compare(pd.read_parquet(a), pd.read_parquet(b), KEY_TRIALS, cols)
+    return {**res, "ok": agrees(res)}
 
 
 def data_seconds(new_models: Path) -> dict:
-    """The data stage's poses: count and their summed seconds (per core) from the generation store."""
+    """The data stage's poses: their count, and the sum and median of their seconds (per worker process)."""
     from avlib.study.store import load_results
 
     gen = new_models / "ssl" / "gen"
     if not gen.is_dir():
         return {}
-    df = load_results(gen, decode=False)
-    return {"poses": int(len(df)), "pose_seconds_sum": round(float(df["time_s"].astype(float).sum()), 1),
-            "pose_seconds_median": round(float(df["time_s"].astype(float).median()), 2)}
+    t = load_results(gen, decode=False)["time_s"].astype(float)
+    return {"poses": int(len(t)), "pose_seconds_sum": round(float(t.sum()), 1),
+            "pose_seconds_median": round(float(t.median()), 2)}
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Print the stage times and each stage's comparison; 0 when all agree, 1 when any differs, 2 on bad input."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path, help="the --out folder of a full-size reproduce run")
     ap.add_argument("--committed-models", type=Path, default=Path("results/models"))
@@ -156,22 +195,33 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     state = json.loads(state_file.read_text())
+    stages = state.get("stages", {})
     models, bench = a.run / "models", a.run / "paper12"
-    print("seconds per stage (reproduce.json; a resumed stage: its last segment only):")
-    for stage, rec in state.get("stages", {}).items():
-        print(f"  {stage:7s} {rec.get('seconds', float('nan')):8.1f} s  finished {rec.get('finished', '?')}")
+    print("wall seconds per stage (reproduce.json; a resumed stage: all its segments):")
+    for stage, rec in stages.items():
+        print(f"  {stage:7s} {rec.get('seconds', float('nan')):8.1f} s in {rec.get('segments', '?')} segment(s), "
+              f"finished {rec.get('finished', '?')}")
+    print(f"  in all  {sum(float(r.get('seconds', 0)) for r in stages.values()):8.1f} s")
+    for stage, rec in (state.get("running") or {}).items():
+        print(f"  {stage:7s} begun, not finished ({rec.get('seconds')} s in its last segment)")
     print("data stage poses:", data_seconds(models))
     checks = {"data": lambda: check_data(models, a.committed_models),
               "fit": lambda: check_fit(models, a.committed_models),
               "dqn": lambda: check_dqn(models, a.committed_models),
               "bench": lambda: check_bench(bench, a.committed_bench),
               "table2": lambda: check_trials(bench, a.committed_bench)}
+    ok = True
     for name, fn in checks.items():
-        if name not in state.get("stages", {}):
-            print(f"{name}: not finished in this run, skipped")
+        if name not in stages:
+            print(f"{name}: not finished in this run")
+            ok = False
             continue
-        print(f"{name}:", json.dumps(fn(), default=str))
-    return 0
+        res = fn()
+        ok &= bool(res["ok"])
+        print(f"{name}:", json.dumps(res, default=str))
+    print("verdict:", "the run agrees with the committed results on every stage" if ok else
+          "the run differs from the committed results, or has not finished (above)")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -132,14 +132,13 @@ def test_the_full_size_chain_trains_the_committed_q_networks_seed(tmp_path, monk
 
 
 def test_a_resumed_stage_counts_the_seconds_of_every_segment(tmp_path, monkeypatch):
-    """A stage's recorded seconds add up its segments: one stopped by Ctrl-C (recorded exactly), one killed
-    outright (what the heartbeat last wrote) and the one that finishes it; a stage with other parameters does
-    not inherit them."""
+    """A stage's recorded seconds add up its segments: one stopped by Ctrl-C (recorded exactly at the interrupt,
+    not at the last heartbeat), one killed outright (what the heartbeat last wrote) and the one that finishes it;
+    another stage running in between does not erase them; other parameters do not inherit them."""
     import time
 
     import avlib.reproduce as rp
 
-    monkeypatch.setattr(rp, "HEARTBEAT_S", 0.02)
     plan = make_plan(True, tmp_path)
     killed: list[str] = []
 
@@ -149,33 +148,91 @@ def test_a_resumed_stage_counts_the_seconds_of_every_segment(tmp_path, monkeypat
 
     def beat_then_snapshot(stage, plan, progress):
         t0 = time.perf_counter()
-        while time.perf_counter() - t0 < 20:  # until the heartbeat has written this segment's seconds
-            rec = json.loads(plan.state.read_text())["running"]
-            if rec["seconds"] > 0 and rec["segments"]:
+        while time.perf_counter() - t0 < 20:  # until the heartbeat has written at least 0.5 s of this segment
+            rec = json.loads(plan.state.read_text())["running"][stage]
+            if rec["seconds"] >= 0.5:
                 killed.append(plan.state.read_text())  # the record a SIGKILL now would leave
                 break
             time.sleep(0.01)
         raise RuntimeError("stop")
 
+    monkeypatch.setattr(rp, "HEARTBEAT_S", 60.0)  # no heartbeat during the first segment: only the interrupt
     monkeypatch.setattr(rp, "run_stage", interrupted)
     with pytest.raises(KeyboardInterrupt):
         reproduce(plan, ("data",), progress=False, log=lambda s: None)
-    first = json.loads(plan.state.read_text())["running"]
-    assert first["stage"] == "data" and first["segments"] == [] and first["seconds"] >= 0.3
+    first = json.loads(plan.state.read_text())["running"]["data"]
+    assert first["segments"] == [] and first["seconds"] >= 0.3
+
+    monkeypatch.setattr(rp, "HEARTBEAT_S", 0.02)
     monkeypatch.setattr(rp, "run_stage", beat_then_snapshot)
     with pytest.raises(RuntimeError):
         reproduce(plan, ("data",), progress=False, log=lambda s: None)
     plan.state.write_text(killed[0])
-    second = json.loads(killed[0])["running"]
-    assert second["segments"] == [first["seconds"]] and second["seconds"] > 0
+    second = json.loads(killed[0])["running"]["data"]
+    assert second["segments"] == [first["seconds"]] and second["seconds"] >= 0.5
 
     monkeypatch.setattr(rp, "run_stage", lambda stage, plan, progress: (time.sleep(0.1), {})[1])
+    reproduce(plan, ("dqn",), progress=False, log=lambda s: None)  # another stage runs and finishes in between
     lines: list[str] = []
     state = reproduce(plan, ("data",), progress=False, log=lines.append)
     done = state["stages"]["data"]
-    assert done["segments"] == 3 and "running" not in state
+    assert done["segments"] == 3 and state["running"] == {}
     assert done["seconds_last_segment"] >= 0.1
     assert abs(done["seconds"] - (first["seconds"] + second["seconds"] + done["seconds_last_segment"])) <= 0.11
+    assert done["seconds"] >= 0.9
     assert any("resumed" in s for s in lines)
-    assert rp._earlier_segments({**second, "params": {"other": 1}}, "data", plan.params("data")) == []
-    assert rp._earlier_segments(second, "fit", plan.params("fit")) == []
+    inputs = rp._fingerprints("data", plan)
+    assert rp._earlier_segments({**second, "params": {"other": 1}}, plan.params("data"), inputs) == []
+    assert rp._earlier_segments({**second, "inputs": {"x": "1"}}, plan.params("data"), inputs) == []
+
+
+def test_a_failing_record_write_in_the_heartbeat_warns_once_and_never_hides_the_stages_error(tmp_path,
+                                                                                            monkeypatch):
+    import time
+
+    import avlib.reproduce as rp
+
+    plan = make_plan(True, tmp_path)
+    real = rp.atomic_write
+    calls = {"n": 0}
+
+    def flaky(path, write, **kw):
+        calls["n"] += 1
+        if calls["n"] > 2:  # the record's first writes work, every later one fails (disk full)
+            raise OSError(28, "No space left on device")
+        return real(path, write, **kw)
+
+    def stage_fails(stage, plan, progress):
+        time.sleep(0.2)
+        raise ReproduceError("the stage's own message")
+
+    monkeypatch.setattr(rp, "HEARTBEAT_S", 0.02)
+    monkeypatch.setattr(rp, "atomic_write", flaky)
+    monkeypatch.setattr(rp, "run_stage", stage_fails)
+    lines: list[str] = []
+    with pytest.raises(ReproduceError, match="the stage's own message"):
+        reproduce(plan, ("data",), progress=False, log=lines.append)
+    warnings = [s for s in lines if "could not update the stage record" in s]
+    assert len(warnings) == 1 and "No space left" in warnings[0]
+
+
+def test_an_interrupted_benchmark_is_not_resumed_with_other_models(tmp_path, monkeypatch):
+    """The benchmark stopped half-way; then the model files were replaced by hand: resuming it would mix rows of
+    two sets of models in one store, so reproduce refuses."""
+    import avlib.reproduce as rp
+
+    plan = make_plan(True, tmp_path)
+    for f in ("ssl/pca_lda.joblib", "ssl/pca_lr.joblib", "dqn/dqn.pt"):
+        (plan.models / f).parent.mkdir(parents=True, exist_ok=True)
+        (plan.models / f).write_bytes(b"model A")
+
+    def interrupted(stage, plan, progress):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rp, "run_stage", interrupted)
+    monkeypatch.setattr(rp, "_stored_learned_rows", lambda folder: 10)
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(plan, ("bench",), progress=False, log=lambda s: None)
+    (plan.models / "dqn" / "dqn.pt").write_bytes(b"model B")
+    with pytest.raises(ReproduceError, match="model files changed"):
+        reproduce(plan, ("bench",), progress=False, log=lambda s: None)

@@ -29,7 +29,22 @@ def test_compare_matches_by_key_and_finds_each_difference(rc):
     res = rc.compare(new, old, ["k"], ["label", "q", "path"])
     assert (res["matched"], res["only_new"], res["only_old"]) == (3, 1, 1)
     assert res["per_column"] == {"label": 3, "q": 2, "path": 2}  # NaN == NaN; k=2's q and k=4's path differ
-    assert res["identical"] == 1  # k=3 only
+    assert res["identical"] == 1 and not rc.agrees(res)  # k=3 only
+    same = rc.compare(old, old.copy(), ["k"], ["label", "q", "path"])
+    assert rc.agrees(same) and same["identical"] == 4
+    gone = rc.compare(old, old.drop(columns="path"), ["k"], ["label", "q", "path"])
+    assert gone["missing_columns"] == ["path"] and gone["identical"] == 0 and not rc.agrees(gone)
+    with pytest.raises(pd.errors.MergeError):  # a duplicated key would pair rows many to many
+        rc.compare(pd.concat([old, old]), old, ["k"], ["label"])
+
+
+def test_same_compares_arrays_by_value_and_numbers_to_1e9(rc):
+    import numpy as np
+
+    a = [np.arange(2000.0), np.array([1.0, 2.0]), 1.0, float("inf"), float("nan"), "x", 3]
+    b = [np.r_[np.arange(1999.0), 5.0], np.array([1.0, 2.0]), 1.0 + 1e-12, float("inf"), 1.0, [1], 3.0]
+    # a difference hidden in the middle of a long array (numpy's str would print "...") is found
+    assert rc.same(a, b).tolist() == [False, True, True, True, False, False, True]
 
 
 def test_committed_results_agree_with_themselves(rc, tmp_path):
@@ -42,16 +57,21 @@ def test_committed_results_agree_with_themselves(rc, tmp_path):
     data = rc.check_data(run / "models", models)
     assert data["matched"] == data["identical"] == data["old"] > 20000 and data["only_new"] == 0
     fit = rc.check_fit(run / "models", models)
-    assert all(v["same_prediction"] == v["states"] for v in fit.values())
+    assert all(fit[k]["same_prediction"] == fit[k]["states"] > 20000 for k in ("pca_lda", "pca_lr"))
     dqn = rc.check_dqn(run / "models", models)
     assert dqn["same_weights_file"] and dqn["first_differing_episode"] is None
     trials = rc.check_trials(run / "paper12", bench)
-    assert trials["matched"] == trials["identical"] == 54
+    assert trials["ok"] and trials["matched"] == trials["identical"] == 54
+    assert data["ok"] and fit["ok"] and dqn["ok"]
+    rows = rc.check_bench(run / "paper12", bench)
+    assert rows["ok"] and rows["matched"] == rows["identical"] == 12 * 100 * 9
+    assert rc.check_bench(run / "paper12", bench, policies=["bfs", "no_such_policy"])["policies_missing_in_run"] \
+        == ["no_such_policy"]
 
 
 def test_refuses_a_folder_without_a_reproduce_record(rc, tmp_path, capsys):
     assert rc.main([str(tmp_path)]) == 2
     assert "reproduce.json not found" in capsys.readouterr().err
     (tmp_path / "reproduce.json").write_text(json.dumps({"stages": {}}))
-    assert rc.main([str(tmp_path)]) == 0
+    assert rc.main([str(tmp_path)]) == 1  # nothing finished: no agreement to report
     assert "not finished in this run" in capsys.readouterr().out
