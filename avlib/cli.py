@@ -351,7 +351,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     except ReproduceError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"reproduce: finished in {state['seconds_this_run']:.0f} s")
+    total = sum(float(state["stages"][s].get("seconds", 0)) for s in stages if s in state["stages"])
+    print(f"reproduce: finished in {state['seconds_this_run']:.0f} s; the stages took {total:.0f} s in all "
+          "(wall time, every run that worked on them included)")
     for line in where(plan):
         print(f"  {line}")
     return 0
