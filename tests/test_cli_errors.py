@@ -159,9 +159,13 @@ def test_ctrl_c_during_bench_saves_rows_and_says_how_many(tmp_path, workers, sig
     _, err = p.communicate(timeout=60)
     assert p.returncode == code, err
     assert "Traceback" not in err
+    import warnings
+
     from avlib.study.store import load_results
 
-    n = len(load_results(out))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no row stored twice (load_results warns when it drops duplicates)
+        n = len(load_results(out))
     assert 0 < n < 16, err
     assert f"interrupted: {n} of 16 episodes saved, rerun the same command to resume" in err
     from avlib.study.store import read_manifest

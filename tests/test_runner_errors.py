@@ -188,3 +188,32 @@ def test_code_commit_is_head_and_dirty_only_for_uncommitted_code():
     got = code_commit()
     assert head.stdout.strip().startswith(got.removesuffix("-dirty")) and len(got.removesuffix("-dirty")) >= 7
     assert got.endswith("-dirty") == dirty
+
+
+def test_ctrl_c_just_as_a_chunk_lands_never_stores_its_rows_twice(tmp_path, monkeypatch):
+    """Ctrl-C arrives right after a chunk file of rows landed, before the buffer let go of them: the chunk and the
+    emptied buffer go together, so the flush on the way out writes nothing again and every row is stored once."""
+    import signal
+    import warnings
+
+    import pyarrow.parquet as pq
+
+    import avlib.study.executors as ex
+
+    real = ex._write_table
+
+    def write_then_ctrl_c(out_dir, table):
+        path = real(out_dir, table)
+        os.kill(os.getpid(), signal.SIGINT)  # the signal lands now, as the chunk is on disk
+        return path
+
+    monkeypatch.setattr(ex, "_write_table", write_then_ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        run_benchmark(_tasks(), tmp_path, episode_fn=fe.fake_episode, progress=False, chunk_size=3)
+    monkeypatch.setattr(ex, "_write_table", real)
+    keys = [k for p in sorted(tmp_path.glob("part-*.parquet")) for k in pq.read_table(p, columns=["key"])["key"]]
+    assert len(keys) == 3 and len(set(keys)) == 3  # one chunk, each row once
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # load_results warns when it drops duplicate rows
+        again = run_benchmark(_tasks(), tmp_path, episode_fn=fe.fake_episode, progress=False)
+    assert len(again) == 16 and again.key.is_unique

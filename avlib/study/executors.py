@@ -163,8 +163,37 @@ class _Sink:
 
     def flush(self) -> None:
         if self.buf:
-            _write_table(self.out_dir, _rows_table(self.buf))
-            self.buf = []
+            table = _rows_table(self.buf)
+            with signals_deferred():  # a Ctrl-C after the chunk landed but before the buffer emptied would
+                _write_table(self.out_dir, table)  # have the final flush write its rows a second time
+                self.buf = []
+
+
+@contextlib.contextmanager
+def signals_deferred():
+    """Ctrl-C (SIGINT) and SIGTERM arriving inside the block take effect when it ends (main thread; elsewhere a
+    no-op), so that the block runs whole: a chunk written and its rows dropped from the buffer together. The
+    signals' Python handlers are held for the block, then restored and called for each signal that came."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    sigs = [s for s in (signal.SIGINT, getattr(signal, "SIGTERM", None)) if s is not None]
+    old = {s: signal.signal(s, lambda signum, frame: came.append(signum)) for s in sigs}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, signal.SIG_DFL if h is None else h)
+        for s in came:
+            h = old[s]
+            if callable(h):
+                h(s, None)  # KeyboardInterrupt for SIGINT, and for SIGTERM under the command line
+            elif h == signal.SIG_DFL:
+                signal.raise_signal(s)
 
 
 
