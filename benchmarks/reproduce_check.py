@@ -114,7 +114,7 @@ def check_fit(new_models: Path, old_models: Path) -> dict:
 
 
 def check_dqn(new_models: Path, old_models: Path) -> dict:
-    """The Q-network's training: its learning curve episode by episode (wall times aside) and its weights file."""
+    """The Q-network's training: its learning curve episode by episode (wall times aside) and its weights."""
     import pandas as pd
 
     from avlib.files import file_sha256
@@ -131,10 +131,19 @@ def check_dqn(new_models: Path, old_models: Path) -> dict:
         if c not in missing:
             agree &= same(ca[c][:n], cb[c][:n])
     first = int(np.argmin(agree)) + 1 if not agree.all() else (n + 1 if len(ca) != len(cb) else None)
-    weights = file_sha256(a / "dqn.pt") == file_sha256(b / "dqn.pt")
+    weights = same_weights(a / "dqn.pt", b / "dqn.pt")
     return {"episodes": [int(len(ca)), int(len(cb))], "same_episodes": int(agree.sum()),
-            "first_differing_episode": first, "missing_columns": missing, "same_weights_file": weights,
-            "ok": first is None and weights}
+            "first_differing_episode": first, "missing_columns": missing, "same_weights": weights,
+            "same_file": file_sha256(a / "dqn.pt") == file_sha256(b / "dqn.pt"), "ok": first is None and weights}
+
+
+def same_weights(a: Path, b: Path) -> bool:
+    """Whether two saved Q-networks hold bit-identical tensors (the files also hold their training's wall time and
+    date, so their bytes differ between runs)."""
+    import torch
+
+    sa, sb = (torch.load(p, map_location="cpu", weights_only=False)["state_dict"] for p in (a, b))
+    return sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
 
 
 def check_bench(new_bench: Path, old_bench: Path, policies: Iterable[str] | None = None) -> dict:

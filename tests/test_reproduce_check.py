@@ -59,10 +59,11 @@ def test_committed_results_agree_with_themselves(rc, tmp_path):
     fit = rc.check_fit(run / "models", models)
     assert all(fit[k]["same_prediction"] == fit[k]["states"] > 20000 for k in ("pca_lda", "pca_lr"))
     dqn = rc.check_dqn(run / "models", models)
-    assert dqn["same_weights_file"] and dqn["first_differing_episode"] is None
+    assert dqn["same_weights"] and dqn["first_differing_episode"] is None
     trials = rc.check_trials(run / "paper12", bench)
     assert trials["ok"] and trials["matched"] == trials["identical"] == 54
     assert data["ok"] and fit["ok"] and dqn["ok"]
+    assert not rc.same_weights(models / "dqn" / "dqn.pt", models / "dqn_double" / "dqn.pt")
     rows = rc.check_bench(run / "paper12", bench)
     assert rows["ok"] and rows["matched"] == rows["identical"] == 12 * 100 * 9
     assert rc.check_bench(run / "paper12", bench, policies=["bfs", "no_such_policy"])["policies_missing_in_run"] \
