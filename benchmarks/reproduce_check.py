@@ -63,10 +63,11 @@ def compare(new: pd.DataFrame, old: pd.DataFrame, key: list[str], columns: list[
     m = new.merge(old, on=key, how="outer", suffixes=("", "_old"), indicator=True, validate="one_to_one")
     both = m[m["_merge"] == "both"]
     missing = [c for c in columns if c not in new or c not in old]
-    agree = {c: int(same(both[c], both[c + "_old"]).sum()) for c in columns if c not in missing}
+    masks = {c: same(both[c], both[c + "_old"]) for c in columns if c not in missing}
+    agree = {c: int(ok.sum()) for c, ok in masks.items()}
     all_ok = np.full(len(both), not missing)
-    for c in agree:
-        all_ok &= same(both[c], both[c + "_old"])
+    for ok in masks.values():
+        all_ok &= ok
     return {"new": int(len(new)), "old": int(len(old)), "matched": int(len(both)),
             "only_new": int((m["_merge"] == "left_only").sum()), "only_old": int((m["_merge"] == "right_only").sum()),
             "identical": int(all_ok.sum()), "per_column": agree, "missing_columns": missing}
