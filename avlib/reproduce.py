@@ -306,10 +306,9 @@ def reproduce(plan: Plan, stages: tuple[str, ...] = STAGES, progress: bool = Tru
             continue
         for later in _dependents(stage) | {stage}:  # their records no longer hold, even if this run stops here
             state["stages"].pop(later, None)
-        inputs = _fingerprints(stage, plan)
-        before = _earlier_segments(state["running"].get(stage), plan.params(stage), inputs)
-        running = state["running"][stage] = {"params": plan.params(stage), "inputs": inputs, "segments": before,
-                                             "seconds": 0.0}
+        params, inputs = plan.params(stage), _fingerprints(stage, plan)
+        before = _earlier_segments(state["running"].get(stage), params, inputs)
+        running = state["running"][stage] = {"params": params, "inputs": inputs, "segments": before, "seconds": 0.0}
         save()
         log(f"{head}: running" + (f" (resumed; {sum(before):.0f} s in {len(before)} earlier segment(s))"
                                    if before else ""))
@@ -319,7 +318,7 @@ def reproduce(plan: Plan, stages: tuple[str, ...] = STAGES, progress: bool = Tru
         secs = time.perf_counter() - t0
         state["running"].pop(stage, None)
         total = sum(before) + secs
-        state["stages"][stage] = {"params": plan.params(stage), "inputs": inputs, "summary": summary,
+        state["stages"][stage] = {"params": params, "inputs": inputs, "summary": summary,
                                   "seconds": round(total, 1), "segments": len(before) + 1,
                                   "seconds_last_segment": round(secs, 1),
                                   "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
