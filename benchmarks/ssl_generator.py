@@ -13,6 +13,16 @@ known steps and state vectors); 181.8 -> 126.3 s in all; a scene's later poses 1
 their cost alone in all, median 0.37), its first pose 3-13 % slower. Over the 2000 poses that is about 1.4x
 (792 first poses at about 1.08 + 1208 later ones at about 0.43).
 
+`--alone` runs every pose on a fresh scene, so `--alone --json A` and then `--against A` on the same poses measure
+the sharing (at 51e8860, `--scenes 5`: 27 poses of 10 scenes, 335 rows): the same rows on 27 of 27 poses, 293.2 ->
+204.1 s in all (1.44x); the 17 later poses of a scene cost 0.52 of their time alone, the 10 first ones 0.99. What
+they still pay is mostly grasp synthesis: their walks reach view sets no earlier pose synthesised. Over the 2000
+poses that makes a pose cost about (792 + 1208 x 0.52) / 2000 = 0.71 of its mean time alone. The mean, not the
+median, sets a run's length: the default 20 poses took 8.86 s median and 9.47 s mean per pose (same commit), which
+projects 6.7 core-seconds per pose in a full run; they are a small sample: the 27 poses above took 10.86 s on
+average alone, which projects 7.7. The full reproduce measured 8.3 (4.2 s per pose with 2 workers, light jobs beside
+it). Two workers do not slow each other: 8 poses (`--poses 4`) took 9.32 s median alone and 8.79 and 8.84 s as two copies at once.
+
 Before/after: `--json FILE` saves every pose; run the script on other code (e.g. `PYTHONPATH=/path/to/other/checkout
 python benchmarks/ssl_generator.py --json before.json`) and `--against before.json` prints both medians and checks
 that every pose gives the same rows (labels, steps, paths, qualities to 1e-9, known steps, state vectors). The
@@ -24,8 +34,8 @@ and 1437 syntheses in all, 235 views per pose on average; render 8.9 ms, percept
 synthesis 15.7 ms per call, 24 / 29 / 1 / 42 % of the time). At 235 views per pose the 1.8 s target leaves
 7.7 ms for a view and its synthesis together.
 
-Usage: python benchmarks/ssl_generator.py [--objects prism_10x8x4,prism_20x6x5] [--poses 10] [--json FILE]
-       [--against FILE] [--stages]
+Usage: python benchmarks/ssl_generator.py [--objects prism_10x8x4,prism_20x6x5] [--poses 10 | --scenes N] [--alone]
+       [--json FILE] [--against FILE] [--stages]
 """
 from __future__ import annotations
 
@@ -86,13 +96,18 @@ def stage_timers() -> dict:
     return out
 
 
-def run(tasks: list) -> list[dict]:
+def run(tasks: list, alone: bool = False) -> list[dict]:
+    """Every task's wall time, counts and rows; `alone` drops the worker's scene before each task, so that no pose
+    shares the views and view-set grasps of an earlier pose of its scene (rows are the same either way)."""
     from tqdm import tqdm
 
     from avlib.learning.selfsup import generate_task
+    from avlib.study.dispatch import drop_pose_scene
 
     out = []
     for t in tqdm(tasks, desc="ssl poses", unit="pose"):
+        if alone:
+            drop_pose_scene()
         t0 = time.perf_counter()
         res = generate_task(t)
         out.append({"object": t.object, "pose_number": t.pose_number, "wall_s": time.perf_counter() - t0,
@@ -104,11 +119,12 @@ def run(tasks: list) -> list[dict]:
 
 def summary(rows: list[dict]) -> None:
     objs = sorted({r["object"] for r in rows})
-    print(f"{'object':16s} {'poses':>5s} {'median s':>9s} {'max s':>7s} {'views':>6s} {'synth':>6s} {'rows':>5s}")
+    print(f"{'object':16s} {'poses':>5s} {'median s':>9s} {'mean s':>7s} {'max s':>7s} {'views':>6s} {'synth':>6s} "
+          f"{'rows':>5s}")
     for o in objs + ["all"]:
         rs = [r for r in rows if o in ("all", r["object"])]
         t = [r["wall_s"] for r in rs]
-        print(f"{o:16s} {len(rs):5d} {statistics.median(t):9.2f} {max(t):7.2f} "
+        print(f"{o:16s} {len(rs):5d} {statistics.median(t):9.2f} {statistics.mean(t):7.2f} {max(t):7.2f} "
               f"{statistics.median(r['views'] for r in rs):6.0f} {statistics.median(r['syntheses'] for r in rs):6.0f} "
               f"{sum(len(r['rows']) for r in rs):5d}")
 
@@ -136,12 +152,14 @@ def main() -> None:
                     help="instead: every pose of the first N scenes per object holding >= 2 of the 1000 poses")
     ap.add_argument("--json", default=None, help="write every pose's numbers here")
     ap.add_argument("--against", default=None, help="a --json file of another run: compare times and rows")
+    ap.add_argument("--alone", action="store_true",
+                    help="run every pose on a fresh scene (no sharing with the poses of its scene run before it)")
     ap.add_argument("--stages", action="store_true",
                     help="also time rendering, perception, the keep mask and grasp synthesis per call")
     a = ap.parse_args()
     timers = stage_timers() if a.stages else None
     t0 = time.perf_counter()
-    rows = run(select([o.strip() for o in a.objects.split(",") if o.strip()], a.poses, a.scenes))
+    rows = run(select([o.strip() for o in a.objects.split(",") if o.strip()], a.poses, a.scenes), a.alone)
     total = time.perf_counter() - t0
     summary(rows)
     if timers is not None:
@@ -159,7 +177,8 @@ def main() -> None:
         same = sum(same_rows(b["rows"], n["rows"]) for b, n in both)
         n_rows = sum(len(n["rows"]) for _, n in both)
         print(f"before ({a.against}) -> now, {len(both)} poses run by both: median {statistics.median(tb):.2f} -> "
-              f"{statistics.median(tn):.2f} s per pose ({statistics.median(tb) / statistics.median(tn):.2f}x); "
+              f"{statistics.median(tn):.2f} s per pose ({statistics.median(tb) / statistics.median(tn):.2f}x), "
+              f"{sum(tb):.1f} -> {sum(tn):.1f} s in all ({sum(tb) / sum(tn):.2f}x); "
               f"same rows (labels, steps, paths, quality, known steps, states) on {same} of {len(both)} poses ({n_rows} rows)")
 
 
