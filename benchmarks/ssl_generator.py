@@ -4,7 +4,7 @@ For each object (default: the paper's two training prisms) and pose number 0..n-
 (`make_ssl_tasks`), or with `--scenes N` every pose of the first N scenes per object that hold two or more of the
 paper-size set's 1000 poses, runs `generate_task` in pose groups as the generator does (scene build included, one
 core) and records its wall time, the views and syntheses it added and every training row's (home node, label,
-steps, path, quality). Prints the median and maximum seconds per pose per object and over all poses.
+steps, path, quality). Prints the median, mean and maximum seconds per pose per object and over all poses.
 
 Poses of one scene (object, stable pose, yaw) share its views and view-set grasps (`generate_task`); the 2000
 paper-size poses hold 792 scenes. Measured with `--scenes 2` (10 poses of 4 scenes, 120 rows; old code = 6f5eb0b,
@@ -13,20 +13,32 @@ known steps and state vectors); 181.8 -> 126.3 s in all; a scene's later poses 1
 their cost alone in all, median 0.37), its first pose 3-13 % slower. Over the 2000 poses that is about 1.4x
 (792 first poses at about 1.08 + 1208 later ones at about 0.43).
 
-`--alone` runs every pose on a fresh scene, so `--alone --json A` and then `--against A` on the same poses measure
-the sharing (at 51e8860, `--scenes 5`: 27 poses of 10 scenes, 335 rows): the same rows on 27 of 27 poses, 293.2 ->
-204.1 s in all (1.44x); the 17 later poses of a scene cost 0.52 of their time alone, the 10 first ones 0.99. What
-they still pay is mostly grasp synthesis: their walks reach view sets no earlier pose synthesised. Over the 2000
-poses that makes a pose cost about (792 + 1208 x 0.52) / 2000 = 0.71 of its mean time alone. The mean, not the
-median, sets a run's length: the default 20 poses took 8.86 s median and 9.47 s mean per pose (same commit), which
-projects 6.7 core-seconds per pose in a full run; they are a small sample: the 27 poses above took 10.86 s on
-average alone, which projects 7.7. The full reproduce measured 8.3 (4.2 s per pose with 2 workers, light jobs beside
-it). Two workers do not slow each other: 8 poses (`--poses 4`) took 9.32 s median alone and 8.79 and 8.84 s as two copies at once.
+`--alone` builds a fresh scene for every pose, so `--alone --json A` and then `--against A` on the same poses
+measure what the sharing saves. At 51e8860 with `--scenes 5` (27 poses of 10 scenes, 335 rows): the same rows on
+27 of 27 poses, 293.2 -> 204.1 s in all (1.44x). A scene's 17 later poses take 0.52 of their time alone (in all),
+its 10 first poses 0.99. The later poses still render about half the new views and synthesise about half the new
+view sets (2405 of 4612 views, 2491 of 4683 syntheses): their walks reach viewpoints and view sets that no earlier
+pose of the scene reached. Over the 2000 poses (792 first, at about 1), a pose costs about
+(792 + 1208 x 0.52) / 2000 = 0.71 of its time alone.
+
+A run's length follows the mean time per pose, not the median. The default 20 poses took 8.86 s median and 9.47 s
+mean (at 51e8860), which projects 6.7 core-seconds per pose in a full run; the 27 poses above, another small sample
+(scenes that repeat), took 10.86 s mean alone, which projects 7.7. The full reproduce measured 8.3 (4.2 s per pose
+with 2 workers, light jobs beside it). Two copies run at once showed no slowdown (`--poses 4`: medians 8.79 and
+8.84 s, against 9.32 s for one copy alone).
+
+Against the code the issue was filed against (8c72dcf, package layout avlib.ssl, no scene sharing; run with
+`PYTHONPATH=/path/to/8c72dcf python benchmarks/ssl_generator.py --json filed.json`), on the same machine one run
+after the other: 8.39 -> 8.78 s median, 177.7 -> 185.4 s in all for the 20 default poses (0.96x); the same labels,
+steps and paths on 20 of 20 poses, and the same grasp qualities on 15 (on 5 poses of prism_20x6x5 grasp synthesis
+now picks another grasp at some states); 224 -> 238 new views per pose (median; every one-step direction is now
+tried, for the known directions). The issue's 17.5 s per pose was measured while the machine was loaded (README of
+8c72dcf: "measured at load").
 
 Before/after: `--json FILE` saves every pose; run the script on other code (e.g. `PYTHONPATH=/path/to/other/checkout
-python benchmarks/ssl_generator.py --json before.json`) and `--against before.json` prints both medians and checks
-that every pose gives the same rows (labels, steps, paths, qualities to 1e-9, known steps, state vectors). The
-machine may be shared, so times are indicative; labels are deterministic.
+python benchmarks/ssl_generator.py --json before.json`) and `--against before.json` prints both medians and totals
+and checks that every pose gives the same rows (labels, steps, paths, qualities to 1e-9, known steps, state vectors).
+The machine may be shared, so times are indicative; labels are deterministic.
 
 `--stages` also prints the time per call and share of rendering, perception, the occlusion keep mask and grasp
 synthesis (measured at d95ac4d with `--poses 3`: 6 poses, median 8.65 s each with the timers on, 1410 new views
@@ -45,10 +57,26 @@ import statistics
 import time
 
 
+def generator() -> tuple:
+    """(make_ssl_tasks, generate_task, layout) of the avlib on the import path: "current" (avlib.learning.selfsup),
+    or "flat" (avlib.ssl: the layout of the code the issue was filed against, e.g. 8c72dcf, which has no pose
+    groups and no scene sharing; only the default pose numbers can be run there)."""
+    try:
+        from avlib.learning.selfsup import generate_task, make_ssl_tasks
+        return make_ssl_tasks, generate_task, "current"
+    except ModuleNotFoundError:
+        from avlib.ssl import generate_task, make_ssl_tasks
+        return make_ssl_tasks, generate_task, "flat"
+
+
 def select(objects: list[str], n_poses: int, scenes: int) -> list:
     """The tasks of pose numbers 0..n_poses-1, or (scenes > 0) every pose of the first `scenes` scenes per object
     that hold two or more of the paper-size set's 1000 poses; in pose groups, as the generator runs them."""
-    from avlib.learning.selfsup import make_ssl_tasks
+    make_ssl_tasks, _, layout = generator()
+    if layout == "flat":
+        if scenes > 0:
+            raise SystemExit("--scenes needs the current package layout (avlib.learning.selfsup)")
+        return make_ssl_tasks(objects, n_poses)
     from avlib.study.schedule import group_key, pose_groups
 
     if scenes <= 0:
@@ -101,19 +129,28 @@ def run(tasks: list, alone: bool = False) -> list[dict]:
     shares the views and view-set grasps of an earlier pose of its scene (rows are the same either way)."""
     from tqdm import tqdm
 
-    from avlib.learning.selfsup import generate_task
-    from avlib.study.dispatch import drop_pose_scene
+    _, generate_task, layout = generator()
+    if alone and layout == "current":
+        from avlib.study.dispatch import drop_pose_scene
+    else:  # the flat layout builds a fresh scene for every pose anyway
+        def drop_pose_scene() -> None:
+            pass
 
     out = []
+    seen: set = set()
     for t in tqdm(tasks, desc="ssl poses", unit="pose"):
         if alone:
             drop_pose_scene()
+        scene = (t.object, t.pose_index, round(float(t.yaw_deg), 6))
+        shared = not alone and layout == "current" and scene in seen  # a later pose of a scene run before it
+        seen.add(scene)
         t0 = time.perf_counter()
         res = generate_task(t)
         out.append({"object": t.object, "pose_number": t.pose_number, "wall_s": time.perf_counter() - t0,
                     "views": res["n_views"], "syntheses": res["n_syntheses"],
+                    "shared": shared,
                     "rows": [{k: r[k] for k in ("home_node", "label", "steps", "path_dirs", "quality", "known_steps",
-                                                "state")} for r in res["rows"]]})
+                                                "state") if k in r} for r in res["rows"]]})
     return out
 
 
@@ -147,7 +184,8 @@ def same_rows(a: list[dict], b: list[dict]) -> bool:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--objects", default="prism_10x8x4,prism_20x6x5")
-    ap.add_argument("--poses", type=int, default=10, help="pose numbers 0..n-1 per object (default 10: 20 poses)")
+    ap.add_argument("--poses", type=int, default=10,
+                    help="pose numbers 0..n-1 per object (default 10: 20 poses; ignored with --scenes)")
     ap.add_argument("--scenes", type=int, default=0,
                     help="instead: every pose of the first N scenes per object holding >= 2 of the 1000 poses")
     ap.add_argument("--json", default=None, help="write every pose's numbers here")
@@ -174,6 +212,9 @@ def main() -> None:
             before = {(r["object"], r["pose_number"]): r for r in json.load(fh)}
         both = [(before[(r["object"], r["pose_number"])], r) for r in rows if (r["object"], r["pose_number"]) in before]
         tb, tn = [b["wall_s"] for b, _ in both], [n["wall_s"] for _, n in both]
+        if any(bool(b.get("shared")) != bool(n.get("shared")) for b, n in both):
+            print("note: some poses shared an earlier pose's scene in one run and not in the other (--alone, or code "
+                  "without scene sharing), so the ratio includes what the sharing saves")
         same = sum(same_rows(b["rows"], n["rows"]) for b, n in both)
         n_rows = sum(len(n["rows"]) for _, n in both)
         print(f"before ({a.against}) -> now, {len(both)} poses run by both: median {statistics.median(tb):.2f} -> "
