@@ -29,9 +29,10 @@ with 2 workers, light jobs beside it). Two copies run at once showed no slowdown
 
 Against the code the issue was filed against (8c72dcf, package layout avlib.ssl, no scene sharing; run with
 `PYTHONPATH=/path/to/8c72dcf python benchmarks/ssl_generator.py --json filed.json`), on the same machine one run
-after the other: 8.39 -> 8.78 s median, 177.7 -> 185.4 s in all for the 20 default poses (0.96x); the same labels,
-steps and paths on 20 of 20 poses, and the same grasp qualities on 15 (on 5 poses of prism_20x6x5 grasp synthesis
-now picks another grasp at some states); 224 -> 238 new views per pose (median; every one-step direction is now
+after the other, twice: 8.39 -> 8.78 and 8.55 -> 9.25 s median, 177.7 -> 185.4 and 178.9 -> 187.3 s in all for the
+20 default poses (0.96x and 0.95x in all); the same labels, steps and paths on 20 of 20 poses, the same grasp
+qualities on 15 (they differ at some states of 5 poses of prism_20x6x5, by up to 21 deg), the same state vectors
+on 1 (the perception has changed since); 224 -> 238 new views per pose (median; every one-step direction is now
 tried, for the known directions). The issue's 17.5 s per pose was measured while the machine was loaded (README of
 8c72dcf: "measured at load").
 
@@ -60,13 +61,22 @@ import time
 def generator() -> tuple:
     """(make_ssl_tasks, generate_task, layout) of the avlib on the import path: "current" (avlib.learning.selfsup),
     or "flat" (avlib.ssl: the layout of the code the issue was filed against, e.g. 8c72dcf, which has no pose
-    groups and no scene sharing; only the default pose numbers can be run there)."""
-    try:
+    groups and no scene sharing: --scenes and --stages need the current layout)."""
+    from pathlib import Path
+
+    import avlib
+
+    # decided by the files of the avlib package found first, not by trying imports: an editable install of another
+    # checkout would otherwise supply avlib.learning to an older avlib
+    root = Path(avlib.__file__).parent
+    if (root / "learning" / "selfsup.py").is_file():
         from avlib.learning.selfsup import generate_task, make_ssl_tasks
         return make_ssl_tasks, generate_task, "current"
-    except ModuleNotFoundError:
+    if (root / "ssl.py").is_file():
         from avlib.ssl import generate_task, make_ssl_tasks
         return make_ssl_tasks, generate_task, "flat"
+    raise SystemExit(f"{root} holds neither avlib/learning/selfsup.py nor avlib/ssl.py: not an avlib checkout this "
+                     "benchmark knows")
 
 
 def select(objects: list[str], n_poses: int, scenes: int) -> list:
@@ -137,18 +147,19 @@ def run(tasks: list, alone: bool = False) -> list[dict]:
             pass
 
     out = []
-    seen: set = set()
+    previous = None
     for t in tqdm(tasks, desc="ssl poses", unit="pose"):
         if alone:
             drop_pose_scene()
+        # avlib.study.schedule.group_key; the worker keeps one scene, so a pose shares only with the pose before it
         scene = (t.object, t.pose_index, round(float(t.yaw_deg), 6))
-        shared = not alone and layout == "current" and scene in seen  # a later pose of a scene run before it
-        seen.add(scene)
+        shared = not alone and layout == "current" and scene == previous
+        previous = scene
         t0 = time.perf_counter()
         res = generate_task(t)
         out.append({"object": t.object, "pose_number": t.pose_number, "wall_s": time.perf_counter() - t0,
                     "views": res["n_views"], "syntheses": res["n_syntheses"],
-                    "shared": shared,
+                    "shared": shared, "layout": layout,
                     "rows": [{k: r[k] for k in ("home_node", "label", "steps", "path_dirs", "quality", "known_steps",
                                                 "state") if k in r} for r in res["rows"]]})
     return out
@@ -164,6 +175,12 @@ def summary(rows: list[dict]) -> None:
         print(f"{o:16s} {len(rs):5d} {statistics.median(t):9.2f} {statistics.mean(t):7.2f} {max(t):7.2f} "
               f"{statistics.median(r['views'] for r in rs):6.0f} {statistics.median(r['syntheses'] for r in rs):6.0f} "
               f"{sum(len(r['rows']) for r in rs):5d}")
+
+
+def same_labels_rows(a: list[dict], b: list[dict]) -> bool:
+    """The same home poses with the same labels, steps and paths (qualities, known steps and states not compared)."""
+    key = ("home_node", "label", "steps", "path_dirs")
+    return [tuple(str(x[k]) for k in key) for x in a] == [tuple(str(y[k]) for k in key) for y in b]
 
 
 def same_rows(a: list[dict], b: list[dict]) -> bool:
@@ -195,6 +212,12 @@ def main() -> None:
     ap.add_argument("--stages", action="store_true",
                     help="also time rendering, perception, the keep mask and grasp synthesis per call")
     a = ap.parse_args()
+    import avlib
+
+    layout = generator()[2]
+    print(f"avlib from {avlib.__file__} ({layout} layout)")
+    if a.stages and layout != "current":
+        raise SystemExit("--stages needs the current package layout (avlib.learning.selfsup)")
     timers = stage_timers() if a.stages else None
     t0 = time.perf_counter()
     rows = run(select([o.strip() for o in a.objects.split(",") if o.strip()], a.poses, a.scenes), a.alone)
@@ -216,11 +239,14 @@ def main() -> None:
             print("note: some poses shared an earlier pose's scene in one run and not in the other (--alone, or code "
                   "without scene sharing), so the ratio includes what the sharing saves")
         same = sum(same_rows(b["rows"], n["rows"]) for b, n in both)
+        same_labels = sum(same_labels_rows(b["rows"], n["rows"]) for b, n in both)
         n_rows = sum(len(n["rows"]) for _, n in both)
         print(f"before ({a.against}) -> now, {len(both)} poses run by both: median {statistics.median(tb):.2f} -> "
               f"{statistics.median(tn):.2f} s per pose ({statistics.median(tb) / statistics.median(tn):.2f}x), "
               f"{sum(tb):.1f} -> {sum(tn):.1f} s in all ({sum(tb) / sum(tn):.2f}x); "
-              f"same rows (labels, steps, paths, quality, known steps, states) on {same} of {len(both)} poses ({n_rows} rows)")
+              f"mean {statistics.mean(tb):.2f} -> {statistics.mean(tn):.2f} s")
+        print(f"same labels, steps and paths on {same_labels} of {len(both)} poses; same rows (also qualities to 1e-9, "
+              f"and known steps and states where both runs recorded them) on {same} ({n_rows} rows)")
 
 
 if __name__ == "__main__":
