@@ -140,20 +140,19 @@ def run(tasks: list, alone: bool = False) -> list[dict]:
     from tqdm import tqdm
 
     _, generate_task, layout = generator()
-    if alone and layout == "current":
+    current = layout == "current"  # the flat layout builds a fresh scene for every pose and shares nothing
+    if current:
         from avlib.study.dispatch import drop_pose_scene
-    else:  # the flat layout builds a fresh scene for every pose anyway
-        def drop_pose_scene() -> None:
-            pass
+        from avlib.study.schedule import group_key
 
     out = []
     previous = None
     for t in tqdm(tasks, desc="ssl poses", unit="pose"):
-        if alone:
+        if alone and current:
             drop_pose_scene()
-        # avlib.study.schedule.group_key; the worker keeps one scene, so a pose shares only with the pose before it
-        scene = (t.object, t.pose_index, round(float(t.yaw_deg), 6))
-        shared = not alone and layout == "current" and scene == previous
+        # the worker keeps one scene, so a pose shares only with the pose just before it, when of the same scene
+        scene = group_key(t) if current else None
+        shared = current and not alone and scene == previous
         previous = scene
         t0 = time.perf_counter()
         res = generate_task(t)
@@ -180,16 +179,13 @@ def summary(rows: list[dict]) -> None:
 def same_labels_rows(a: list[dict], b: list[dict]) -> bool:
     """The same home poses with the same labels, steps and paths (qualities, known steps and states not compared)."""
     key = ("home_node", "label", "steps", "path_dirs")
-    return [tuple(str(x[k]) for k in key) for x in a] == [tuple(str(y[k]) for k in key) for y in b]
+    return [tuple(x[k] for k in key) for x in a] == [tuple(y[k] for k in key) for y in b]
 
 
 def same_rows(a: list[dict], b: list[dict]) -> bool:
-    if len(a) != len(b):
+    if not same_labels_rows(a, b):
         return False
     for x, y in zip(a, b):
-        if (x["home_node"], x["label"], x["steps"], x["path_dirs"]) != (y["home_node"], y["label"], y["steps"],
-                                                                          y["path_dirs"]):
-            return False
         if abs(x["quality"] - y["quality"]) > 1e-9:
             return False
         for k in ("known_steps", "state"):  # files written before they were recorded lack them
