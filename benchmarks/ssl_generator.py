@@ -19,13 +19,29 @@ measure what the sharing saves. At 51e8860 with `--scenes 5` (27 poses of 10 sce
 its 10 first poses 0.99. The later poses still render about half the new views and synthesise about half the new
 view sets (2405 of 4612 views, 2491 of 4683 syntheses): their walks reach viewpoints and view sets that no earlier
 pose of the scene reached. Over the 2000 poses (792 first, at about 1), a pose costs about
-(792 + 1208 x 0.52) / 2000 = 0.71 of its time alone.
+(792 + 1208 x 0.52) / 2000 = 0.71 of its time alone. `--sample-scenes N` draws N such scenes per object at random
+(seeded, `--sample-seed`) instead of the first ones. With the avlib of f302d29 and `--sample-scenes 6` (39 poses of
+12 scenes, 516 rows; the `--alone` run and the shared one side by side, one core each): the same rows on 39 of 39
+poses; the 27 later poses 305.6 -> 162.2 s (0.53 of their time alone; views 0.52, syntheses 0.53), the 12 first
+poses 0.99. That projects 0.72.
 
 A run's length follows the mean time per pose, not the median. The default 20 poses took 8.86 s median and 9.47 s
-mean (at 51e8860), which projects 6.7 core-seconds per pose in a full run; the 27 poses above, another small sample
-(scenes that repeat), took 10.86 s mean alone, which projects 7.7. The full reproduce measured 8.3 (4.2 s per pose
-with 2 workers, light jobs beside it). Two copies run at once showed no slowdown (`--poses 4`: medians 8.79 and
-8.84 s, against 9.32 s for one copy alone).
+mean (at 51e8860), which would project 6.7 core-seconds per pose in a full run; the 27 poses above took 10.86 s mean
+alone, which would project 7.7. The full reproduce measured 8.3 (4.2 s per pose with 2 workers, light jobs beside
+it). Two copies run at once showed no slowdown (`--poses 4`: medians 8.79 and 8.84 s, against 9.32 s for one copy
+alone). The gap lies in the samples, not in the run (below).
+
+Over the whole set, by views: results/models/ssl/gen holds every pose's count of new views. Part of it was generated
+with scene sharing (438 poses, 8e13ecd), but the first pose of a scene (by pose number; 792 of them) always ran
+alone: they add 288.2 views on average (289.9 weighted by stable pose over the 2000 poses). The 20 default poses add
+256 (5119 in all) and poses 0..39 of both prisms 280: both samples are cheaper than the whole set. At the 37.7-38.3
+ms per view of the 20- and 80-pose runs, a pose alone takes 10.9-11.1 s on average; times 0.72 that projects 7.9-8.0
+core-seconds per pose. Outside the poses: `python -m avlib train ssl --poses 40 --workers 2 --out DIR` (80 poses)
+took 433.4 s of generation, 866.8 core-seconds, against 854.8 s inside the poses (time_s), 1.4 % more; its 20
+default poses took 192.9 s, against 185.4-189.5 s in one-core runs of this script. With that, 8.0-8.1 core-seconds
+per pose: the full run's 8.3 is within 2-4 %. A worker does not slow down as it works through poses
+(benchmarks/ssl_drift.py --filler 100: 6 probe poses 56.0 s before 100 other poses in the same process, 54.6 s
+after, the same rows; peak memory 395 MB).
 
 Against the code the issue was filed against (8c72dcf, package layout avlib.ssl, no scene sharing; run with
 `PYTHONPATH=/path/to/8c72dcf python benchmarks/ssl_generator.py --json filed.json`), on the same machine one run
@@ -47,8 +63,9 @@ and 1437 syntheses in all, 235 views per pose on average; render 8.9 ms, percept
 synthesis 15.7 ms per call, 24 / 29 / 1 / 42 % of the time). At 235 views per pose the 1.8 s target leaves
 7.7 ms for a view and its synthesis together.
 
-Usage: python benchmarks/ssl_generator.py [--objects prism_10x8x4,prism_20x6x5] [--poses 10 | --scenes N] [--alone]
-       [--json FILE] [--against FILE] [--stages]
+Usage: python benchmarks/ssl_generator.py [--objects prism_10x8x4,prism_20x6x5]
+       [--poses 10 | --scenes N | --sample-scenes N [--sample-seed S]] [--alone] [--json FILE] [--against FILE]
+       [--stages]
 """
 from __future__ import annotations
 
@@ -79,29 +96,37 @@ def generator() -> tuple:
                      "benchmark knows")
 
 
-def select(objects: list[str], n_poses: int, scenes: int) -> list:
+def select(objects: list[str], n_poses: int, scenes: int, sample: int = 0, sample_seed: int = 0) -> list:
     """The tasks of pose numbers 0..n_poses-1, or (scenes > 0) every pose of the first `scenes` scenes per object
-    that hold two or more of the paper-size set's 1000 poses; in pose groups, as the generator runs them."""
+    that hold two or more of the paper-size set's 1000 poses, or (sample > 0) every pose of `sample` such scenes per
+    object drawn uniformly at random (seeded by sample_seed); in pose groups, as the generator runs them."""
     make_ssl_tasks, _, layout = generator()
     if layout == "flat":
-        if scenes > 0:
-            raise SystemExit("--scenes needs the current package layout (avlib.learning.selfsup)")
+        if scenes > 0 or sample > 0:
+            raise SystemExit("--scenes and --sample-scenes need the current package layout (avlib.learning.selfsup)")
         return make_ssl_tasks(objects, n_poses)
     from avlib.study.schedule import group_key, pose_groups
 
-    if scenes <= 0:
+    if scenes <= 0 and sample <= 0:
         tasks = make_ssl_tasks(objects, n_poses)
     else:
         full = make_ssl_tasks(objects, 1000)
-        count: dict = {}
-        for t in full:
-            count[group_key(t)] = count.get(group_key(t), 0) + 1
-        keep: dict = {}
-        for t in full:  # pose-number order: the first scenes that repeat
-            k = group_key(t)
-            if count[k] >= 2 and (k in keep or sum(1 for j in keep if j[0] == t.object) < scenes):
-                keep.setdefault(k, []).append(t)
-        tasks = [t for g in keep.values() for t in g]
+        groups: dict = {}
+        for t in full:  # pose-number order
+            groups.setdefault(group_key(t), []).append(t)
+        repeat = [k for k, g in groups.items() if len(g) >= 2]
+        if sample > 0:
+            import numpy as np
+
+            rng = np.random.default_rng(sample_seed)
+            keys = []
+            for o in objects:
+                ko = [k for k in repeat if k[0] == o]
+                keys += [ko[i] for i in sorted(rng.choice(len(ko), min(sample, len(ko)), replace=False))]
+        else:  # the first scenes that repeat, by the pose number of their first pose
+            keys = [k for o in objects for k in [k for k in repeat if k[0] == o][:scenes]]
+        chosen = set(keys)
+        tasks = [t for k in groups if k in chosen for t in groups[k]]  # scenes by their first pose number
     return [t for g in pose_groups(tasks) for t in g]
 
 
@@ -201,6 +226,9 @@ def main() -> None:
                     help="pose numbers 0..n-1 per object (default 10: 20 poses; ignored with --scenes)")
     ap.add_argument("--scenes", type=int, default=0,
                     help="instead: every pose of the first N scenes per object holding >= 2 of the 1000 poses")
+    ap.add_argument("--sample-scenes", type=int, default=0,
+                    help="instead: every pose of N scenes per object drawn at random among those holding >= 2 poses")
+    ap.add_argument("--sample-seed", type=int, default=0, help="seed of --sample-scenes (default 0)")
     ap.add_argument("--json", default=None, help="write every pose's numbers here")
     ap.add_argument("--against", default=None, help="a --json file of another run: compare times and rows")
     ap.add_argument("--alone", action="store_true",
@@ -216,7 +244,8 @@ def main() -> None:
         raise SystemExit("--stages needs the current package layout (avlib.learning.selfsup)")
     timers = stage_timers() if a.stages else None
     t0 = time.perf_counter()
-    rows = run(select([o.strip() for o in a.objects.split(",") if o.strip()], a.poses, a.scenes), a.alone)
+    rows = run(select([o.strip() for o in a.objects.split(",") if o.strip()], a.poses, a.scenes,
+                       a.sample_scenes, a.sample_seed), a.alone)
     total = time.perf_counter() - t0
     summary(rows)
     if timers is not None:
