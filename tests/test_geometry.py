@@ -12,7 +12,9 @@ from avlib.geometry import (
     camera_pose,
     check_valid,
     chord_distance,
+    column_bounds,
     fallback_order,
+    in_bounds,
     is_valid,
     move,
     move_with_fallback,
@@ -119,3 +121,26 @@ def test_bad_views_and_directions_give_clear_errors():
     with pytest.raises(ValueError, match="unknown direction"):
         move(Viewpoint(0, 45), "UP")
     assert [v.key() for v in parse_views("180,25.7; 200,45")] == [(180.0, 25.7), (200.0, 45.0)]
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_column_bounds_and_in_bounds_equal_the_axis_reductions(dtype):
+    rng = np.random.default_rng(3)
+    for n, d in ((1, 3), (7, 2), (5000, 3)):
+        P = (rng.normal(size=(n, d)) * 0.1).astype(dtype)
+        P[rng.integers(n)] = P[0]  # a repeated row, and exact ties with the bounds below
+        lo, hi = column_bounds(P)
+        assert lo.dtype == P.dtype and np.array_equal(lo, P.min(0)) and np.array_equal(hi, P.max(0))
+        lo, hi = column_bounds(P[:, :2])  # a strided view, as perception passes it
+        assert np.array_equal(lo, P[:, :2].min(0)) and np.array_equal(hi, P[:, :2].max(0))
+        blo, bhi = np.quantile(P, 0.2, axis=0), P[0].astype(float)  # the bound equals a coordinate: inclusive
+        mask = in_bounds(P, blo, bhi)
+        assert np.array_equal(mask, np.all((P >= blo) & (P <= bhi), axis=1))
+    assert in_bounds(np.zeros((0, 3)), np.zeros(3), np.ones(3)).shape == (0,)
+
+
+def test_column_bounds_and_in_bounds_refuse_bad_shapes():
+    with pytest.raises(ValueError, match="non-empty"):
+        column_bounds(np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="d bounds"):
+        in_bounds(np.zeros((4, 3)), np.zeros(2), np.ones(2))

@@ -33,6 +33,7 @@ from typing import Callable, Literal, NamedTuple, Protocol
 
 import numpy as np
 
+from avlib.geometry import column_bounds, in_bounds
 from avlib.grasp.collision import (
     Box,
     GripperChecker,
@@ -260,8 +261,8 @@ def object_centroid(object_points: np.ndarray, unexplored_points: np.ndarray) ->
     """Centroid of the (unexplored + object) points inside the object cloud's axis-aligned bbox (3.2)."""
     P = np.asarray(object_points, float)
     U = np.asarray(unexplored_points, float).reshape(-1, 3)
-    lo, hi = P.min(axis=0), P.max(axis=0)
-    inside = np.all((U >= lo) & (U <= hi), axis=1)
+    lo, hi = column_bounds(P)
+    inside = in_bounds(U, lo, hi)
     return np.concatenate([P, U[inside]]).mean(axis=0)
 
 
@@ -478,7 +479,7 @@ def _first_collision_free(P, U, p1s, p2s, ws, qs, cfg: GraspConfig, accept, info
                          list(gripper_model_boxes(cfg.max_width, fz, 0)), sz) + 1e-6
     cloud = np.concatenate([U, P])
     lo, hi = centres.min(axis=0) - reach, centres.max(axis=0) + reach
-    cloud = cloud[np.all((cloud >= lo) & (cloud <= hi), axis=1)]
+    cloud = cloud[in_bounds(cloud, lo, hi)]
     checker = GripperChecker(cloud, sz, fz, cfg.finger_allowance, cfg.approach_pitches_deg, low_z)
     checker.classify = classify
     R_all, valid = base_frames(p1s, p2s)

@@ -17,7 +17,7 @@ from functools import lru_cache
 import numpy as np
 
 from avlib.config import AvConfig, CameraConfig, PerceptionConfig, paper
-from avlib.geometry import Viewpoint
+from avlib.geometry import Viewpoint, column_bounds
 
 
 class PerceptionError(RuntimeError):
@@ -37,10 +37,15 @@ class NoObjectError(PerceptionError):
 
 
 @lru_cache(maxsize=8)
+def _pixel_axes(cam: CameraConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(u - cx)/fx per column (W,) and (v - cy)/fy per row (H,)."""
+    return (np.arange(cam.width) - cam.cx) / cam.fx, (np.arange(cam.height) - cam.cy) / cam.fy
+
+
+@lru_cache(maxsize=8)
 def _pixel_factors(cam: CameraConfig) -> tuple[np.ndarray, np.ndarray]:
     """Flattened (u - cx)/fx and (v - cy)/fy per pixel (row-major)."""
-    u = (np.arange(cam.width) - cam.cx) / cam.fx
-    v = (np.arange(cam.height) - cam.cy) / cam.fy
+    u, v = _pixel_axes(cam)
     return np.tile(u, cam.height), np.repeat(v, cam.width)
 
 
@@ -246,7 +251,7 @@ def extract_object(points: np.ndarray, plane: TablePlane, table_centre: np.ndarr
             hull = ConvexHull(sub)
             eq = hull.equations  # a x + b y + c <= 0 inside
             x, y = cand[:, 0], cand[:, 1]
-            lo, hi = cand[:, :2].min(0), cand[:, :2].max(0)
+            lo, hi = column_bounds(cand[:, :2])
             corners = np.array([[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]])
             # the hull is convex: when the candidates' bounding rectangle lies inside it, so does every point
             if not (corners @ eq[:, :2].T + eq[:, 2] <= 1e-9).all():
@@ -307,8 +312,9 @@ def observe(depth: np.ndarray, T_wc: np.ndarray, viewpoint: Viewpoint, config: A
 
     # world height of every pixel first (one row of T); most pixels are table and only a strided sample of
     # them is needed for the plane, and only pixels above it become points
+    u, v = _pixel_axes(cam)  # xf = u per column, yf = v per row: the same products and sums per pixel
     with np.errstate(invalid="ignore"):
-        zw = flat * (T[2, 0] * xf + T[2, 1] * yf + T[2, 2]) + T[2, 3]
+        zw = flat * ((T[2, 0] * u)[None, :] + (T[2, 1] * v)[:, None] + T[2, 2]).reshape(-1) + T[2, 3]
         table_idx = np.flatnonzero(np.abs(zw - tc[2]) <= pc.table_search)
     table_pts = world(table_idx[:: max(1, len(table_idx) // 20000)])
     table_pts = table_pts[crop_box(table_pts, tc, pc.crop_half_xy, pc.crop_z)]

@@ -88,6 +88,9 @@ class Open3DRenderer:
             self._corners = None
             self._hull = None
         self._dirs = camera_rays(cam).reshape(-1, 3).astype(np.float32)
+        # the x factor depends only on the column, the y factor only on the row (float32, as in _dirs)
+        self._xs = np.ascontiguousarray(self._dirs[:cam.width, 0])
+        self._ys = np.ascontiguousarray(self._dirs[::cam.width, 1])
 
     def _cast(self, origin: np.ndarray, dirs_w: np.ndarray) -> np.ndarray:
         rays = np.empty((len(dirs_w), 6), np.float32)
@@ -123,8 +126,10 @@ class Open3DRenderer:
         v0, v1 = max(0, int(np.floor(v.min())) - 1), min(cam.height - 1, int(np.ceil(v.max())) + 1)
         R = np.asarray(T_wc[:3, :3], np.float32)
         o = np.asarray(T_wc[:3, 3], np.float32)
-        cx_, cy_ = self._dirs[:, 0], self._dirs[:, 1]  # camera z component is 1
-        dw = [R[k, 0] * cx_ + R[k, 1] * cy_ + R[k, 2] for k in range(3)]
+        # world ray directions R (x, y, 1): the same float32 products and sums per pixel as R[k, 0] * x + R[k, 1] * y
+        # + R[k, 2] over the flat pixel arrays, with the products taken once per column and per row
+        xs, ys = self._xs, self._ys
+        dw = [((R[k, 0] * xs)[None, :] + (R[k, 1] * ys)[:, None] + R[k, 2]).reshape(-1) for k in range(3)]
         depth = _ray_box_top_first(o, dw, *self.box)
         if u0 <= u1 and v0 <= v1:
             idx = self._hull_pixels(Tinv, u0, u1, v0, v1)
