@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -118,7 +119,17 @@ def rotation_about_axis(axis: np.ndarray, angle_rad: float) -> np.ndarray:
 
 def move(vp: Viewpoint, direction: int | str, step_deg: float = 20.0) -> Viewpoint:
     """One compass move: a great-circle arc of `step_deg` (cameraMode 2, section 1.3). No validity check."""
-    d = parse_direction(direction)
+    az, pol = float(vp.azimuth), float(vp.polar)
+    # the signs too: -0.0 == 0.0 (one cache key) but may move differently in the last bits
+    return _move(az, pol, parse_direction(direction), float(step_deg), math.copysign(1.0, az),
+                 math.copysign(1.0, pol))
+
+
+@lru_cache(maxsize=1 << 16)
+def _move(azimuth: float, polar: float, d: int, step_deg: float, _az_sign: float, _pol_sign: float) -> Viewpoint:
+    """`move`, memoised on the exact angles (a pure function of them: the walks and searches of every pose
+    start from the same viewpoint, so they repeat the same moves)."""
+    vp = Viewpoint(azimuth, polar)
     p = unit_vector_from_angles(vp.azimuth, vp.polar)
     z = p
     x = np.cross(z, [0.0, 0.0, 1.0])

@@ -255,6 +255,10 @@ class GripperChecker:
         beyond the circumscribed ball."""
         shp = centres.shape[:-1]
         flat = centres.reshape(-1, 3)
+        if len(flat) and np.ndim(allowed) == 0 and np.ndim(r_in) == 0 and np.ndim(r_out) == 0:  # one query
+            d, _ = self.cloud.tree.query(flat, k=[int(allowed) + 1], distance_upper_bound=float(r_out))
+            d = d[:, 0]
+            return (d < r_in).reshape(shp), (d > r_out).reshape(shp)
         r_in, r_out, allowed = (np.broadcast_to(x, shp).reshape(-1) for x in (r_in, r_out, allowed))
         coll = np.zeros(len(flat), bool)
         free = np.zeros(len(flat), bool)

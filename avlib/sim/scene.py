@@ -195,18 +195,23 @@ def _hull_points(v: np.ndarray) -> np.ndarray | None:
 def _ray_box_top_first(o: np.ndarray, dw: list[np.ndarray], lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Ray-box entry distance with a fast path for rays from above entering through the top face."""
     dx, dy, dz = dw
-    depth = np.full(dx.shape, np.inf, np.float32)
     if o[2] > hi[2]:
         with np.errstate(divide="ignore", invalid="ignore"):
             t = (hi[2] - o[2]) / dz
         x = o[0] + t * dx
         y = o[1] + t * dy
-        top = (t > 0) & (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1])
-        depth[top] = t[top]
-        rest = np.flatnonzero(~top & (dz < 0))  # from above, a ray going up meets nothing
+        top = t > 0
+        top &= x >= lo[0]
+        top &= x <= hi[0]
+        top &= y >= lo[1]
+        top &= y <= hi[1]
+        depth = np.where(top, t, np.float32(np.inf))
         if lo[0] <= o[0] <= hi[0] and lo[1] <= o[1] <= hi[1]:
-            rest = rest[:0]  # straight above the box: only the top face can be hit
+            rest = np.zeros(0, np.int64)  # straight above the box: only the top face can be hit
+        else:
+            rest = np.flatnonzero(~top & (dz < 0))  # from above, a ray going up meets nothing
     else:
+        depth = np.full(dx.shape, np.inf, np.float32)
         rest = np.arange(dx.shape[0])
     if len(rest):
         d = np.stack([dx[rest], dy[rest], dz[rest]], axis=1)
