@@ -52,10 +52,18 @@ on 1 (the perception has changed since); 224 -> 238 new views per pose (median; 
 tried, for the known directions). The issue's 17.5 s per pose was measured while the machine was loaded (README of
 8c72dcf: "measured at load").
 
+At 786323f (exact speed-ups in 1a09b0d and 786323f: the same rows, qualities, known steps and state vectors on 20
+of 20 poses), side by side with f302d29's avlib, one core each: 223.1 -> 191.4 s for the 20 default poses (1.17x;
+210.5 -> 192.6 s before the memoised move); side by side with the filing code 8c72dcf: 201.7 -> 181.3 s (1.11x),
+medians 9.52 -> 8.56 s, the same labels, steps and paths on 20 of 20 poses and qualities on 15.
+
 Before/after: `--json FILE` saves every pose; run the script on other code (e.g. `PYTHONPATH=/path/to/other/checkout
 python benchmarks/ssl_generator.py --json before.json`) and `--against before.json` prints both medians and totals
 and checks that every pose gives the same rows (labels, steps, paths, qualities to 1e-9, known steps, state vectors).
-The machine may be shared, so times are indicative; labels are deterministic.
+The machine may be shared, so times are indicative; labels are deterministic. On a machine whose speed drifts, run
+the two side by side, one core each (two copies do not slow each other, below): `PYTHONPATH=/path/to/other python
+benchmarks/ssl_generator.py --json before.json & python benchmarks/ssl_generator.py --json now.json; wait`, then
+`python benchmarks/ssl_generator.py --rows now.json --against before.json` compares the two files without running.
 
 `--stages` also prints the time per call and share of rendering, perception, the occlusion keep mask and grasp
 synthesis (measured at d95ac4d with `--poses 3`: 6 poses, median 8.65 s each with the timers on, 1410 new views
@@ -231,6 +239,8 @@ def main() -> None:
     ap.add_argument("--sample-seed", type=int, default=0, help="seed of --sample-scenes (default 0)")
     ap.add_argument("--json", default=None, help="write every pose's numbers here")
     ap.add_argument("--against", default=None, help="a --json file of another run: compare times and rows")
+    ap.add_argument("--rows", default=None,
+                    help="take this run from a --json file instead of running (e.g. two runs made side by side)")
     ap.add_argument("--alone", action="store_true",
                     help="run every pose on a fresh scene (no sharing with the poses of its scene run before it)")
     ap.add_argument("--stages", action="store_true",
@@ -242,10 +252,16 @@ def main() -> None:
     print(f"avlib from {avlib.__file__} ({layout} layout)")
     if a.stages and layout != "current":
         raise SystemExit("--stages needs the current package layout (avlib.learning.selfsup)")
+    if a.rows and (a.stages or a.json):
+        raise SystemExit("--rows reads a finished run: --stages and --json need a run")
     timers = stage_timers() if a.stages else None
     t0 = time.perf_counter()
-    rows = run(select([o.strip() for o in a.objects.split(",") if o.strip()], a.poses, a.scenes,
-                       a.sample_scenes, a.sample_seed), a.alone)
+    if a.rows:
+        with open(a.rows) as fh:
+            rows = json.load(fh)
+    else:
+        rows = run(select([o.strip() for o in a.objects.split(",") if o.strip()], a.poses, a.scenes,
+                          a.sample_scenes, a.sample_seed), a.alone)
     total = time.perf_counter() - t0
     summary(rows)
     if timers is not None:
