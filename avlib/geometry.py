@@ -121,7 +121,7 @@ def move(vp: Viewpoint, direction: int | str, step_deg: float = 20.0) -> Viewpoi
     """One compass move: a great-circle arc of `step_deg` (cameraMode 2, section 1.3). No validity check."""
     az, pol = float(vp.azimuth), float(vp.polar)
     # the signs too: -0.0 == 0.0 (one cache key) but may move differently in the last bits
-    return _move(az, pol, parse_direction(direction), float(step_deg), math.copysign(1.0, az),
+    return _move(az, pol, parse_direction(direction), step_deg, math.copysign(1.0, az),
                  math.copysign(1.0, pol))
 
 
@@ -217,7 +217,8 @@ def transform_points(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
 def column_bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi): the per-column minimum and maximum of an (n, d) array with n >= 1, equal to points.min(0) and
-    points.max(0). Reducing column by column is 10-20x faster than along axis 0 of a tall, narrow array."""
+    points.max(0) up to the sign of a zero bound (-0.0 vs 0.0, which compare equal). Reducing column by column is
+    10-20x faster than along axis 0 of a tall, narrow array."""
     P = np.asarray(points)
     if P.ndim != 2 or len(P) == 0:
         raise ValueError(f"column_bounds needs a non-empty (n, d) array, got shape {P.shape}")
@@ -227,10 +228,11 @@ def column_bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def in_bounds(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Boolean mask of the rows p of an (n, d) array with lo <= p <= hi in every column (inclusive), equal to
-    np.all((points >= lo) & (points <= hi), axis=1) but computed column by column (several times faster)."""
-    P = np.asarray(points)
-    if P.ndim != 2 or len(lo) != P.shape[1] or len(hi) != P.shape[1]:
-        raise ValueError(f"in_bounds needs (n, d) points and d bounds, got {P.shape}, {len(lo)}, {len(hi)}")
+    np.all((points >= lo) & (points <= hi), axis=1) for bound arrays of shape (d,) but computed column by column
+    (several times faster)."""
+    P, lo, hi = np.asarray(points), np.asarray(lo), np.asarray(hi)
+    if P.ndim != 2 or lo.shape != (P.shape[1],) or hi.shape != (P.shape[1],):
+        raise ValueError(f"in_bounds needs (n, d) points and d bounds, got shapes {P.shape}, {lo.shape}, {hi.shape}")
     m = np.ones(len(P), bool)
     for k in range(P.shape[1]):
         m &= P[:, k] >= lo[k]

@@ -23,7 +23,7 @@ pose of the scene reached. Over the 2000 poses (792 first, at about 1), a pose c
 (seeded, `--sample-seed`) instead of the first ones. With the avlib of f302d29 and `--sample-scenes 6` (39 poses of
 12 scenes, 516 rows; the `--alone` run and the shared one side by side, one core each): the same rows on 39 of 39
 poses; the 27 later poses 305.6 -> 162.2 s (0.53 of their time alone; views 0.52, syntheses 0.53), the 12 first
-poses 0.99. That projects 0.72.
+poses 0.99. That projects (792 + 1208 x 0.53) / 2000 = 0.716.
 
 A run's length follows the mean time per pose, not the median. The default 20 poses took 8.86 s median and 9.47 s
 mean (at 51e8860), which would project 6.7 core-seconds per pose in a full run; the 27 poses above took 10.86 s mean
@@ -31,37 +31,39 @@ alone, which would project 7.7. The full reproduce measured 8.3 (4.2 s per pose 
 it). Two copies run at once showed no slowdown (`--poses 4`: medians 8.79 and 8.84 s, against 9.32 s for one copy
 alone). The gap lies in the samples, not in the run (below).
 
-Over the whole set, by views: results/models/ssl/gen holds every pose's count of new views. Part of it was generated
-with scene sharing (438 poses, 8e13ecd), but the first pose of a scene (by pose number; 792 of them) always ran
-alone: they add 288.2 views on average (289.9 weighted by stable pose over the 2000 poses). The 20 default poses add
-256 (5119 in all) and poses 0..39 of both prisms 280: both samples are cheaper than the whole set. At the 37.7-38.3
-ms per view of the 20- and 80-pose runs, a pose alone takes 10.9-11.1 s on average; times 0.72 that projects 7.9-8.0
-core-seconds per pose. Outside the poses: `python -m avlib train ssl --poses 40 --workers 2 --out DIR` (80 poses)
-took 433.4 s of generation, 866.8 core-seconds, against 854.8 s inside the poses (time_s), 1.4 % more; its 20
-default poses took 192.9 s, against 185.4-189.5 s in one-core runs of this script. With that, 8.0-8.1 core-seconds
-per pose: the full run's 8.3 is within 2-4 %. A worker does not slow down as it works through poses
-(benchmarks/ssl_drift.py --filler 100: 6 probe poses 56.0 s before 100 other poses in the same process, 54.6 s
-after, the same rows; peak memory 395 MB).
+Over the whole set, by views (at f302d29): results/models/ssl/gen holds every pose's count of new views. Part of it
+was generated with scene sharing (the 1035 poses from bde8cbe and ef9c59a, README), but the first pose of a scene (by
+pose number; 792 of them) always ran alone: they add 288.2 views on average (289.9 weighted by stable pose over the
+2000 poses; benchmarks/ssl_projection.py). The 20 default poses add 256 (5119 in all) and poses 0..39 of both prisms
+280: both samples are cheaper than the whole set. At the 37.7-38.3 ms per view of the per-pose times of the 2-worker
+run below (192.9 s for the 20 default poses, 854.8 s for its 80 poses and 22 323 views), a pose alone takes 10.9-11.1
+s on average; times 0.716 that projects 7.8-8.0 core-seconds per pose. Outside the poses: `python -m avlib train ssl
+--poses 40 --workers 2 --out DIR` (80 poses) took 433.4 s of generation, 866.8 core-seconds, against 854.8 s inside
+the poses (time_s), 1.4 % more; its 20 default poses took 192.9 s, against 185.4-189.5 s in one-core runs of this
+script. With that, 7.9-8.1 core-seconds per pose: the full run's 8.3 is within 3-5 %. A worker does not slow down as
+it works through poses (benchmarks/ssl_drift.py --filler 100, before the memoised move: 6 probe poses 56.0 s before
+100 other poses in the same process, 54.6 s after, the same rows; peak memory 395 MB).
 
-Against the code the issue was filed against (8c72dcf, package layout avlib.ssl, no scene sharing; run with
-`PYTHONPATH=/path/to/8c72dcf python benchmarks/ssl_generator.py --json filed.json`), on the same machine one run
-after the other, twice: 8.39 -> 8.78 and 8.55 -> 9.25 s median, 177.7 -> 185.4 and 178.9 -> 187.3 s in all for the
-20 default poses (0.96x and 0.95x in all); the same labels, steps and paths on 20 of 20 poses, the same grasp
-qualities on 15 (they differ at some states of 5 poses of prism_20x6x5, by up to 21 deg), the same state vectors
-on 1 (the perception has changed since); 224 -> 238 new views per pose (median; every one-step direction is now
-tried, for the known directions). The issue's 17.5 s per pose was measured while the machine was loaded (README of
-8c72dcf: "measured at load").
+At 3643573 (before the speed-ups below), against the code the issue was filed against (8c72dcf, package layout
+avlib.ssl, no scene sharing; run with `PYTHONPATH=/path/to/8c72dcf python benchmarks/ssl_generator.py --json
+filed.json`), on the same machine one run after the other, twice: 8.39 -> 8.78 and 8.55 -> 9.25 s median, 177.7 ->
+185.4 and 178.9 -> 187.3 s in all for the 20 default poses (0.96x and 0.95x in all); the same labels, steps and
+paths on 20 of 20 poses, the same grasp qualities on 15 (they differ at some states of 5 poses of prism_20x6x5, by
+up to 21 deg), the same state vectors on 1 (the perception has changed since); 224 -> 238 new views per pose
+(median; every one-step direction is now tried, for the known directions). The issue's 17.5 s per pose was measured
+while the machine was loaded (README of 8c72dcf: "measured at load").
 
-At 786323f (exact speed-ups in 1a09b0d and 786323f: the same rows, qualities, known steps and state vectors on 20
-of 20 poses), side by side with f302d29's avlib, one core each: 223.1 -> 191.4 s for the 20 default poses (1.17x;
-210.5 -> 192.6 s before the memoised move); side by side with the filing code 8c72dcf: 201.7 -> 181.3 s (1.11x),
-medians 9.52 -> 8.56 s, the same labels, steps and paths on 20 of 20 poses and qualities on 15.
+At 786323f (exact speed-ups in 1a09b0d and 786323f: the same rows, qualities, known steps and state vectors on 20 of
+20 poses), side by side with f302d29's avlib, one core each, five pairs as the changes landed: 197.6 -> 181.9, 204.4
+-> 191.5, 218.9 -> 203.5, 210.5 -> 192.6 and, with all of them, 223.1 -> 191.4 s for the 20 default poses
+(1.07-1.17x); side by side with the filing code 8c72dcf: 201.7 -> 181.3 s (1.11x), medians 9.52 -> 8.56 s, the same
+labels, steps and paths on 20 of 20 poses and qualities on 15.
 
 Before/after: `--json FILE` saves every pose; run the script on other code (e.g. `PYTHONPATH=/path/to/other/checkout
 python benchmarks/ssl_generator.py --json before.json`) and `--against before.json` prints both medians and totals
 and checks that every pose gives the same rows (labels, steps, paths, qualities to 1e-9, known steps, state vectors).
 The machine may be shared, so times are indicative; labels are deterministic. On a machine whose speed drifts, run
-the two side by side, one core each (two copies do not slow each other, below): `PYTHONPATH=/path/to/other python
+the two side by side, one core each (two copies do not slow each other, above): `PYTHONPATH=/path/to/other python
 benchmarks/ssl_generator.py --json before.json & python benchmarks/ssl_generator.py --json now.json; wait`, then
 `python benchmarks/ssl_generator.py --rows now.json --against before.json` compares the two files without running.
 
@@ -74,6 +76,7 @@ synthesis 15.7 ms per call, 24 / 29 / 1 / 42 % of the time). At 235 views per po
 Usage: python benchmarks/ssl_generator.py [--objects prism_10x8x4,prism_20x6x5]
        [--poses 10 | --scenes N | --sample-scenes N [--sample-seed S]] [--alone] [--json FILE] [--against FILE]
        [--stages]
+       python benchmarks/ssl_generator.py --rows NOW.json --against BEFORE.json
 """
 from __future__ import annotations
 
@@ -130,7 +133,10 @@ def select(objects: list[str], n_poses: int, scenes: int, sample: int = 0, sampl
             keys = []
             for o in objects:
                 ko = [k for k in repeat if k[0] == o]
-                keys += [ko[i] for i in sorted(rng.choice(len(ko), min(sample, len(ko)), replace=False))]
+                if sample > len(ko):
+                    raise SystemExit(f"--sample-scenes {sample}: {o} has only {len(ko)} scenes holding two or more "
+                                     "poses")
+                keys += [ko[i] for i in sorted(rng.choice(len(ko), sample, replace=False))]
         else:  # the first scenes that repeat, by the pose number of their first pose
             keys = [k for o in objects for k in [k for k in repeat if k[0] == o][:scenes]]
         chosen = set(keys)
@@ -227,11 +233,26 @@ def same_rows(a: list[dict], b: list[dict]) -> bool:
     return True
 
 
+def load_run(path: str) -> list[dict]:
+    """The poses of a --json file (a clear exit when it is missing or not one)."""
+    try:
+        with open(path) as fh:
+            rows = json.load(fh)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SystemExit(f"cannot read the run {path}: {exc}; give a file written by --json") from None
+    if not isinstance(rows, list) or not all(isinstance(r, dict) and {"object", "pose_number", "wall_s", "rows"}
+                                             <= r.keys() for r in rows) or not rows:
+        raise SystemExit(f"{path} is not a run written by --json (a list of poses with object, pose_number, "
+                         "wall_s and rows)")
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--objects", default="prism_10x8x4,prism_20x6x5")
     ap.add_argument("--poses", type=int, default=10,
-                    help="pose numbers 0..n-1 per object (default 10: 20 poses; ignored with --scenes)")
+                    help="pose numbers 0..n-1 per object (default 10: 20 poses; ignored with --scenes and "
+                         "--sample-scenes)")
     ap.add_argument("--scenes", type=int, default=0,
                     help="instead: every pose of the first N scenes per object holding >= 2 of the 1000 poses")
     ap.add_argument("--sample-scenes", type=int, default=0,
@@ -249,16 +270,23 @@ def main() -> None:
     import avlib
 
     layout = generator()[2]
-    print(f"avlib from {avlib.__file__} ({layout} layout)")
+    if a.rows:
+        print(f"run read from {a.rows} (nothing run)")
+    else:
+        print(f"avlib from {avlib.__file__} ({layout} layout)")
     if a.stages and layout != "current":
         raise SystemExit("--stages needs the current package layout (avlib.learning.selfsup)")
-    if a.rows and (a.stages or a.json):
-        raise SystemExit("--rows reads a finished run: --stages and --json need a run")
+    if a.rows and (a.stages or a.json or a.alone or a.scenes or a.sample_scenes):
+        raise SystemExit("--rows reads a finished run: --stages, --json, --alone, --scenes and --sample-scenes need "
+                         "a run")
+    if a.scenes < 0 or a.sample_scenes < 0 or a.sample_seed < 0 or a.poses < 1:
+        raise SystemExit("need --poses >= 1 and --scenes, --sample-scenes, --sample-seed >= 0")
+    if a.scenes and a.sample_scenes:
+        raise SystemExit("--scenes takes the first scenes, --sample-scenes random ones: give one of them")
     timers = stage_timers() if a.stages else None
     t0 = time.perf_counter()
     if a.rows:
-        with open(a.rows) as fh:
-            rows = json.load(fh)
+        rows = load_run(a.rows)
     else:
         rows = run(select([o.strip() for o in a.objects.split(",") if o.strip()], a.poses, a.scenes,
                           a.sample_scenes, a.sample_seed), a.alone)
@@ -272,8 +300,7 @@ def main() -> None:
         with open(a.json, "w") as fh:
             json.dump(rows, fh)
     if a.against:
-        with open(a.against) as fh:
-            before = {(r["object"], r["pose_number"]): r for r in json.load(fh)}
+        before = {(r["object"], r["pose_number"]): r for r in load_run(a.against)}
         both = [(before[(r["object"], r["pose_number"])], r) for r in rows if (r["object"], r["pose_number"]) in before]
         tb, tn = [b["wall_s"] for b, _ in both], [n["wall_s"] for _, n in both]
         if any(bool(b.get("shared")) != bool(n.get("shared")) for b, n in both):

@@ -21,9 +21,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("store", nargs="?", default="results/models/ssl/gen")
     ap.add_argument("--ms-per-view", default="", help="comma-separated ms per view to project with")
-    ap.add_argument("--sharing", type=float, default=None, help="time with scene sharing / alone, e.g. 0.72")
+    ap.add_argument("--sharing", type=float, default=None,
+                    help="the full set's time with scene sharing / alone (e.g. 0.72; not the later poses' ratio)")
     ap.add_argument("--poses", type=int, default=0, help="also: pose numbers 0..N-1 only")
     a = ap.parse_args()
+    try:
+        rates = [float(x) for x in a.ms_per_view.split(",") if x.strip()]
+    except ValueError:
+        raise SystemExit(f"--ms-per-view takes comma-separated numbers (ms), got {a.ms_per_view!r}") from None
+    if a.sharing is not None and not rates:
+        raise SystemExit("--sharing needs --ms-per-view (the time per view to project with)")
+    if a.sharing is not None and not 0 < a.sharing <= 1:
+        raise SystemExit(f"--sharing is a factor in (0, 1], got {a.sharing}")
     if not Path(a.store).is_dir():
         raise SystemExit(f"no generation store at {a.store}: give the folder that `python -m avlib train ssl` "
                          "wrote (<out>/gen)")
@@ -47,9 +56,10 @@ def main() -> None:
         print(f"  later poses: {later['n_views'].mean():.1f} (as stored: shared or not, by the code that made them)")
     if a.poses > 0:
         s = r[r["pose_number"] < a.poses]
+        if len(s) == 0:
+            raise SystemExit(f"{a.store} holds no pose numbers below {a.poses}")
         print(f"  pose numbers 0..{a.poses - 1}: {len(s)} poses, {s['n_views'].mean():.1f} new views per pose, "
               f"{int(s['n_views'].sum())} in all")
-    rates = [float(x) for x in a.ms_per_view.split(",") if x.strip()]
     for ms in rates:
         alone = weighted * ms / 1e3
         line = f"  at {ms:.1f} ms per view: {alone:.2f} s per pose alone"

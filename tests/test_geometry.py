@@ -144,3 +144,24 @@ def test_column_bounds_and_in_bounds_refuse_bad_shapes():
         column_bounds(np.zeros((0, 3)))
     with pytest.raises(ValueError, match="d bounds"):
         in_bounds(np.zeros((4, 3)), np.zeros(2), np.ones(2))
+
+
+def test_memoised_moves_equal_fresh_ones_and_keep_the_sign_of_zero():
+    import avlib.geometry as G
+
+    def fresh(vp, d):  # the move computed without the memo
+        return G._move.__wrapped__(float(vp.azimuth), float(vp.polar), d, 20.0, 1.0, 1.0)
+
+    rng = np.random.default_rng(2)
+    for _ in range(40):
+        vp = Viewpoint(180.0, 180.0 / 7)
+        for _ in range(5):
+            d = int(rng.integers(8))
+            got = move(vp, d)
+            assert got == fresh(vp, d) and move(vp, d) is got  # the second call is served by the memo
+            vp = got
+    # -0.0 == 0.0 but a separate memo entry: the result is the fresh move of each
+    for az in (0.0, -0.0):
+        got, want = move(Viewpoint(az, 30.0), 2), fresh(Viewpoint(az, 30.0), 2)
+        assert (got.azimuth, got.polar) == (want.azimuth, want.polar)
+    assert G._move(0.0, 30.0, 2, 20.0, 1.0, 1.0) is not G._move(-0.0, 30.0, 2, 20.0, -1.0, 1.0)

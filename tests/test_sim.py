@@ -138,3 +138,36 @@ def test_noise_models_corrupt_depth_reproducibly():
     rel = np.abs(b[both] - a[both]) / a[both]
     assert rel.max() <= 0.01 + 1e-6 and rel.mean() > 0.002  # clipped at one sigma = 1 % of depth
     assert np.isnan(b).sum() > np.isnan(a).sum()  # grazing pixels and silhouette edges dropped
+
+
+def _ray_box_reference(o, dw, lo, hi):
+    """The table box's entry depth written plainly: the top face for rays from above, the slab test for the rest."""
+    from avlib.sim.scene import _ray_box
+
+    dx, dy, dz = dw
+    depth = np.full(dx.shape, np.inf, np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (hi[2] - o[2]) / dz
+    x, y = o[0] + t * dx, o[1] + t * dy
+    top = (t > 0) & (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]) if o[2] > hi[2] else dz != dz
+    depth[top] = t[top]
+    rest = np.flatnonzero(~top & (dz < 0)) if o[2] > hi[2] else np.arange(len(dx))
+    if o[2] > hi[2] and lo[0] <= o[0] <= hi[0] and lo[1] <= o[1] <= hi[1]:
+        rest = rest[:0]
+    if len(rest):
+        depth[rest] = _ray_box(o, np.stack([dx[rest], dy[rest], dz[rest]], axis=1), lo, hi)
+    return depth
+
+
+def test_table_box_depth_is_the_plain_ray_box_entry_bit_for_bit():
+    from avlib.sim.scene import _ray_box_top_first
+
+    rng = np.random.default_rng(5)
+    lo, hi = np.array([0.25, -0.3, -0.075], np.float32), np.array([0.65, 0.3, 0.125], np.float32)
+    d = rng.normal(size=(3, 4000)).astype(np.float32)
+    d[2, :5] = 0.0  # rays parallel to the top face
+    for o in ([0.45, 0.0, 0.5], [0.9, 0.4, 0.3], [0.3, 0.1, 0.126], [0.45, 0.0, -0.2]):  # above / beside / below
+        o = np.array(o, np.float32)
+        got, want = _ray_box_top_first(o, list(d), lo, hi), _ray_box_reference(o, list(d), lo, hi)
+        assert got.dtype == np.float32 and np.array_equal(got, want)
+        assert np.isfinite(got).any() and not np.isfinite(got).all()  # both hits and misses were exercised
