@@ -56,7 +56,7 @@ while the machine was loaded (README of 8c72dcf: "measured at load").
 At 786323f (exact speed-ups in 1a09b0d and 786323f: the same rows, qualities, known steps and state vectors on 20 of
 20 poses), side by side with f302d29's avlib, one core each, five pairs as the changes landed: 197.6 -> 181.9, 204.4
 -> 191.5, 218.9 -> 203.5, 210.5 -> 192.6 and, with all of them, 223.1 -> 191.4 s for the 20 default poses
-(1.07-1.17x); side by side with the filing code 8c72dcf: 201.7 -> 181.3 s (1.11x), medians 9.52 -> 8.56 s, the same
+(1.07-1.17x; at 2bd8695 a sixth pair: 214.5 -> 188.9 s, 1.14x, the same rows on 20 of 20); side by side with the filing code 8c72dcf: 201.7 -> 181.3 s (1.11x), medians 9.52 -> 8.56 s, the same
 labels, steps and paths on 20 of 20 poses and qualities on 15.
 
 Before/after: `--json FILE` saves every pose; run the script on other code (e.g. `PYTHONPATH=/path/to/other/checkout
