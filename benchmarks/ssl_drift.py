@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import resource
 import statistics
-import time
 
 
 def main() -> None:
@@ -25,10 +24,10 @@ def main() -> None:
     a = ap.parse_args()
     if a.probe < 1 or a.filler < 0:
         raise SystemExit("need --probe >= 1 and --filler >= 0")
-    from tqdm import tqdm
+    from ssl_generator import run  # the sibling benchmark (this script's folder is on the path)
 
     from avlib import geometry
-    from avlib.learning.selfsup import generate_task, make_ssl_tasks
+    from avlib.learning.selfsup import make_ssl_tasks
     from avlib.study.dispatch import drop_pose_scene
     from avlib.study.presets import TRAIN_PRISMS
     from avlib.study.schedule import pose_groups
@@ -38,27 +37,19 @@ def main() -> None:
     filler = [t for t in make_ssl_tasks(n_poses=100 + n_filler_poses) if t.pose_number >= 100][:a.filler]
     filler = [t for g in pose_groups(filler) for t in g]
 
-    def alone(tasks: list, desc: str) -> list[tuple[float, list]]:
+    def alone(tasks: list, desc: str) -> list[dict]:
         geometry._move.cache_clear()  # both passes start without the memoised moves of earlier poses
-        out = []
-        for t in tqdm(tasks, desc=desc, unit="pose"):
-            drop_pose_scene()
-            t0 = time.perf_counter()
-            res = generate_task(t)
-            out.append((time.perf_counter() - t0, [(r["home_node"], r["label"], r["steps"], r["path_dirs"],
-                                                    r["quality"], r["state"]) for r in res["rows"]]))
-        drop_pose_scene()
+        out = run(tasks, alone=True, desc=desc)
+        drop_pose_scene()  # the next pass starts on a fresh scene too
         return out
 
     alone(make_ssl_tasks(n_poses=100 + n_filler_poses + 1)[-1:], "warm-up")  # imports and first-call costs
     before = alone(probe, "probe (before)")
-    t0 = time.perf_counter()
-    for t in tqdm(filler, desc="filler", unit="pose"):
-        generate_task(t)
-    filler_s = time.perf_counter() - t0
+    filler_s = sum(r["wall_s"] for r in run(filler, desc="filler"))  # with scene sharing, as a worker runs them
+    drop_pose_scene()
     after = alone(probe, "probe (after)")
-    tb, ta = [x[0] for x in before], [x[0] for x in after]
-    same = sum(b[1] == x[1] for b, x in zip(before, after))
+    tb, ta = [x["wall_s"] for x in before], [x["wall_s"] for x in after]
+    same = sum(b["rows"] == x["rows"] for b, x in zip(before, after))
     print(f"probe poses: {len(probe)}; before {sum(tb):.1f} s in all (median {statistics.median(tb):.2f}), after "
           f"{sum(ta):.1f} s (median {statistics.median(ta):.2f}): after / before = {sum(ta) / sum(tb):.3f}")
     print(f"same rows before and after on {same} of {len(probe)} probe poses")

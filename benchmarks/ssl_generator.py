@@ -173,7 +173,7 @@ def stage_timers() -> dict:
     return out
 
 
-def run(tasks: list, alone: bool = False) -> list[dict]:
+def run(tasks: list, alone: bool = False, desc: str = "ssl poses") -> list[dict]:
     """Every task's wall time, counts and rows; `alone` drops the worker's scene before each task, so that no pose
     shares the views and view-set grasps of an earlier pose of its scene (rows are the same either way)."""
     from tqdm import tqdm
@@ -186,7 +186,7 @@ def run(tasks: list, alone: bool = False) -> list[dict]:
 
     out = []
     previous = None
-    for t in tqdm(tasks, desc="ssl poses", unit="pose"):
+    for t in tqdm(tasks, desc=desc, unit="pose"):
         if alone and current:
             drop_pose_scene()
         # the worker keeps one scene, so a pose shares only with the pose just before it, when of the same scene

@@ -248,27 +248,15 @@ class GripperChecker:
         counts = inside.sum(axis=1).reshape(K, B, A)
         return (counts > self._allowed[None, :, None]).any(axis=1)
 
-    def _ball_status(self, centres: np.ndarray, r_in: np.ndarray, r_out: np.ndarray, allowed: np.ndarray
+    def _ball_status(self, centres: np.ndarray, r_in: float, r_out: float, allowed: int
                      ) -> tuple[np.ndarray, np.ndarray]:
-        """(collides, free) for boxes with these centres (..., 3), radii and allowances (broadcast over the
-        last axis of centres[..., 0]): the (allowed+1)-th nearest point lies within the inscribed ball /
-        beyond the circumscribed ball."""
+        """(collides, free) for boxes of one kind with these centres (..., 3) (m), inscribed and circumscribed ball
+        radii r_in, r_out (m) and point allowance `allowed`: the (allowed+1)-th nearest point lies within the
+        inscribed ball / beyond the circumscribed ball. One k-NN query."""
         shp = centres.shape[:-1]
-        flat = centres.reshape(-1, 3)
-        if len(flat) and np.ndim(allowed) == 0 and np.ndim(r_in) == 0 and np.ndim(r_out) == 0:  # one query
-            d, _ = self.cloud.tree.query(flat, k=[int(allowed) + 1], distance_upper_bound=float(r_out))
-            d = d[:, 0]
-            return (d < r_in).reshape(shp), (d > r_out).reshape(shp)
-        r_in, r_out, allowed = (np.broadcast_to(x, shp).reshape(-1) for x in (r_in, r_out, allowed))
-        coll = np.zeros(len(flat), bool)
-        free = np.zeros(len(flat), bool)
-        for k in np.unique(allowed):
-            sel = np.flatnonzero(allowed == k)
-            d, _ = self.cloud.tree.query(flat[sel], k=[int(k) + 1], distance_upper_bound=float(r_out[sel].max()))
-            d = d[:, 0]
-            coll[sel] = d < r_in[sel]
-            free[sel] = d > r_out[sel]
-        return coll.reshape(shp), free.reshape(shp)
+        d, _ = self.cloud.tree.query(centres.reshape(-1, 3), k=[int(allowed) + 1], distance_upper_bound=float(r_out))
+        d = d[:, 0]
+        return (d < r_in).reshape(shp), (d > r_out).reshape(shp)
 
     # ---- main loop ----------------------------------------------------------------------------------------
     def iter_free(self, R_base: np.ndarray, centres: np.ndarray, widths: np.ndarray, order: np.ndarray,

@@ -478,7 +478,8 @@ def _first_collision_free(P, U, p1s, p2s, ws, qs, cfg: GraspConfig, accept, info
     reach = reach_radius(list(basic_finger_boxes(cfg.max_width, sz)) +
                          list(gripper_model_boxes(cfg.max_width, fz, 0)), sz) + 1e-6
     cloud = np.concatenate([U, P])
-    lo, hi = centres.min(axis=0) - reach, centres.max(axis=0) + reach
+    lo, hi = column_bounds(centres)
+    lo, hi = lo - reach, hi + reach
     cloud = cloud[in_bounds(cloud, lo, hi)]
     checker = GripperChecker(cloud, sz, fz, cfg.finger_allowance, cfg.approach_pitches_deg, low_z)
     checker.classify = classify

@@ -34,7 +34,7 @@ from functools import lru_cache
 import numpy as np
 
 from avlib.config import CameraConfig
-from avlib.geometry import invert
+from avlib.geometry import column_bounds, in_bounds, invert
 
 # shared with grasp synthesis: k-NN covariance normals (3.1) and calcTfFromNormal frames
 from avlib.perception.normals import kdtree, normals_and_curvature, tangent_frames
@@ -79,8 +79,8 @@ def useful_unexplored(object_points: np.ndarray, normals: np.ndarray, unexplored
         return mask
     hx, hy, hz = (float(h) for h in half_extents)
     reach = math.sqrt(hx * hx + hy * hy + hz * hz)
-    lo, hi = P.min(0) - reach, P.max(0) + reach
-    cand = np.flatnonzero((U[:, 2] >= table_height + table_margin) & np.all((U >= lo) & (U <= hi), axis=1))
+    lo, hi = column_bounds(P)
+    cand = np.flatnonzero((U[:, 2] >= table_height + table_margin) & in_bounds(U, lo - reach, hi + reach))
     if len(cand) == 0:
         return mask
     N = np.asarray(normals, float).reshape(-1, 3)
