@@ -334,7 +334,7 @@ def _cmd_train_dqn(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from avlib.reproduce import STAGES, ReproduceError, make_plan, reproduce, where
+    from avlib.reproduce import STAGES, ReproduceError, describe_machine, machine_info, make_plan, reproduce, where
 
     stages = tuple(x.strip() for x in args.stages.split(",") if x.strip()) if args.stages else STAGES
     bad = [x for x in stages if x not in STAGES]
@@ -346,6 +346,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         check_out_dir(args.out, "--out")
     plan = make_plan(args.smoke, args.out, workers=workers)
     print(f"reproduce ({'smoke' if plan.smoke else 'full size'}): stages {','.join(stages)}; record {plan.state}")
+    print(f"machine: {describe_machine(machine_info())} (wall times depend on it; each stage records it)")
     try:
         state = reproduce(plan, stages, progress=not args.no_progress)
     except ReproduceError as exc:

@@ -12,7 +12,8 @@ Stages, in order (full size = the paper's; `smoke=True` = the same chain in minu
 Each finished stage is recorded in <out>/reproduce.json with its parameters and its wall seconds; a rerun skips the
 finished stages whose parameters are unchanged and resumes the one that was interrupted. The running stage's
 seconds are kept in the record's "running" entry (every HEARTBEAT_S, and at an interrupt), so a resumed stage's
-"seconds" add up all its segments ("segments", "seconds_last_segment"). Folders: at full size the committed
+"seconds" add up all its segments ("segments", "seconds_last_segment"). Wall times depend on the machine: each
+finished stage records the one its last segment ran on ("machine": `machine_info`). Folders: at full size the committed
 ones (results/models/{ssl,dqn}, results/paper12, figures/paper12); at smoke size everything goes under `out`
 (default results/reproduce_smoke), and the benchmark's learned policies read the models trained there.
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import threading
 import time
 from dataclasses import dataclass
@@ -98,6 +100,38 @@ def make_plan(smoke: bool = False, out: str | Path | None = None, workers: int =
                 bench_objects=bench.objects, bench_poses=bench.poses, policies=bench.policies,
                 table2_objects=t2.objects, table2_policies=t2.policies, table2_trials=t2.trials,
                 workers=workers, dqn_seed=train.dqn_seed)
+
+
+def machine_info() -> dict:
+    """What a stage's wall time depends on: the CPU model (Linux /proc/cpuinfo "model name", and its x86 family,
+    model and stepping numbers, which tell apart CPUs sold under one name), the logical CPUs this process may use
+    and in all, the platform and the Python version. Fields that cannot be read are empty strings."""
+    cpu: dict[str, str] = {}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, val = line.partition(":")
+            key = key.strip()
+            if not key:  # end of the first processor's block
+                break
+            if key in ("model name", "cpu family", "model", "stepping"):
+                cpu[key] = val.strip()
+    except OSError:
+        pass
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        usable = os.cpu_count() or 0
+    ident = " ".join(f"{k.split()[-1]} {cpu[k]}" for k in ("cpu family", "model", "stepping") if k in cpu)
+    return {"cpu": cpu.get("model name") or platform.processor(), "cpu_id": ident, "cpus_usable": usable,
+            "cpus": os.cpu_count() or 0, "platform": platform.platform(), "python": platform.python_version()}
+
+
+def describe_machine(m: dict) -> str:
+    """One line for the log: 'AMD EPYC (family 26 model 2 stepping 1), 2 of 2 logical CPUs, Linux-..., Python 3.11.7'."""
+    cpu = m.get("cpu") or "unknown CPU"
+    if m.get("cpu_id"):
+        cpu += f" ({m['cpu_id']})"
+    return f"{cpu}, {m.get('cpus_usable')} of {m.get('cpus')} logical CPUs, {m.get('platform')}, Python {m.get('python')}"
 
 
 def _load_state(path: Path) -> dict:
@@ -266,7 +300,7 @@ def reproduce(plan: Plan, stages: tuple[str, ...] = STAGES, progress: bool = Tru
               log: Callable[[str], None] = print) -> dict:
     """Run the stages of `plan` in order, skipping those finished before (same parameters, same input files by
     sha256, outputs present) unless a stage they read runs now. Returns the record: {"stages": {name: {"params",
-    "inputs", "summary", "seconds", "segments", "seconds_last_segment", "finished"}}, "running": {name: {"params",
+    "inputs", "summary", "seconds", "segments", "seconds_last_segment", "finished", "machine"}}, "running": {name: {"params",
     "inputs", "segments", "seconds"}} for stages begun but not finished, "seconds_this_run"}. A stage's "seconds"
     is the wall time of all its segments (runs that resumed it with the same parameters and inputs), work redone
     after an interrupt included (Table 2 restarts whole).
@@ -321,7 +355,7 @@ def reproduce(plan: Plan, stages: tuple[str, ...] = STAGES, progress: bool = Tru
         state["stages"][stage] = {"params": params, "inputs": inputs, "summary": summary,
                                   "seconds": round(total, 1), "segments": len(before) + 1,
                                   "seconds_last_segment": round(secs, 1),
-                                  "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+                                  "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": machine_info()}
         save()
         log(f"{head}: done in {secs:.0f} s" + (f" ({total:.0f} s in {len(before) + 1} segments)" if before else ""))
     state["seconds_this_run"] = round(time.perf_counter() - t_all, 1)
@@ -396,4 +430,5 @@ def where(plan: Plan) -> list[str]:
             f"trained models: {plan.models / 'ssl'}, {plan.models / 'dqn'}"]
 
 
-__all__ = ["STAGES", "Plan", "ReproduceError", "make_plan", "reproduce", "run_stage", "where"]
+__all__ = ["STAGES", "Plan", "ReproduceError", "describe_machine", "machine_info", "make_plan", "reproduce",
+           "run_stage", "where"]

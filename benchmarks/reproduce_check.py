@@ -8,7 +8,11 @@ recorded in DIR/reproduce.json (all of a resumed stage's segments) and ends with
 stage finished and agrees on every row and column, 1 otherwise. It reads files only (under a minute of CPU).
 
 Rows are matched by key, never by position: training rows by (object, pose_number, home_node), benchmark rows by
-(object, pose_number, policy), trials by (object, pose_label, policy, seed). Floats agree to 1e-9.
+(object, pose_number, policy), trials by (object, pose_label, policy, seed). Numbers agree to 1e-9, also inside a
+stored grasp (contacts, hand pose): the last bits of a float can differ between CPUs (numpy picks its vector code
+at run time). A run at 8d34cc8 on another machine than the one that made the committed rows (AMD EPYC, family 26)
+gave 60 of 10 800 benchmark grasps that differ by at most 2.8e-14, every other column the same. "identical_bitwise"
+counts the rows equal without any tolerance.
 
 A resumed stage's "seconds" add up its segments ("segments" of them; runs from before that record existed kept
 only the last segment's). The data stage's poses also carry their own seconds (`time_s`, per worker process: their
@@ -27,6 +31,8 @@ from typing import TYPE_CHECKING, Iterable
 
 import numpy as np
 
+from avlib.reproduce import describe_machine
+
 if TYPE_CHECKING:
     import pandas as pd
 
@@ -39,21 +45,31 @@ def _plain(x: object) -> object:
     return x.tolist() if isinstance(x, np.ndarray) else x
 
 
-def same(a: Iterable, b: Iterable) -> np.ndarray:
-    """Elementwise agreement of two columns: numbers to 1e-9 (NaN == NaN, inf == inf), anything else (lists,
-    arrays, strings) by value."""
+def _number(x: object) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+
+
+def _agree(x: object, y: object, tol: float) -> bool:
+    """x and y equal, numbers within `tol` at any depth (NaN == NaN, inf == inf): lists and tuples item by item,
+    dicts key by key, anything else by value."""
+    if _number(x) and _number(y):
+        fx, fy = float(x), float(y)
+        return (np.isnan(fx) and np.isnan(fy)) or fx == fy or abs(fx - fy) <= tol
+    if isinstance(x, (list, tuple)) and isinstance(y, (list, tuple)):
+        return len(x) == len(y) and all(_agree(_plain(u), _plain(v), tol) for u, v in zip(x, y))
+    if isinstance(x, dict) and isinstance(y, dict):
+        return x.keys() == y.keys() and all(_agree(_plain(x[k]), _plain(y[k]), tol) for k in x)
+    if _number(x) or _number(y) or isinstance(x, (list, tuple, dict)) or isinstance(y, (list, tuple, dict)):
+        return False
+    return json.dumps(x, default=str, sort_keys=True) == json.dumps(y, default=str, sort_keys=True)
+
+
+def same(a: Iterable, b: Iterable, tol: float = 1e-9) -> np.ndarray:
+    """Elementwise agreement of two columns: numbers to `tol` (1e-9; NaN == NaN, inf == inf), also inside lists,
+    arrays and dicts (a stored grasp: contacts, hand pose, ...), anything else (strings) by value. `tol=0` asks for
+    the same numbers exactly."""
     a, b = [_plain(x) for x in a], [_plain(x) for x in b]
-    out = np.zeros(len(a), bool)
-    for i, (x, y) in enumerate(zip(a, b)):
-        if isinstance(x, (float, np.floating)) or isinstance(y, (float, np.floating)):
-            try:
-                fx, fy = float(x), float(y)
-            except (TypeError, ValueError):
-                continue
-            out[i] = (np.isnan(fx) and np.isnan(fy)) or fx == fy or abs(fx - fy) <= 1e-9
-        else:
-            out[i] = json.dumps(x, default=str, sort_keys=True) == json.dumps(y, default=str, sort_keys=True)
-    return out
+    return np.array([_agree(x, y, tol) for x, y in zip(a, b)], bool)
 
 
 def compare(new: pd.DataFrame, old: pd.DataFrame, key: list[str], columns: list[str]) -> dict:
@@ -66,11 +82,14 @@ def compare(new: pd.DataFrame, old: pd.DataFrame, key: list[str], columns: list[
     masks = {c: same(both[c], both[c + "_old"]) for c in columns if c not in missing}
     agree = {c: int(ok.sum()) for c, ok in masks.items()}
     all_ok = np.full(len(both), not missing)
-    for ok in masks.values():
+    exact = np.full(len(both), not missing)
+    for c, ok in masks.items():
         all_ok &= ok
+        exact &= ok & same(both[c], both[c + "_old"], tol=0.0)
     return {"new": int(len(new)), "old": int(len(old)), "matched": int(len(both)),
             "only_new": int((m["_merge"] == "left_only").sum()), "only_old": int((m["_merge"] == "right_only").sum()),
-            "identical": int(all_ok.sum()), "per_column": agree, "missing_columns": missing}
+            "identical": int(all_ok.sum()), "identical_bitwise": int(exact.sum()), "per_column": agree,
+            "missing_columns": missing}
 
 
 def agrees(res: dict) -> bool:
@@ -212,6 +231,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {stage:7s} {rec.get('seconds', float('nan')):8.1f} s in {rec.get('segments', '?')} segment(s), "
               f"finished {rec.get('finished', '?')}")
     print(f"  in all  {sum(float(r.get('seconds', 0)) for r in stages.values()):8.1f} s")
+    machines = {describe_machine(r["machine"]) for r in stages.values() if isinstance(r.get("machine"), dict)}
+    print("  machine:", "; ".join(sorted(machines)) if machines else "not recorded (a run before the record held it)")
     for stage, rec in (state.get("running") or {}).items():
         print(f"  {stage:7s} begun, not finished ({rec.get('seconds')} s in its last segment)")
     print("data stage poses:", data_seconds(models))

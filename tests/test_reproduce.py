@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import platform
 
 import pytest
 
@@ -39,6 +41,11 @@ def test_smoke_chain_runs_every_stage_and_the_benchmark_uses_the_models_it_train
     assert (plan.bench / "trials.parquet").is_file()
     record = json.loads(plan.state.read_text())
     assert record["stages"]["bench"]["summary"]["rows"] == len(df)
+    # each stage records the machine its wall time was measured on
+    for s in STAGES:
+        m = record["stages"][s]["machine"]
+        assert m["cpus_usable"] == len(os.sched_getaffinity(0)) and m["cpus"] == os.cpu_count()
+        assert m["python"] == platform.python_version() and m["cpu"]
 
 
 def test_a_rerun_skips_finished_stages_and_adds_no_rows(smoke_run):

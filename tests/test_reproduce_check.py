@@ -45,6 +45,15 @@ def test_same_compares_arrays_by_value_and_numbers_to_1e9(rc):
     b = [np.r_[np.arange(1999.0), 5.0], np.array([1.0, 2.0]), 1.0 + 1e-12, float("inf"), 1.0, [1], 3.0]
     # a difference hidden in the middle of a long array (numpy's str would print "...") is found
     assert rc.same(a, b).tolist() == [False, True, True, True, False, False, True]
+    # numbers inside a stored grasp (dict of lists) agree to 1e-9 too; tol=0 still sees their last bits
+    g = {"contacts": [[0.1, 0.2, 0.3]], "hand_pose": np.eye(2), "rank": 3, "kind": "pair"}
+    near = {**g, "contacts": [[0.1, 0.2 + 2.8e-14, 0.3]]}
+    far = {**g, "contacts": [[0.1, 0.2 + 1e-6, 0.3]]}
+    other = [{**g, "kind": "thin"}, {**g, "rank": 4}, {k: v for k, v in g.items() if k != "rank"},
+             {**g, "contacts": [[0.1, 0.2]]}, {**g, "rank": "3"}]
+    assert rc.same([g, g, g, *[g] * len(other)], [near, far, g, *other]).tolist() == [True, False, True] + \
+        [False] * len(other)
+    assert rc.same([g, g], [near, {**g, "hand_pose": np.eye(2).tolist()}], tol=0.0).tolist() == [False, True]
 
 
 def test_committed_results_agree_with_themselves(rc, tmp_path):
