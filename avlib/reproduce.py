@@ -105,7 +105,7 @@ def make_plan(smoke: bool = False, out: str | Path | None = None, workers: int =
 def machine_info() -> dict:
     """What a stage's wall time depends on: the CPU model (Linux /proc/cpuinfo "model name", and its x86 family,
     model and stepping numbers, which tell apart CPUs sold under one name), the logical CPUs this process may use
-    and in all, the platform and the Python version. Fields that cannot be read are empty strings."""
+    and in all, the platform and the Python version. Text that cannot be read is empty, a count 0."""
     cpu: dict[str, str] = {}
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
