@@ -103,27 +103,11 @@ def make_plan(smoke: bool = False, out: str | Path | None = None, workers: int =
 
 
 def machine_info() -> dict:
-    """What a stage's wall time depends on: the CPU model (Linux /proc/cpuinfo "model name", and its x86 family,
-    model and stepping numbers, which tell apart CPUs sold under one name), the logical CPUs this process may use
-    and in all, the platform and the Python version. Text that cannot be read is empty, a count 0."""
-    cpu: dict[str, str] = {}
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, val = line.partition(":")
-            key = key.strip()
-            if not key:  # end of the first processor's block
-                break
-            if key in ("model name", "cpu family", "model", "stepping"):
-                cpu[key] = val.strip()
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        usable = os.cpu_count() or 0
-    ident = " ".join(f"{k.split()[-1]} {cpu[k]}" for k in ("cpu family", "model", "stepping") if k in cpu)
-    return {"cpu": cpu.get("model name") or platform.processor(), "cpu_id": ident, "cpus_usable": usable,
-            "cpus": os.cpu_count() or 0, "platform": platform.platform(), "python": platform.python_version()}
+    """What a stage's wall time depends on: the machine (avlib.study.store.host_info: CPU model and its family,
+    model and stepping numbers, logical CPUs usable and in all, platform) and the Python version."""
+    from avlib.study.store import host_info
+
+    return {**host_info(), "python": platform.python_version()}
 
 
 def describe_machine(m: dict) -> str:
@@ -131,7 +115,8 @@ def describe_machine(m: dict) -> str:
     cpu = m.get("cpu") or "unknown CPU"
     if m.get("cpu_id"):
         cpu += f" ({m['cpu_id']})"
-    return f"{cpu}, {m.get('cpus_usable')} of {m.get('cpus')} logical CPUs, {m.get('platform')}, Python {m.get('python')}"
+    return (f"{cpu}, {m.get('cpus_usable')} of {m.get('cpu_count')} logical CPUs, {m.get('platform')}, "
+            f"Python {m.get('python')}")
 
 
 def _load_state(path: Path) -> dict:

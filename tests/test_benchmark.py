@@ -321,6 +321,27 @@ def test_compaction_keeps_every_file_under_the_size_limit(tmp_path):
     assert len(_parts(tmp_path)) == 1 and len(load_results(tmp_path)) == len(tasks)
 
 
+def test_host_info_names_the_first_processor_of_proc_cpuinfo():
+    """The model name, family, model and stepping are the first processor entry's (not its "model name" line taken
+    for "model"), and the CPU counts are this process's."""
+    import re
+    from pathlib import Path
+
+    from avlib.study.store import host_info
+
+    h = host_info()
+    assert h["cpu_count"] == os.cpu_count() and h["cpus_usable"] == len(os.sched_getaffinity(0))
+    text = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").is_file() else ""
+    first = text.split("\n\n")[0]
+    fields = dict(re.findall(r"^(model name|cpu family|model|stepping)\s*:\s*(.*?)\s*$", first, re.M))
+    if "model name" in fields:
+        assert h["cpu"] == fields["model name"]
+    want = " ".join(f"{k.split()[-1]} {fields[k]}" for k in ("cpu family", "model", "stepping") if k in fields)
+    assert h["cpu_id"] == want
+    if "cpu family" in fields:
+        assert re.fullmatch(r"family \S+ model \S+ stepping \S+", h["cpu_id"])
+
+
 def test_manifest_and_refusal_to_mix(tmp_path):
     tasks = _tasks(3)
     run_benchmark(tasks, tmp_path, episode_fn=fe.fake_episode, progress=False)

@@ -44,7 +44,7 @@ def test_smoke_chain_runs_every_stage_and_the_benchmark_uses_the_models_it_train
     # each stage records the machine its wall time was measured on
     for s in STAGES:
         m = record["stages"][s]["machine"]
-        assert m["cpus_usable"] == len(os.sched_getaffinity(0)) and m["cpus"] == os.cpu_count()
+        assert m["cpus_usable"] == len(os.sched_getaffinity(0)) and m["cpu_count"] == os.cpu_count()
         assert m["python"] == platform.python_version() and m["cpu"]
 
 

@@ -473,18 +473,32 @@ def environment_info() -> dict:
             pkgs[name] = None
     return {"code_version": {"avlib": __version__, "git": git}, "packages": pkgs,
             "python": platform.python_version(),
-            "host": {"node": platform.node(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
-                     "cpu": _cpu_model()}}
+            "host": host_info()}
 
 
-def _cpu_model() -> str:
-    """The processor's model name (Linux /proc/cpuinfo, else platform.processor()): float results of ray casting
-    and normal estimation can differ in their last bits between processors, which a few episodes amplify."""
+def host_info() -> dict:
+    """The machine: node name, logical CPUs in all ("cpu_count") and usable by this process ("cpus_usable"),
+    platform, the processor's model name ("cpu": Linux /proc/cpuinfo, else platform.processor(), else "unknown")
+    and its x86 family, model and stepping numbers ("cpu_id", e.g. "family 26 model 2 stepping 1"; empty when not
+    listed), which tell apart processors sold under one name. Float results of ray casting and normal estimation
+    can differ in their last bits between processors, which a few episodes amplify; wall times depend on it too."""
+    cpu: dict[str, str] = {}
     with contextlib.suppress(OSError):
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or "unknown"
+            key, _, val = line.partition(":")
+            key = key.strip().lower()
+            if not key:  # the end of the first processor's entry
+                break
+            if key in ("model name", "cpu family", "model", "stepping"):
+                cpu.setdefault(key, val.strip())
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        usable = os.cpu_count() or 0
+    ident = " ".join(f"{k.split()[-1]} {cpu[k]}" for k in ("cpu family", "model", "stepping") if k in cpu)
+    return {"node": platform.node(), "cpu_count": os.cpu_count(), "cpus_usable": usable,
+            "platform": platform.platform(), "cpu": cpu.get("model name") or platform.processor() or "unknown",
+            "cpu_id": ident}
 
 
 def read_manifest(out_dir: str | Path) -> dict | None:
