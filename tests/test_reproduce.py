@@ -48,6 +48,15 @@ def test_smoke_chain_runs_every_stage_and_the_benchmark_uses_the_models_it_train
         assert m["python"] == platform.python_version() and m["cpu"]
 
 
+def test_describe_machine_names_cpu_ids_counts_platform_and_python():
+    from avlib.reproduce import describe_machine
+
+    m = {"cpu": "AMD EPYC", "cpu_id": "family 26 model 2 stepping 1", "cpus_usable": 1, "cpu_count": 2,
+         "platform": "Linux-x", "python": "3.11.7"}
+    assert describe_machine(m) == "AMD EPYC (family 26 model 2 stepping 1), 1 of 2 logical CPUs, Linux-x, Python 3.11.7"
+    assert describe_machine({**m, "cpu": "", "cpu_id": ""}).startswith("unknown CPU, 1 of 2 logical CPUs")
+
+
 def test_a_rerun_skips_finished_stages_and_adds_no_rows(smoke_run):
     from avlib.study.store import load_results
 
