@@ -723,3 +723,39 @@ def test_neighbour_offset_is_zero_inside_a_plane_and_large_at_its_edge():
     mid, corner = 4 * 9 + 4, 0
     off = neighbour_offset(P, N, np.array([mid, corner]), 10)
     assert off[0] <= 0.0016 and off[1] > 0.01
+
+
+def test_no_grasp_proved_before_the_patch_test_is_the_full_searchs_answer():
+    """`_axis_blocks_all` (no antipodal pair among the pre-patch contacts and every thin candidate's axis cube
+    holds a point) skips the contact-patch test only where the full search finds no grasp either; synthesis
+    returns the same grasp with and without it, on rendered prism states of growing view sets."""
+    from avlib.grasp.synthesis import _axis_blocks_all, _height_curvature_ok, _orient, object_centroid
+
+    cfg = GraspConfig()
+    rng = np.random.default_rng(5)
+    states = []
+    for obj, yaw in (("prism_10x8x4", 20.0), ("prism_20x6x5", 75.0)):
+        with Scene(obj, yaw_deg=yaw) as scene:
+            for _ in range(4):
+                vps = [START]
+                for d in rng.integers(0, 8, size=3):
+                    vps.append(move(vps[-1], int(d)))
+                cap = capture(scene, vps)
+                states += cap.states
+    proved = found = 0
+    for s in states:
+        P, U = s.object_points, s.unexplored_points
+        n, curv = normals_and_curvature(P, cfg.k_normals)
+        n = _orient(P, n, U, s.table_height, object_centroid(P, U), cfg)
+        full = synthesize(s, info={})  # with info the search never takes the shortcut
+        fast = synthesize(s)
+        if _axis_blocks_all(P, U, n, _height_curvature_ok(P, n, curv, cfg), cfg):
+            proved += 1
+            assert full is None
+        assert (fast is None) == (full is None)
+        if full is not None:
+            found += 1
+            assert np.array_equal(fast.contacts, full.contacts) and fast.quality == full.quality
+            assert fast.approach_pitch_deg == full.approach_pitch_deg
+    # the proof applies to many of these states but not to the ones with a grasp
+    assert proved >= len(states) // 4 and found >= 1, (proved, found, len(states))

@@ -83,10 +83,13 @@ class Box:
                 & (p[:, 2] >= lo[2]) & (p[:, 2] <= hi[2]))
 
 
+AXIS_BOX_HALF = 0.0125  # m: half the edge of the two axis-check cubes beside the contacts
+
+
 @lru_cache(maxsize=4096)
 def basic_finger_boxes(width: float, centre_z: float) -> tuple[Box, Box]:
     """The two axis-check boxes (tested at alpha = 0): 25 mm cubes just outside the contacts."""
-    h = 0.0125
+    h = AXIS_BOX_HALF
     return (Box("basic_left_finger", (-h, width / 2, centre_z - h), (h, width / 2 + 0.025, centre_z + h)),
             Box("basic_right_finger", (-h, -width / 2 - 0.025, centre_z - h), (h, -width / 2, centre_z + h)))
 
@@ -166,6 +169,12 @@ class CollisionCloud:
 
     def box_collides(self, T_world_hand: np.ndarray, box: Box) -> bool:
         return self.exceeds(T_world_hand, box, box.allowed)
+
+
+def axis_box_centres(R_base: np.ndarray, centres: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """(K, 2, 3) world centres (m) of the two axis-check cubes at pitch 0 of K candidates: beside the contacts,
+    along the closing axis (base frame y of R_base, (K,3,3)) at +-(width/2 + AXIS_BOX_HALF) from the centres."""
+    return np.stack([centres + R_base[:, :, 1] * (s * (widths / 2 + AXIS_BOX_HALF))[:, None] for s in (1.0, -1.0)], 1)
 
 
 def reach_radius(boxes: list[Box], centre_z: float) -> float:
@@ -273,15 +282,14 @@ class GripperChecker:
                     yield int(k), a, hand_pose(R_base[k], centres[k], a, sz)
             return
         pos, nb = 0, first_batch
-        r_b_in, r_b_out = 0.0125 * (1 - 1e-9), 0.0125 * math.sqrt(3) * (1 + 1e-9)
+        r_b_in, r_b_out = AXIS_BOX_HALF * (1 - 1e-9), AXIS_BOX_HALF * math.sqrt(3) * (1 + 1e-9)
         while pos < len(order):
             ks = np.asarray(order[pos:pos + nb])
             pos += nb
             nb = min(2 * nb, max_batch)
             Rb, c, w = R_base[ks], centres[ks], widths[ks]
             ca = c if axis_lift is None else c + Rb[:, :, 0] * axis_lift[ks][:, None]  # axis boxes' centre
-            # axis-check boxes at pitch 0 (25 mm cubes beside the contacts)
-            side = np.stack([ca + Rb[:, :, 1] * (s_ * (w / 2 + 0.0125))[:, None] for s_ in (1.0, -1.0)], 1)
+            side = axis_box_centres(Rb, ca, w)
             b_coll, b_free = self._ball_status(side, r_b_in, r_b_out, 0)
             live = np.flatnonzero(~b_coll.any(axis=1))
             self.n_axis_blocked += int(len(ks) - len(live))

@@ -35,8 +35,10 @@ import numpy as np
 
 from avlib.geometry import column_bounds, in_bounds
 from avlib.grasp.collision import (
+    AXIS_BOX_HALF,
     Box,
     GripperChecker,
+    axis_box_centres,
     base_frames,
     basic_finger_boxes,
     gripper_model_boxes,
@@ -330,7 +332,13 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
     t1 = time.perf_counter()
 
     # 3.3
-    usable = _usable_contacts(P, normals, curv, cfg, info)
+    ok = _height_curvature_ok(P, normals, curv, cfg)
+    info["n_curvature_height_ok"] = int(ok.sum())
+    if not funnel and cfg.patch_filter and not cfg.planar_candidates and _axis_blocks_all(P, U, normals, ok, cfg):
+        info["stage"] = "axis_boxes"  # proved without the contact-patch test (`_axis_blocks_all`)
+        info["t_total"] = time.perf_counter() - t0
+        return None
+    usable = _usable_contacts(P, normals, ok, cfg)
     info["n_usable"] = len(usable)
     t2 = time.perf_counter()
 
@@ -376,24 +384,59 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
 CandidateArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
-def _usable_contacts(P: np.ndarray, normals: np.ndarray, curv: np.ndarray, cfg: GraspConfig,
-                     info: dict) -> np.ndarray:
-    """3.3: indices of the usable contact points of the object cloud P (world m): at least cfg.min_height above
-    its lowest point, curvature <= curvature_factor x the mean, and (patch_filter) passing the contact-patch
-    test. Records n_curvature_height_ok in `info`."""
+def _height_curvature_ok(P: np.ndarray, normals: np.ndarray, curv: np.ndarray, cfg: GraspConfig) -> np.ndarray:
+    """3.3 before the contact-patch test: a mask over the object cloud P (world m) of the points at least
+    cfg.min_height above its lowest point with curvature <= curvature_factor x the mean (and, with
+    max_neighbour_offset, a centred neighbourhood)."""
     ok = P[:, 2] >= P[:, 2].min() + cfg.min_height
     if cfg.curvature_filter:
         ok &= curv <= cfg.curvature_factor * curv.mean()
     if cfg.max_neighbour_offset is not None and ok.any():
         idx = np.flatnonzero(ok)
         ok[idx] = neighbour_offset(P, normals, idx, cfg.k_normals) <= cfg.max_neighbour_offset
-    info["n_curvature_height_ok"] = int(ok.sum())
+    return ok
+
+
+def _usable_contacts(P: np.ndarray, normals: np.ndarray, ok: np.ndarray, cfg: GraspConfig) -> np.ndarray:
+    """3.3: indices of the usable contact points: those of the mask `ok` (`_height_curvature_ok`) that pass the
+    contact-patch test (when cfg.patch_filter is on)."""
+    ok = ok.copy()
     if cfg.patch_filter and ok.any():
         pp = cfg.patch
         r = math.sqrt(pp.half_thickness ** 2 + 2 * pp.half_size ** 2)
         idx = np.flatnonzero(ok)
         ok[idx] = patch_ok(P, normals, idx, pp, pairs=kdtree(P).query_pairs(r, output_type="ndarray"))
     return np.flatnonzero(ok)
+
+
+def _axis_blocks_all(P: np.ndarray, U: np.ndarray, normals: np.ndarray, ok: np.ndarray, cfg: GraspConfig) -> bool:
+    """True when no candidate can pass its axis-box test, proved before the contact-patch test: the points of
+    `ok` (a superset of the usable contacts) form no antipodal pair, and each of their thin candidates (those
+    with a gripper frame) has a point of the collision cloud (unexplored U + object P, world m) within the
+    inscribed ball of one of its two axis-check cubes. The usable contacts' candidates are then some of these
+    thin candidates (a pair of usable points would be a pair of `ok` points; a thin candidate depends only on its
+    point), and each is blocked in `GripperChecker.iter_free` by the same ball test, so synthesis finds no grasp:
+    the same None as the full search, without the patch test. False when that cannot be shown (most often: a
+    pair exists), and then the full search runs. Not used with planar candidates (they come from P alone)."""
+    H = np.flatnonzero(ok)
+    if len(_antipodal_pairs(P, normals, H, cfg, slack=1e-9)[3]):
+        return False
+    if not cfg.thin_candidates or len(H) == 0:
+        return True
+    p1s, p2s, ws, _ = _append_thin_candidates(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0), P[H],
+                                              normals[H], cfg.voxel)
+    R, valid = base_frames(p1s, p2s)
+    if not valid.any():
+        return True
+    side = axis_box_centres(R[valid], 0.5 * (p1s + p2s)[valid], ws[valid])  # (K, 2, 3)
+    r_in = AXIS_BOX_HALF * (1 - 1e-9)
+    cloud = np.concatenate([U, P])
+    lo, hi = column_bounds(side.reshape(-1, 3))
+    cloud = cloud[in_bounds(cloud, lo - r_in, hi + r_in)]  # every point within r_in of a cube centre
+    if len(cloud) == 0:
+        return False
+    d, _ = kdtree(cloud).query(side.reshape(-1, 3), k=[1], distance_upper_bound=r_in)
+    return bool((d[:, 0] < r_in).reshape(-1, 2).any(axis=1).all())
 
 
 def neighbour_offset(P: np.ndarray, normals: np.ndarray, idx: np.ndarray, k: int) -> np.ndarray:
@@ -406,18 +449,21 @@ def neighbour_offset(P: np.ndarray, normals: np.ndarray, idx: np.ndarray, k: int
     return np.linalg.norm(off, axis=1)
 
 
-def _antipodal_pairs(P: np.ndarray, normals: np.ndarray, usable: np.ndarray, cfg: GraspConfig) -> CandidateArrays:
+def _antipodal_pairs(P: np.ndarray, normals: np.ndarray, usable: np.ndarray, cfg: GraspConfig,
+                     slack: float = 0.0) -> CandidateArrays:
     """3.4: the antipodal pairs of usable points (world m): distance + voxel <= max_width and quality
     GQ = 180 - (A + B) >= min_quality (deg; A, B = angles between the pair axis and either normal, sign ignored).
 
     Returns (p1s, p2s, widths = distance + voxel (m), qualities (deg)), in k-d tree pair order (unsorted).
+    `slack` (m) widens the k-d tree's search radius (the exact width test after it is unchanged), so that the
+    result holds every pair the unwidened search of any subset of `usable` could return.
     """
     v = cfg.voxel
     p1s, p2s, ws, qs = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0)
     if len(usable) < 2:
         return p1s, p2s, ws, qs
     Pu, Nu = P[usable], normals[usable]
-    pr = kdtree(Pu).query_pairs(cfg.max_width - v, output_type="ndarray")
+    pr = kdtree(Pu).query_pairs(cfg.max_width - v + slack, output_type="ndarray")
     if not len(pr):
         return p1s, p2s, ws, qs
     i, j = pr[:, 0], pr[:, 1]
