@@ -104,13 +104,25 @@ def _unpack(packed: np.ndarray) -> np.ndarray:
     return np.stack([(packed >> 42) & mask, (packed >> 21) & mask, packed & mask], axis=1) - (1 << 20)
 
 
+def _sorted_unique(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(keys, return_inverse=True) for int64 keys, by hashing (pandas.factorize) and then sorting only
+    the distinct keys: the same arrays, about 2x faster on a view's object points."""
+    import pandas as pd
+
+    codes, uniq = pd.factorize(keys)
+    order = np.argsort(uniq)
+    rank = np.empty(len(uniq), np.intp)
+    rank[order] = np.arange(len(uniq))
+    return uniq[order], rank[codes]
+
+
 def voxel_sums(points: np.ndarray, leaf: float) -> VoxelSums:
     """PCL VoxelGrid bookkeeping: voxel = floor(p / leaf); voxels sorted by key (deterministic)."""
     points = np.asarray(points, float)
     if len(points) == 0:
         return VoxelSums.empty()
     keys = np.floor(points / leaf).astype(np.int64)
-    uniq, inv = np.unique(_pack(keys), return_inverse=True)
+    uniq, inv = _sorted_unique(_pack(keys))
     sums = np.stack([np.bincount(inv, weights=points[:, k], minlength=len(uniq)) for k in range(3)], axis=1)
     counts = np.bincount(inv, minlength=len(uniq)).astype(np.int64)
     return VoxelSums(_unpack(uniq), sums, counts)
@@ -211,12 +223,17 @@ def fit_table_plane(points: np.ndarray, table_z: float, cfg: PerceptionConfig,
         a, b, c = best
     else:
         raise ValueError(f"unknown table method {cfg.table_method!r}; use 'histogram' or 'ransac'")
+    last = None
     for _ in range(2):  # refine on the inliers of the current plane
-        inl = sample[np.abs(sample[:, 2] - (a * sample[:, 0] + b * sample[:, 1] + c)) <= cfg.table_inlier]
+        m = np.abs(sample[:, 2] - (a * sample[:, 0] + b * sample[:, 1] + c)) <= cfg.table_inlier
+        if last is not None and np.array_equal(m, last):
+            break  # the same inliers: the refit would give the same plane
+        inl = sample[m]
         if len(inl) < min_inliers // 4:
             raise PerceptionError("no table plane found: too few points on a horizontal plane near the table "
                                   "height; check the viewpoint looks at the table")
         a, b, c = _fit_plane_lstsq(inl)
+        last = m
     plane = TablePlane(a, b, c, float(inl[:, 2].mean()), len(inl) * step)
     if plane.tilt_deg > cfg.ransac_max_tilt_deg:
         raise PerceptionError(f"table plane tilted {plane.tilt_deg:.1f} deg from horizontal (limit "
@@ -247,6 +264,8 @@ def extract_object(points: np.ndarray, plane: TablePlane, table_centre: np.ndarr
         from scipy.spatial import ConvexHull, QhullError
 
         sub = inl[:: max(1, len(inl) // 2000), :2]
+        if _rectangle_inside_hull(sub, *column_bounds(cand[:, :2])):
+            return cand  # the hull test below would keep every candidate
         try:
             hull = ConvexHull(sub)
             eq = hull.equations  # a x + b y + c <= 0 inside
@@ -262,6 +281,28 @@ def extract_object(points: np.ndarray, plane: TablePlane, table_centre: np.ndarr
         except QhullError:
             pass  # degenerate table view: keep the crop result
     return cand
+
+
+_SUPPORT_DIRS = np.stack([np.cos(np.arange(16) * np.pi / 8), np.sin(np.arange(16) * np.pi / 8)])  # (2, 16)
+
+
+def _rectangle_inside_hull(xy: np.ndarray, lo: np.ndarray, hi: np.ndarray, margin: float = 1e-7) -> bool:
+    """True if the rectangle [lo, hi] (2-D, m) lies inside the convex hull of the points xy (n,2), by at least
+    `margin` (m), shown on the polygon of the extreme points of xy in 16 directions (in that order, a convex
+    polygon inside the hull). False means only "not shown"."""
+    if len(xy) < 3:
+        return False
+    v = xy[np.argmax(xy @ _SUPPORT_DIRS, axis=0)]
+    v = v[np.r_[True, np.any(v[1:] != v[:-1], axis=1)]]
+    if len(v) >= 2 and np.array_equal(v[0], v[-1]):
+        v = v[:-1]
+    if len(v) < 3:
+        return False
+    e = np.roll(v, -1, axis=0) - v
+    corners = np.array([[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]])
+    rel = corners[:, None, :] - v[None]  # (4, V, 2)
+    cross = e[None, :, 0] * rel[..., 1] - e[None, :, 1] * rel[..., 0]
+    return bool((cross >= margin * np.hypot(e[:, 0], e[:, 1])[None]).all())
 
 
 # ---------------------------------------------------------------------------------------------------------
