@@ -759,3 +759,42 @@ def test_no_grasp_proved_before_the_patch_test_is_the_full_searchs_answer():
             assert fast.approach_pitch_deg == full.approach_pitch_deg
     # the proof applies to many of these states but not to the ones with a grasp
     assert proved >= len(states) // 4 and found >= 1, (proved, found, len(states))
+
+
+def test_witness_pretest_flags_only_true_collisions():
+    """GripperChecker._witness_bad (float32, inside by a 1e-4 margin) says a pitch collides only when, counted
+    exactly in float64, some box of that pitch holds more witnesses than it allows; and it finds most of them."""
+    cfg = GraspConfig()
+    rng = np.random.default_rng(9)
+    checker = GripperChecker(np.zeros((1, 3)), cfg.standoff, cfg.finger_z_offset, cfg.finger_allowance,
+                             cfg.approach_pitches_deg)
+    flagged = truth = 0
+    for _ in range(40):
+        K = 16
+        c = np.array(CENTRE + (TABLE_Z + 0.04,)) + rng.uniform(-0.05, 0.05, (K, 3))
+        axis = rng.normal(size=(K, 3))
+        p1, p2 = c + 0.02 * axis, c - 0.02 * axis
+        R, ok = base_frames(p1, p2)
+        R, c, w = R[ok], c[ok], rng.uniform(0.01, 0.08, ok.sum())
+        checker._wit = c[0] + rng.uniform(-0.15, 0.15, (80, 3))  # witnesses all around
+        bad = checker._witness_bad(R, c, w)
+        for k in range(len(c)):
+            boxes = gripper_model_boxes(float(w[k]), cfg.finger_z_offset, cfg.finger_allowance)
+            for a_i, a in enumerate(cfg.approach_pitches_deg):
+                T = hand_pose(R[k], c[k], a, cfg.standoff)
+                local = (checker._wit - T[:3, 3]) @ T[:3, :3]
+                exact = any(b.contains(local).sum() > b.allowed for b in boxes)
+                truth += exact
+                flagged += bool(bad[k, a_i])
+                assert exact or not bad[k, a_i], (k, a)
+    assert flagged > 0.9 * truth > 0, (flagged, truth)
+    # a witness 10 nm outside the camera box (which allows none) never counts; 10 um inside it does
+    R, _ = base_frames(np.array([[0.45, 0.03, 0.2]]), np.array([[0.45, -0.03, 0.2]]))
+    c, w = np.array([[0.45, 0.0, 0.2]]), np.array([0.06])
+    cam = gripper_model_boxes(0.06, cfg.finger_z_offset, cfg.finger_allowance)[0]
+    T = hand_pose(R[0], c[0], cfg.approach_pitches_deg[0], cfg.standoff)
+    mid = (np.array(cam.lo) + np.array(cam.hi)) / 2
+    for gap, flags in ((1e-8, False), (-1e-5, True)):
+        corner = np.array([cam.hi[0] + gap, mid[1], mid[2]])  # beyond / inside the +x face
+        checker._wit = (T[:3, :3] @ corner + T[:3, 3])[None]
+        assert bool(checker._witness_bad(R, c, w)[0, 0]) == flags, gap

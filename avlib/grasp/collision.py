@@ -231,7 +231,9 @@ class GripperChecker:
         self._r_out = np.linalg.norm(self._half, axis=1) * (1 + 1e-9)
         # witness maps: u = (RotY(a)^T lb + (0, 0, standoff) - centre) / half; inside iff |u| <= 1
         rotT = np.transpose(self.rot, (0, 2, 1))
-        self._Mt = (rotT[None] / self._half[:, None, :, None]).reshape(-1, 3)  # (B*A*3, 3)
+        # float32, rows grouped by coordinate: (3*B*A, 3), the x rows of every (box, pitch), then y, then z
+        self._Mt = np.ascontiguousarray(np.transpose(rotT[None] / self._half[:, None, :, None], (2, 0, 1, 3))
+                                        .reshape(-1, 3).astype(np.float32))
 
     # ---- helpers ----------------------------------------------------------------------------------------
     def _add_witnesses(self, pts: np.ndarray) -> None:
@@ -241,19 +243,23 @@ class GripperChecker:
         self._wit = w[np.sort(first)[:self.max_witnesses]]
 
     def _witness_bad(self, Rb: np.ndarray, c: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """(K, A): some box of the pitch holds more than its allowance of witnesses (each inside by a relative
-        margin of 1e-9, so that rounding cannot put it there)."""
+        """(K, A): some box of the pitch holds more than its allowance of witnesses. A pre-test, in float32: a
+        witness counts only when inside by a margin of 1e-4 in box coordinates (u in [-1, 1]: 1 um on a 2 cm
+        finger). A witness near a box lies within the reach (0.17 m) of the grasp centre, and 1/half <= 95 per m, so
+        the terms of its u stay below 17 and their float32 rounding below 1e-5: a True is a true collision, and
+        the exact tests decide the rest."""
         W = self._wit
         K, A, B = len(c), len(self.pitches), len(self._half)
         if len(W) == 0 or K == 0:
             return np.zeros((K, A), bool)
-        lb = np.matmul(W[None] - c[:, None], Rb)  # (K, W, 3) base frame about the centre
+        lb = np.matmul(W[None] - c[:, None], Rb).astype(np.float32)  # (K, W, 3) base frame about the centre
         ctr = self._c0[None] + w[:, None, None] * self._c1[None]  # (K, B, 3)
         t = (np.array([0.0, 0.0, self.standoff]) - ctr) / self._half  # (K, B, 3)
-        t = np.broadcast_to(t[:, :, None, :], (K, B, A, 3)).reshape(K, 1, -1)
-        u = np.abs(np.matmul(lb, self._Mt.T) + t).reshape(K, len(W), B * A, 3)
-        m = 1.0 - 1e-9
-        inside = (u[..., 0] <= m) & (u[..., 1] <= m) & (u[..., 2] <= m)  # (K, W, B*A)
+        t = np.transpose(np.broadcast_to(t[:, :, None, :], (K, B, A, 3)), (0, 3, 1, 2)).reshape(K, 1, -1)
+        u = np.abs(np.matmul(lb, self._Mt.T) + t.astype(np.float32))  # (K, W, 3*B*A): x of all, then y, z
+        n = B * A
+        m = np.float32(1.0 - 1e-4)
+        inside = (u[..., :n] <= m) & (u[..., n:2 * n] <= m) & (u[..., 2 * n:] <= m)  # (K, W, B*A)
         counts = inside.sum(axis=1).reshape(K, B, A)
         return (counts > self._allowed[None, :, None]).any(axis=1)
 

@@ -136,7 +136,7 @@ def merge_voxel_sums(parts: list[VoxelSums]) -> VoxelSums:
     if len(parts) == 1:
         return parts[0]
     keys = np.concatenate([_pack(p.keys) for p in parts])
-    uniq, inv = np.unique(keys, return_inverse=True)
+    uniq, inv = _sorted_unique(keys)
     sums = np.zeros((len(uniq), 3))
     counts = np.zeros(len(uniq), np.int64)
     start = 0
