@@ -59,6 +59,14 @@ At 786323f (exact speed-ups in 1a09b0d and 786323f: the same rows, qualities, kn
 (1.07-1.17x; at 2bd8695 a sixth pair: 214.5 -> 188.9 s, 1.14x, the same rows on 20 of 20); side by side with the filing code 8c72dcf: 201.7 -> 181.3 s (1.11x), medians 9.52 -> 8.56 s, the same
 labels, steps and paths on 20 of 20 poses and qualities on 15.
 
+At b744916 (grasp synthesis proves most "no grasp" answers before the contact-patch test, 5c71914), on 2026-12-24,
+a day the machine ran about 1.5x slower than before: the 20 default poses each run alone, old (7866c1e) / new / new /
+old, 136.5 / 118.6 / 107.7 / 130.6 s (1.18x in all), the same rows on 20 of 20; side by side with the filing code
+8c72dcf, 137.8 -> 98.5 s (1.40x), medians 6.57 -> 4.80 s, the same labels, steps and paths on 20 of 20. With
+`--poses 3 --stages`: 27.7 s for the 6 poses (35.1 s at 7866c1e), render 5.86 ms, perception 6.53 ms, keep mask
+0.34 ms per view, synthesis 6.20 ms per call (was 10.79), 29.8 / 33.2 / 1.7 / 32.1 % of the time. The views alone
+(about 12.7 ms each, ~240 per pose) now cost more than the 1.8 s target.
+
 Before/after: `--json FILE` saves every pose; run the script on other code (e.g. `PYTHONPATH=/path/to/other/checkout
 python benchmarks/ssl_generator.py --json before.json`) and `--against before.json` prints both medians and totals
 and checks that every pose gives the same rows (labels, steps, paths, qualities to 1e-9, known steps, state vectors).
