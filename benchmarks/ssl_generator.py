@@ -67,6 +67,9 @@ old, 136.5 / 118.6 / 107.7 / 130.6 s (1.18x in all), the same rows on 20 of 20; 
 0.34 ms per view, synthesis 6.20 ms per call (was 10.79), 29.8 / 33.2 / 1.7 / 32.1 % of the time. The views alone
 (about 12.7 ms each, ~240 per pose) now cost more than the 1.8 s target.
 
+Since 2026-12-24 the script runs with one BLAS/OpenMP thread (unless the environment sets another number), as the
+generator's worker processes do; the measurements above ran with the library defaults (two threads on two cores).
+
 Before/after: `--json FILE` saves every pose; run the script on other code (e.g. `PYTHONPATH=/path/to/other/checkout
 python benchmarks/ssl_generator.py --json before.json`) and `--against before.json` prints both medians and totals
 and checks that every pose gives the same rows (labels, steps, paths, qualities to 1e-9, known steps, state vectors).
@@ -88,10 +91,16 @@ Usage: python benchmarks/ssl_generator.py [--objects prism_10x8x4,prism_20x6x5]
 """
 from __future__ import annotations
 
-import argparse
-import json
-import statistics
-import time
+import os
+
+# one BLAS/OpenMP thread, as in the generator's worker processes (avlib.study.executors): a pose per core
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
 
 
 def generator() -> tuple:
