@@ -155,17 +155,6 @@ def test_voxel_grid_is_pcl_style():
     assert len(VoxelSums.empty().centroids) == 0
 
 
-def test_voxel_sums_sort_their_voxels_as_numpy_unique_does():
-    from avlib.perception.cloud import _pack, _sorted_unique
-
-    rng = np.random.default_rng(7)
-    for n in (1, 2, 50, 5000):
-        keys = _pack(np.floor(rng.uniform(-0.2, 0.6, (n, 3)) / 0.0075).astype(np.int64))
-        keys = np.concatenate([keys, keys[: n // 2]])  # repeated voxels
-        for got, want in zip(_sorted_unique(keys), np.unique(keys, return_inverse=True)):
-            assert np.array_equal(got, want)
-
-
 def test_rectangle_inside_hull_is_shown_only_where_the_hull_holds_it():
     from scipy.spatial import ConvexHull
 
@@ -201,27 +190,6 @@ def test_table_plane_found(method):
     assert plane.z0 == pytest.approx(0.125, abs=0.0005) and plane.tilt_deg < 0.5
     with pytest.raises(PerceptionError, match="no table plane"):
         fit_table_plane(box + [0, 0, 0.1], 0.125, cfg)
-
-
-def test_table_plane_refit_stops_only_when_its_inliers_repeat():
-    """The refit is skipped when the inliers are those of the last fit: the plane is the one of two refits."""
-    from avlib.perception.cloud import _fit_plane_lstsq
-
-    cfg = paper().perception
-    rng = np.random.default_rng(4)
-    for sd in (0.0, 0.0005, 0.004):  # a clean table (the inliers repeat), a noisy one, a very noisy one
-        n = 20000
-        table = np.column_stack([rng.uniform(0.3, 0.6, n), rng.uniform(-0.2, 0.2, n),
-                                 0.125 + 0.01 * rng.uniform(-1, 1, n) * (sd > 0.003) + sd * rng.standard_normal(n)])
-        plane = fit_table_plane(table, 0.125, cfg)
-        near = table[np.abs(table[:, 2] - 0.125) <= cfg.table_search]
-        bins = np.arange(0.125 - cfg.table_search, 0.125 + cfg.table_search + 1e-9, 0.0025)
-        hist, edges = np.histogram(near[:, 2], bins=bins)
-        a, b, c = 0.0, 0.0, 0.5 * (edges[np.argmax(hist)] + edges[np.argmax(hist) + 1])
-        for _ in range(2):
-            inl = near[np.abs(near[:, 2] - (a * near[:, 0] + b * near[:, 1] + c)) <= cfg.table_inlier]
-            a, b, c = _fit_plane_lstsq(inl)
-        assert (plane.a, plane.b, plane.c, plane.z0, plane.n_inliers) == (a, b, c, float(inl[:, 2].mean()), len(inl))
 
 
 def test_empty_depth_and_no_object_errors():

@@ -104,25 +104,13 @@ def _unpack(packed: np.ndarray) -> np.ndarray:
     return np.stack([(packed >> 42) & mask, (packed >> 21) & mask, packed & mask], axis=1) - (1 << 20)
 
 
-def _sorted_unique(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """np.unique(keys, return_inverse=True) for int64 keys, by hashing (pandas.factorize) and then sorting only
-    the distinct keys: the same arrays, about 2x faster on a view's object points."""
-    import pandas as pd
-
-    codes, uniq = pd.factorize(keys)
-    order = np.argsort(uniq)
-    rank = np.empty(len(uniq), np.intp)
-    rank[order] = np.arange(len(uniq))
-    return uniq[order], rank[codes]
-
-
 def voxel_sums(points: np.ndarray, leaf: float) -> VoxelSums:
     """PCL VoxelGrid bookkeeping: voxel = floor(p / leaf); voxels sorted by key (deterministic)."""
     points = np.asarray(points, float)
     if len(points) == 0:
         return VoxelSums.empty()
     keys = np.floor(points / leaf).astype(np.int64)
-    uniq, inv = _sorted_unique(_pack(keys))
+    uniq, inv = np.unique(_pack(keys), return_inverse=True)
     sums = np.stack([np.bincount(inv, weights=points[:, k], minlength=len(uniq)) for k in range(3)], axis=1)
     counts = np.bincount(inv, minlength=len(uniq)).astype(np.int64)
     return VoxelSums(_unpack(uniq), sums, counts)
@@ -136,7 +124,7 @@ def merge_voxel_sums(parts: list[VoxelSums]) -> VoxelSums:
     if len(parts) == 1:
         return parts[0]
     keys = np.concatenate([_pack(p.keys) for p in parts])
-    uniq, inv = _sorted_unique(keys)
+    uniq, inv = np.unique(keys, return_inverse=True)
     sums = np.zeros((len(uniq), 3))
     counts = np.zeros(len(uniq), np.int64)
     start = 0
@@ -223,17 +211,12 @@ def fit_table_plane(points: np.ndarray, table_z: float, cfg: PerceptionConfig,
         a, b, c = best
     else:
         raise ValueError(f"unknown table method {cfg.table_method!r}; use 'histogram' or 'ransac'")
-    last = None
     for _ in range(2):  # refine on the inliers of the current plane
-        m = np.abs(sample[:, 2] - (a * sample[:, 0] + b * sample[:, 1] + c)) <= cfg.table_inlier
-        if last is not None and np.array_equal(m, last):
-            break  # the same inliers: the refit would give the same plane
-        inl = sample[m]
+        inl = sample[np.abs(sample[:, 2] - (a * sample[:, 0] + b * sample[:, 1] + c)) <= cfg.table_inlier]
         if len(inl) < min_inliers // 4:
             raise PerceptionError("no table plane found: too few points on a horizontal plane near the table "
                                   "height; check the viewpoint looks at the table")
         a, b, c = _fit_plane_lstsq(inl)
-        last = m
     plane = TablePlane(a, b, c, float(inl[:, 2].mean()), len(inl) * step)
     if plane.tilt_deg > cfg.ransac_max_tilt_deg:
         raise PerceptionError(f"table plane tilted {plane.tilt_deg:.1f} deg from horizontal (limit "
