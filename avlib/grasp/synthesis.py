@@ -8,6 +8,7 @@
       -> sort with the comparator of Algorithm 2             3.5
       -> gripper pose and box collision model per candidate  3.6, 3.7
       -> the first candidate that passes is the grasp        3.8
+    Most searches that find nothing end before the patch test, with the same None (`_axis_blocks_all`; M3.7).
 
 World frame, metres, degrees for angles. Hand frame: z = approach (palm -> fingertips), y = closing axis,
 origin 0.1031 m (= finger_z_offset 0.0584 + 0.0447) behind the grasp centre along the approach.
