@@ -759,6 +759,17 @@ def test_no_grasp_proved_before_the_patch_test_is_the_full_searchs_answer():
             assert fast.approach_pitch_deg == full.approach_pitch_deg
     # the proof applies to many of these states but not to the ones with a grasp
     assert proved >= len(states) // 4 and found >= 1, (proved, found, len(states))
+    # other settings the proof must respect: no thin candidates, no curvature filter, the neighbour-offset filter,
+    # normals oriented by the centroid only
+    from dataclasses import replace
+
+    for other in (replace(cfg, thin_candidates=False), replace(cfg, curvature_filter=False),
+                  replace(cfg, max_neighbour_offset=0.004), replace(cfg, normal_orientation="centroid")):
+        for s in states:
+            full, fast = synthesize(s, other, info={}), synthesize(s, other)
+            assert (fast is None) == (full is None), other
+            if full is not None:
+                assert np.array_equal(fast.contacts, full.contacts) and fast.quality == full.quality
 
 
 def test_witness_pretest_flags_only_true_collisions():
