@@ -1,22 +1,19 @@
 """benchmarks/reproduce_check.py: the stage-by-stage comparison of a reproduce run with the committed results."""
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from _benchmarks import load_benchmark
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def rc():
-    spec = importlib.util.spec_from_file_location("reproduce_check", ROOT / "benchmarks" / "reproduce_check.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("reproduce_check")
 
 
 def test_compare_matches_by_key_and_finds_each_difference(rc):

@@ -1,21 +1,14 @@
 """benchmarks/ssl_pieces.py: its fixed inputs and the digests it compares runs by."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from _benchmarks import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def sp():
-    spec = importlib.util.spec_from_file_location("ssl_pieces", ROOT / "benchmarks" / "ssl_pieces.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("ssl_pieces")
 
 
 def test_viewpoints_are_the_start_and_its_valid_one_and_two_step_moves(sp):
