@@ -12,6 +12,7 @@ pieces that make up nearly all of a pose on inputs that do not depend on the run
 Each input is timed `--repeat` times (default 3) and its best time kept; the script prints the mean and median of
 those per piece and their sum, and a digest (sha1) of each output: the depth image, table plane and voxel sums of
 a view; the contacts, pitch and hand pose of a grasp, or None.
+It also counts the syntheses that the no-grasp proof of 5c71914 answers before the patch test (418 of 482).
 
 `--json FILE` saves the timings and digests; `--against FILE` (a run of other code, e.g. `PYTHONPATH=/tmp/old
 python benchmarks/ssl_pieces.py --json old.json`) prints both and counts the outputs that are the same bit for bit.
@@ -143,6 +144,27 @@ def time_syntheses(states: list, repeat: int) -> tuple[list[float], list[str]]:
     return best, dig
 
 
+def count_proved(states: list) -> int | None:
+    """How many of the states `synthesize` answers by the no-grasp proof before the patch test (5c71914); None
+    for code without it."""
+    import avlib.grasp.synthesis as S
+
+    if not hasattr(S, "_axis_blocks_all"):
+        return None
+    from avlib.perception.normals import normals_and_curvature
+
+    cfg = S.GraspConfig()
+    n = 0
+    for s in states:
+        P, U = s.object_points, s.unexplored_points
+        if len(P) < max(3, cfg.k_normals // 2):
+            continue
+        normals, curv = normals_and_curvature(P, cfg.k_normals)
+        normals = S._orient(P, normals, U, s.table_height, S.object_centroid(P, U), cfg)
+        n += bool(S._axis_blocks_all(P, U, normals, S._height_curvature_ok(P, normals, curv, cfg), cfg))
+    return n
+
+
 def summary(name: str, secs: list[float]) -> str:
     ms = [1e3 * s for s in secs]
     return (f"  {name:<22} {len(ms):5d}  mean {statistics.fmean(ms):7.3f} ms  median {statistics.median(ms):7.3f} ms"
@@ -170,6 +192,9 @@ def main(argv: list[str] | None = None) -> int:
     for name, key in (("render", "render_s"), ("perception", "perceive_s"), ("synthesis", "synthesis_s")):
         print(summary(name, res[key]))
     print(f"  syntheses with a grasp: {sum(d != 'none' for d in sdig)} of {len(sdig)}")
+    proved = count_proved(states)
+    if proved is not None:
+        print(f"  answered None by the no-grasp proof before the patch test: {proved} of {len(sdig)}")
     if a.json:
         Path(a.json).write_text(json.dumps(res))
     if a.against:
