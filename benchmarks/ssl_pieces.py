@@ -151,16 +151,13 @@ def count_proved(states: list) -> int | None:
 
     if not hasattr(S, "_axis_blocks_all"):
         return None
-    from avlib.perception.normals import normals_and_curvature
-
     cfg = S.GraspConfig()
     n = 0
     for s in states:
         P, U = s.object_points, s.unexplored_points
-        if len(P) < max(3, cfg.k_normals // 2):
+        if len(P) < max(3, cfg.k_normals // 2):  # synthesize answers these before the normals
             continue
-        normals, curv = normals_and_curvature(P, cfg.k_normals)
-        normals = S._orient(P, normals, U, s.table_height, S.object_centroid(P, U), cfg)
+        normals, curv, _ = S.contact_normals(s, cfg)
         n += bool(S._axis_blocks_all(P, U, normals, S._height_curvature_ok(P, normals, curv, cfg), cfg))
     return n
 

@@ -729,7 +729,7 @@ def test_no_grasp_proved_before_the_patch_test_is_the_full_searchs_answer():
     """`_axis_blocks_all` (no antipodal pair among the pre-patch contacts and every thin candidate's axis cube
     holds a point) skips the contact-patch test only where the full search finds no grasp either; synthesis
     returns the same grasp with and without it, on rendered prism states of growing view sets."""
-    from avlib.grasp.synthesis import _axis_blocks_all, _height_curvature_ok, _orient, object_centroid
+    from avlib.grasp.synthesis import _axis_blocks_all, _height_curvature_ok
 
     cfg = GraspConfig()
     rng = np.random.default_rng(5)
@@ -745,8 +745,7 @@ def test_no_grasp_proved_before_the_patch_test_is_the_full_searchs_answer():
     proved = found = 0
     for s in states:
         P, U = s.object_points, s.unexplored_points
-        n, curv = normals_and_curvature(P, cfg.k_normals)
-        n = _orient(P, n, U, s.table_height, object_centroid(P, U), cfg)
+        n, curv, _ = contact_normals(s, cfg)
         full = synthesize(s, info={})  # with info the search never takes the shortcut
         fast = synthesize(s)
         if _axis_blocks_all(P, U, n, _height_curvature_ok(P, n, curv, cfg), cfg):

@@ -173,10 +173,10 @@ def test_rectangle_inside_hull_is_shown_only_where_the_hull_holds_it():
             assert (corners @ eq[:, :2].T + eq[:, 2] < -1e-8).all()  # inside, by more than rounding
     assert shown > 500
     # a table seen around an object: its bounding rectangle lies inside
-    ring = np.concatenate([rng.uniform([0.2, -0.3], [0.7, 0.3], (4000, 2))])
-    assert _rectangle_inside_hull(ring, np.array([0.4, -0.05]), np.array([0.5, 0.05]))
-    assert not _rectangle_inside_hull(ring, np.array([0.4, -0.05]), np.array([0.75, 0.05]))  # beyond the table
-    assert not _rectangle_inside_hull(ring[:2], np.array([0.4, -0.05]), np.array([0.5, 0.05]))
+    table = rng.uniform([0.2, -0.3], [0.7, 0.3], (4000, 2))
+    assert _rectangle_inside_hull(table, np.array([0.4, -0.05]), np.array([0.5, 0.05]))
+    assert not _rectangle_inside_hull(table, np.array([0.4, -0.05]), np.array([0.75, 0.05]))  # beyond the table
+    assert not _rectangle_inside_hull(table[:2], np.array([0.4, -0.05]), np.array([0.5, 0.05]))
 
 
 @pytest.mark.parametrize("method", ["histogram", "ransac"])
