@@ -25,7 +25,7 @@ grasps and 146 of 146 views the same bit for bit. The views' times moved by up t
 although the render code is the same; timing the views alone, three pairs: perception 1.023-1.050 -> 0.974-1.035 s
 (about 3 % faster: the object crop's table-hull shortcut), render 0.787-0.799 -> 0.790-0.830 s (unchanged).
 
-Usage: python benchmarks/ssl_pieces.py [--poses 1] [--repeat 3] [--json FILE] [--against FILE]
+Usage: python benchmarks/ssl_pieces.py [--poses 1] [--repeat 3] [--views-only] [--json FILE] [--against FILE]
 """
 from __future__ import annotations
 
@@ -163,6 +163,8 @@ def count_proved(states: list) -> int | None:
 
 
 def summary(name: str, secs: list[float]) -> str:
+    if not secs:
+        return f"  {name:<22} not timed"
     ms = [1e3 * s for s in secs]
     return (f"  {name:<22} {len(ms):5d}  mean {statistics.fmean(ms):7.3f} ms  median {statistics.median(ms):7.3f} ms"
             f"  sum {sum(secs):8.3f} s")
@@ -174,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="timings per input; the best is kept")
     ap.add_argument("--json", help="save timings and digests here")
     ap.add_argument("--against", help="a --json file of another run: compare")
+    ap.add_argument("--views-only", action="store_true", help="time the views only (no syntheses)")
     a = ap.parse_args(argv)
     if a.poses < 1 or a.repeat < 1:
         ap.error("--poses and --repeat must be >= 1")
@@ -181,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"avlib from {avlib.__file__}")
     render, perceive, vdig = time_views(a.repeat)
-    states = generator_states(a.poses)
+    states = [] if a.views_only else generator_states(a.poses)
     synth, sdig = time_syntheses(states, a.repeat)
     res = {"avlib": avlib.__file__, "render_s": render, "perceive_s": perceive, "view_digests": vdig,
            "synthesis_s": synth, "grasp_digests": sdig}
@@ -189,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, key in (("render", "render_s"), ("perception", "perceive_s"), ("synthesis", "synthesis_s")):
         print(summary(name, res[key]))
     print(f"  syntheses with a grasp: {sum(d != 'none' for d in sdig)} of {len(sdig)}")
-    proved = count_proved(states)
+    proved = count_proved(states) if states else None
     if proved is not None:
         print(f"  answered None by the no-grasp proof before the patch test: {proved} of {len(sdig)}")
     if a.json:
@@ -199,10 +202,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"against {a.against} ({old['avlib']}):")
         for name, key in (("render", "render_s"), ("perception", "perceive_s"), ("synthesis", "synthesis_s")):
             o, n = sum(old[key]), sum(res[key])
+            if not (o and n):
+                continue  # not timed on one side (--views-only)
             print(f"  {name:<12} {o:8.3f} -> {n:8.3f} s ({o / n:.2f}x)")
         same_v = sum(x == y for x, y in zip(vdig, old["view_digests"]))
         print(f"  views the same bit for bit: {same_v} of {len(vdig)} (before: {len(old['view_digests'])})")
-        if len(sdig) != len(old["grasp_digests"]):
+        if not sdig or not old["grasp_digests"]:
+            pass  # --views-only on either side
+        elif len(sdig) != len(old["grasp_digests"]):
             print(f"  the generator asked for {len(sdig)} syntheses, before {len(old['grasp_digests'])}: its states "
                   "differ, so the grasps are not compared")
         else:

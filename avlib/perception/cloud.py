@@ -18,6 +18,7 @@ import numpy as np
 
 from avlib.config import AvConfig, CameraConfig, PerceptionConfig, paper
 from avlib.geometry import Viewpoint, column_bounds
+from avlib.perception import kernels
 
 
 class PerceptionError(RuntimeError):
@@ -109,6 +110,9 @@ def voxel_sums(points: np.ndarray, leaf: float) -> VoxelSums:
     points = np.asarray(points, float)
     if len(points) == 0:
         return VoxelSums.empty()
+    if _compiled(kernels.voxel_sums_packed, points) and leaf > 0 and np.isfinite(points).all():
+        packed, sums, counts = kernels.voxel_sums_packed(points, float(leaf))
+        return VoxelSums(_unpack(packed), sums, counts)
     keys = np.floor(points / leaf).astype(np.int64)
     uniq, inv = np.unique(_pack(keys), return_inverse=True)
     sums = np.stack([np.bincount(inv, weights=points[:, k], minlength=len(uniq)) for k in range(3)], axis=1)
@@ -165,6 +169,13 @@ class TablePlane:
         return math.degrees(math.atan(math.hypot(self.a, self.b)))
 
 
+def _compiled(kernel, *points: np.ndarray) -> bool:
+    """Use `kernel` (not None) on these (n,3) float64 point arrays? (float32 input keeps the numpy path: its
+    arithmetic is float32 there, the kernels' float64.)"""
+    return kernel is not None and all(isinstance(p, np.ndarray) and p.dtype == np.float64 and p.ndim == 2
+                                      and p.shape[1] == 3 for p in points)
+
+
 def _fit_plane_lstsq(pts: np.ndarray) -> tuple[float, float, float]:
     A = np.column_stack([pts[:, 0], pts[:, 1], np.ones(len(pts))])
     sol, *_ = np.linalg.lstsq(A, pts[:, 2], rcond=None)
@@ -178,7 +189,10 @@ def fit_table_plane(points: np.ndarray, table_z: float, cfg: PerceptionConfig,
     "histogram": the densest 2.5 mm height slab within +-table_search of table_z, then a least-squares refit on
     its inliers. "ransac": seeded RANSAC over 3-point samples (a PCL SACMODEL_PERPENDICULAR_PLANE analogue).
     """
-    near = points[np.abs(points[:, 2] - table_z) <= cfg.table_search]
+    if _compiled(kernels.z_band, points):
+        near = kernels.z_band(points, table_z, cfg.table_search)
+    else:
+        near = points[np.abs(points[:, 2] - table_z) <= cfg.table_search]
     min_inliers = 200
     if len(near) < min_inliers:
         raise PerceptionError(f"no table plane found: only {len(near)} points lie within {cfg.table_search} m "
@@ -212,7 +226,10 @@ def fit_table_plane(points: np.ndarray, table_z: float, cfg: PerceptionConfig,
     else:
         raise ValueError(f"unknown table method {cfg.table_method!r}; use 'histogram' or 'ransac'")
     for _ in range(2):  # refine on the inliers of the current plane
-        inl = sample[np.abs(sample[:, 2] - (a * sample[:, 0] + b * sample[:, 1] + c)) <= cfg.table_inlier]
+        if _compiled(kernels.abs_band, sample):
+            inl = kernels.abs_band(sample, a, b, c, cfg.table_inlier)
+        else:
+            inl = sample[np.abs(sample[:, 2] - (a * sample[:, 0] + b * sample[:, 1] + c)) <= cfg.table_inlier]
         if len(inl) < min_inliers // 4:
             raise PerceptionError("no table plane found: too few points on a horizontal plane near the table "
                                   "height; check the viewpoint looks at the table")
@@ -235,14 +252,23 @@ def extract_object(points: np.ndarray, plane: TablePlane, table_centre: np.ndarr
                    cfg: PerceptionConfig, table_points: np.ndarray | None = None) -> np.ndarray:
     """Points above the table plane by object_min_height..object_max_height, within the object crop and over
     the 2-D convex hull of the table's inliers (docs/method.md M2.5)."""
-    h = plane.height(points)
-    keep = (h > cfg.object_min_height) & (h <= cfg.object_max_height)
-    keep &= crop_box(points, table_centre, cfg.object_half_xy, (-1.0, 10.0))
-    cand = points[keep]
-    if len(cand) == 0:
-        return cand
     tp = points if table_points is None else table_points
-    inl = tp[np.abs(plane.height(tp)) <= cfg.table_inlier]
+    if _compiled(kernels.plane_band, points, tp):
+        c = np.asarray(table_centre, float)
+        cand = kernels.plane_band(points, plane.a, plane.b, plane.c,
+                                  cfg.object_min_height, cfg.object_max_height, c[0], c[1], *cfg.object_half_xy,
+                                  c[2] + -1.0, c[2] + 10.0)
+        if len(cand) == 0:
+            return cand
+        inl = kernels.abs_band(tp, plane.a, plane.b, plane.c, cfg.table_inlier)
+    else:
+        h = plane.height(points)
+        keep = (h > cfg.object_min_height) & (h <= cfg.object_max_height)
+        keep &= crop_box(points, table_centre, cfg.object_half_xy, (-1.0, 10.0))
+        cand = points[keep]
+        if len(cand) == 0:
+            return cand
+        inl = tp[np.abs(plane.height(tp)) <= cfg.table_inlier]
     if len(inl) >= 3:
         from scipy.spatial import ConvexHull, QhullError
 
@@ -330,18 +356,26 @@ def observe(depth: np.ndarray, T_wc: np.ndarray, viewpoint: Viewpoint, config: A
     flat = depth.reshape(-1)
     xf, yf = _pixel_factors(cam)
 
-    def world(idx: np.ndarray) -> np.ndarray:
+    def world_cropped(idx: np.ndarray) -> np.ndarray:
+        """World points of pixels idx inside the pass-through crop."""
+        if kernels.world_crop is not None:
+            return kernels.world_crop(flat, xf, yf, idx, T, tc[0], tc[1], *pc.crop_half_xy,
+                                      tc[2] + pc.crop_z[0], tc[2] + pc.crop_z[1])
         z = flat[idx].astype(np.float64)
-        return apply_transform(T, np.stack([xf[idx] * z, yf[idx] * z, z], axis=1))
+        pts = apply_transform(T, np.stack([xf[idx] * z, yf[idx] * z, z], axis=1))
+        return pts[crop_box(pts, tc, pc.crop_half_xy, pc.crop_z)]
 
     # world height of every pixel first (one row of T); most pixels are table and only a strided sample of
     # them is needed for the plane, and only pixels above it become points
     u, v = _pixel_axes(cam)  # xf = u per column, yf = v per row: the same products and sums per pixel
-    with np.errstate(invalid="ignore"):
-        zw = flat * ((T[2, 0] * u)[None, :] + (T[2, 1] * v)[:, None] + T[2, 2]).reshape(-1) + T[2, 3]
-        table_idx = np.flatnonzero(np.abs(zw - tc[2]) <= pc.table_search)
-    table_pts = world(table_idx[:: max(1, len(table_idx) // 20000)])
-    table_pts = table_pts[crop_box(table_pts, tc, pc.crop_half_xy, pc.crop_z)]
+    if kernels.heights_table is not None:
+        zw, table_idx = kernels.heights_table(flat, u, v, T[2, 0], T[2, 1], T[2, 2], T[2, 3], float(tc[2]),
+                                              pc.table_search)
+    else:
+        with np.errstate(invalid="ignore"):
+            zw = flat * ((T[2, 0] * u)[None, :] + (T[2, 1] * v)[:, None] + T[2, 2]).reshape(-1) + T[2, 3]
+            table_idx = np.flatnonzero(np.abs(zw - tc[2]) <= pc.table_search)
+    table_pts = world_cropped(table_idx[:: max(1, len(table_idx) // 20000)])
     try:
         plane = fit_table_plane(table_pts, float(tc[2]), pc)
         plane = TablePlane(plane.a, plane.b, plane.c, plane.z0,
@@ -353,10 +387,12 @@ def observe(depth: np.ndarray, T_wc: np.ndarray, viewpoint: Viewpoint, config: A
     # lowest plane height over the crop, so that the pre-selection by world z keeps every object point
     reach = (abs(plane.a) + abs(plane.b)) * (max(pc.crop_half_xy) + np.abs(tc[:2]).max())
     z_floor = plane.c + plane.a * tc[0] + plane.b * tc[1] - reach + pc.object_min_height
-    with np.errstate(invalid="ignore"):
-        obj_idx = np.flatnonzero(zw > z_floor - 1e-6)
-    pts = world(obj_idx)
-    pts = pts[crop_box(pts, tc, pc.crop_half_xy, pc.crop_z)]
+    if kernels.indices_above is not None:
+        obj_idx = kernels.indices_above(zw, z_floor - 1e-6)
+    else:
+        with np.errstate(invalid="ignore"):
+            obj_idx = np.flatnonzero(zw > z_floor - 1e-6)
+    pts = world_cropped(obj_idx)
     obj = extract_object(pts, plane, tc, pc, table_pts)
     return View(viewpoint, np.asarray(T_wc, float), depth, plane, voxel_sums(obj, pc.voxel), len(obj),
                 time.perf_counter() - t0)

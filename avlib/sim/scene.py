@@ -17,6 +17,7 @@ import numpy as np
 from avlib.config import AvConfig, CameraConfig, paper
 from avlib.geometry import Viewpoint, camera_pose, check_valid, euler_zyx, invert
 from avlib.sim.client import PybulletOwner
+from avlib.sim.kernels import polygon_pixels, table_depth
 from avlib.sim.objects import (
     ObjectError,
     ObjectSpec,
@@ -126,9 +127,21 @@ class Open3DRenderer:
         v0, v1 = max(0, int(np.floor(v.min())) - 1), min(cam.height - 1, int(np.ceil(v.max())) + 1)
         R = np.asarray(T_wc[:3, :3], np.float32)
         o = np.asarray(T_wc[:3, 3], np.float32)
+        xs, ys = self._xs, self._ys
+        if table_depth is not None:  # compiled: the box's clipped depth in one pass, then the mesh pixels cast
+            depth = table_depth(xs, ys, R, o, *self.box, np.float32(cam.near), np.float32(cam.far))
+            if u0 <= u1 and v0 <= v1:
+                idx = self._hull_pixels(Tinv, u0, u1, v0, v1)
+                if idx is None:  # no usable hull: every pixel of the rectangle
+                    idx = (np.arange(v0, v1 + 1)[:, None] * cam.width + np.arange(u0, u1 + 1)).reshape(-1)
+                if len(idx):
+                    r, c = np.divmod(idx, cam.width)
+                    # the same float32 products and sums per pixel as the numpy path's dw below
+                    dirs = np.stack([(R[k, 0] * xs[c] + R[k, 1] * ys[r]) + R[k, 2] for k in range(3)], 1)
+                    depth[idx] = clip_depth(self._cast(o, dirs), cam)
+            return depth.reshape(cam.height, cam.width)
         # world ray directions R (x, y, 1): the same float32 products and sums per pixel as R[k, 0] * x + R[k, 1] * y
         # + R[k, 2] over the flat pixel arrays, with the products taken once per column and per row
-        xs, ys = self._xs, self._ys
         dw = [((R[k, 0] * xs)[None, :] + (R[k, 1] * ys)[:, None] + R[k, 2]).reshape(-1) for k in range(3)]
         depth = _ray_box_top_first(o, dw, *self.box)
         if u0 <= u1 and v0 <= v1:
@@ -155,31 +168,40 @@ class Open3DRenderer:
             poly = uv[ConvexHull(uv).vertices]
         except QhullError:
             return None
-        rows = np.arange(v0, v1 + 1, dtype=float)
-        lo_y, hi_y = poly[:, 1].min(), poly[:, 1].max()
-        y = np.clip(rows, lo_y, hi_y)[:, None]  # rows beyond the polygon take its nearest extent (margin only)
-        p, q = poly, np.roll(poly, -1, axis=0)
-        dy = q[:, 1] - p[:, 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (y - p[:, 1]) / dy
-            x = p[:, 0] + t * (q[:, 0] - p[:, 0])
-        on = (t >= 0) & (t <= 1) & (dy != 0)
-        on_vertex = np.abs(y - p[:, 1]) <= 1e-9  # horizontal edges and extreme vertices
-        xs = np.where(on, x, np.nan)
-        xv = np.where(on_vertex, p[:, 0], np.nan)
-        with np.errstate(invalid="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows are handled below
-            left = np.fmin(np.nanmin(xs, axis=1), np.nanmin(xv, axis=1))
-            right = np.fmax(np.nanmax(xs, axis=1), np.nanmax(xv, axis=1))
-        if not (np.isfinite(left).all() and np.isfinite(right).all()):
-            return None
-        # one pixel of margin on every side: neighbouring rows' extents and one column
-        left = np.minimum.reduce([left, np.r_[left[:1], left[:-1]], np.r_[left[1:], left[-1:]]]) - 1.0
-        right = np.maximum.reduce([right, np.r_[right[:1], right[:-1]], np.r_[right[1:], right[-1:]]]) + 1.0
-        cols = np.arange(u0, u1 + 1, dtype=float)
-        inside = (cols[None, :] >= left[:, None]) & (cols[None, :] <= right[:, None])
-        r, c = np.nonzero(inside)
-        return (r + v0) * cam.width + (c + u0)
+        if polygon_pixels is not None:  # compiled: the same arithmetic as _polygon_pixels
+            idx, ok = polygon_pixels(np.ascontiguousarray(poly, float), u0, u1, v0, v1, cam.width)
+            return idx if ok else None
+        return _polygon_pixels(poly, u0, u1, v0, v1, cam.width)
+
+
+def _polygon_pixels(poly: np.ndarray, u0: int, u1: int, v0: int, v1: int, width: int) -> np.ndarray | None:
+    """Flat indices (row-major, image `width`) of the pixels of rectangle [u0,u1] x [v0,v1] within one pixel of the
+    convex polygon poly (n,2, pixel coordinates, in order); None when a row meets no edge (degenerate polygon)."""
+    rows = np.arange(v0, v1 + 1, dtype=float)
+    lo_y, hi_y = poly[:, 1].min(), poly[:, 1].max()
+    y = np.clip(rows, lo_y, hi_y)[:, None]  # rows beyond the polygon take its nearest extent (margin only)
+    p, q = poly, np.roll(poly, -1, axis=0)
+    dy = q[:, 1] - p[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (y - p[:, 1]) / dy
+        x = p[:, 0] + t * (q[:, 0] - p[:, 0])
+    on = (t >= 0) & (t <= 1) & (dy != 0)
+    on_vertex = np.abs(y - p[:, 1]) <= 1e-9  # horizontal edges and extreme vertices
+    xs = np.where(on, x, np.nan)
+    xv = np.where(on_vertex, p[:, 0], np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows are handled below
+        left = np.fmin(np.nanmin(xs, axis=1), np.nanmin(xv, axis=1))
+        right = np.fmax(np.nanmax(xs, axis=1), np.nanmax(xv, axis=1))
+    if not (np.isfinite(left).all() and np.isfinite(right).all()):
+        return None
+    # one pixel of margin on every side: neighbouring rows' extents and one column
+    left = np.minimum.reduce([left, np.r_[left[:1], left[:-1]], np.r_[left[1:], left[-1:]]]) - 1.0
+    right = np.maximum.reduce([right, np.r_[right[:1], right[:-1]], np.r_[right[1:], right[-1:]]]) + 1.0
+    cols = np.arange(u0, u1 + 1, dtype=float)
+    inside = (cols[None, :] >= left[:, None]) & (cols[None, :] <= right[:, None])
+    r, c = np.nonzero(inside)
+    return (r + v0) * width + (c + u0)
 
 
 def _hull_points(v: np.ndarray) -> np.ndarray | None:

@@ -1,0 +1,163 @@
+"""Compiled per-point kernels of perception (avlib.jit; each is None without numba).
+
+Each kernel is one loop doing, per pixel or point, the float64 operations of the numpy expression it replaces in
+avlib.perception.cloud, in the same order, and keeping the rows in their order; so its output is bit for bit the
+numpy one (tests/test_kernels.py). World frame, metres.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from avlib.jit import njit
+
+
+def _heights_table_py(flat, u, v, t20, t21, t22, t23, table_z, search):
+    """World height of every pixel, zw = depth * ((t20 u + t21 v) + t22) + t23 (NaN where the depth is), and the
+    flat indices of the pixels with |zw - table_z| <= search (row-major). flat (H*W,) float32; u (W,), v (H,)."""
+    W = u.shape[0]
+    H = v.shape[0]
+    zw = np.empty(H * W)
+    idx = np.empty(H * W, np.int64)
+    n = 0
+    for r in range(H):
+        b = t21 * v[r]
+        base = r * W
+        for c in range(W):
+            z = np.float64(flat[base + c]) * ((t20 * u[c] + b) + t22) + t23
+            zw[base + c] = z
+            idx[n] = base + c
+            n += abs(z - table_z) <= search
+    return zw, idx[:n]
+
+
+def _indices_above_py(values, threshold):
+    """Indices of values > threshold, in order (np.flatnonzero(values > threshold))."""
+    idx = np.empty(values.shape[0], np.int64)
+    n = 0
+    for i in range(values.shape[0]):
+        idx[n] = i
+        n += values[i] > threshold
+    return idx[:n]
+
+
+def _world_crop_py(flat, xf, yf, idx, T, cx, cy, hx, hy, zlo, zhi):
+    """World points of the pixels idx (depth flat, ray factors xf, yf per pixel) seen from world-from-camera T,
+    kept when |x - cx| <= hx, |y - cy| <= hy and zlo <= z <= zhi: crop_box(apply_transform(T, camera points))."""
+    out = np.empty((idx.shape[0], 3))
+    n = 0
+    for j in range(idx.shape[0]):
+        i = idx[j]
+        z = np.float64(flat[i])
+        x = xf[i] * z
+        y = yf[i] * z
+        wx = ((T[0, 0] * x + T[0, 1] * y) + T[0, 2] * z) + T[0, 3]
+        wy = ((T[1, 0] * x + T[1, 1] * y) + T[1, 2] * z) + T[1, 3]
+        wz = ((T[2, 0] * x + T[2, 1] * y) + T[2, 2] * z) + T[2, 3]
+        out[n, 0] = wx
+        out[n, 1] = wy
+        out[n, 2] = wz
+        n += (abs(wx - cx) <= hx) & (abs(wy - cy) <= hy) & (wz >= zlo) & (wz <= zhi)
+    return out[:n]
+
+
+def _plane_band_py(pts, a, b, c, lo, hi, cx, cy, hx, hy, zlo, zhi):
+    """Rows of pts (n,3) with lo < h <= hi for h = z - ((a x + b y) + c) (TablePlane.height) that also lie in the
+    box |x - cx| <= hx, |y - cy| <= hy, zlo <= z <= zhi (extract_object's height band and object crop)."""
+    out = np.empty_like(pts)
+    n = 0
+    for i in range(pts.shape[0]):
+        x = pts[i, 0]
+        y = pts[i, 1]
+        z = pts[i, 2]
+        out[n, 0] = x
+        out[n, 1] = y
+        out[n, 2] = z
+        h = z - ((a * x + b * y) + c)
+        n += (h > lo) & (h <= hi) & (abs(x - cx) <= hx) & (abs(y - cy) <= hy) & (z >= zlo) & (z <= zhi)
+    return out[:n]
+
+
+def _abs_band_py(pts, a, b, c, tol):
+    """Rows of pts (n,3) with |z - ((a x + b y) + c)| <= tol: the inliers of plane z = a x + b y + c."""
+    out = np.empty_like(pts)
+    n = 0
+    for i in range(pts.shape[0]):
+        x = pts[i, 0]
+        y = pts[i, 1]
+        z = pts[i, 2]
+        out[n, 0] = x
+        out[n, 1] = y
+        out[n, 2] = z
+        n += abs(z - ((a * x + b * y) + c)) <= tol
+    return out[:n]
+
+
+def _z_band_py(pts, z0, tol):
+    """Rows of pts (n,3) with |z - z0| <= tol."""
+    out = np.empty_like(pts)
+    n = 0
+    for i in range(pts.shape[0]):
+        out[n, 0] = pts[i, 0]
+        out[n, 1] = pts[i, 1]
+        out[n, 2] = pts[i, 2]
+        n += abs(pts[i, 2] - z0) <= tol
+    return out[:n]
+
+
+def _voxel_sums_py(points, leaf):
+    """PCL voxel grid sums of points (n,3): (packed keys sorted, coordinate sums, counts) where a point's key is
+    _pack(floor(p / leaf)) of avlib.perception.cloud. Each voxel's sums add its points in their order, starting
+    from 0.0, as np.bincount does; the voxels are found by an open-addressing hash table, then sorted by key."""
+    n = points.shape[0]
+    size = 16
+    while size < 2 * n:
+        size *= 2
+    mask = size - 1
+    table = np.full(size, -1, np.int64)  # slot -> voxel number
+    vkeys = np.empty(n, np.int64)
+    sums = np.zeros((n, 3))
+    counts = np.zeros(n, np.int64)
+    m = 0
+    off = np.int64(1 << 20)
+    for i in range(n):
+        k0 = np.int64(np.floor(points[i, 0] / leaf)) + off
+        k1 = np.int64(np.floor(points[i, 1] / leaf)) + off
+        k2 = np.int64(np.floor(points[i, 2] / leaf)) + off
+        key = (k0 << 42) | (k1 << 21) | k2
+        h = (key * np.int64(-7046029254386353131)) >> 20 & mask  # Fibonacci hashing (wrapping multiply)
+        while True:
+            j = table[h]
+            if j < 0:
+                table[h] = m
+                vkeys[m] = key
+                j = m
+                m += 1
+                break
+            if vkeys[j] == key:
+                break
+            h = (h + 1) & mask
+        sums[j, 0] += points[i, 0]
+        sums[j, 1] += points[i, 1]
+        sums[j, 2] += points[i, 2]
+        counts[j] += 1
+    order = np.argsort(vkeys[:m])
+    out_sums = np.empty((m, 3))
+    out_counts = np.empty(m, np.int64)
+    out_keys = np.empty(m, np.int64)
+    for r in range(m):
+        j = order[r]
+        out_keys[r] = vkeys[j]
+        out_sums[r, 0] = sums[j, 0]
+        out_sums[r, 1] = sums[j, 1]
+        out_sums[r, 2] = sums[j, 2]
+        out_counts[r] = counts[j]
+    return out_keys, out_sums, out_counts
+
+
+heights_table = njit(_heights_table_py)
+indices_above = njit(_indices_above_py)
+world_crop = njit(_world_crop_py)
+plane_band = njit(_plane_band_py)
+abs_band = njit(_abs_band_py)
+z_band = njit(_z_band_py)
+voxel_sums_packed = njit(_voxel_sums_py)

@@ -1,0 +1,214 @@
+"""The compiled kernels (avlib.jit, numba) give bit for bit the numpy code's results: depth images, hull pixels,
+table planes, object clouds and voxel sums, on rendered views and on edge cases."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+import avlib.perception.cloud as cloud  # noqa: E402
+import avlib.perception.kernels as pk  # noqa: E402
+import avlib.sim.scene as scene_mod  # noqa: E402
+from avlib import jit  # noqa: E402
+from avlib.config import paper  # noqa: E402
+from avlib.geometry import Viewpoint  # noqa: E402
+
+PERCEPTION_KERNELS = ("heights_table", "indices_above", "world_crop", "plane_band", "abs_band", "z_band",
+                      "voxel_sums_packed")
+
+
+def numpy_path(monkeypatch) -> None:
+    """Take every kernel away, as without numba."""
+    monkeypatch.setattr(scene_mod, "table_depth", None)
+    monkeypatch.setattr(scene_mod, "polygon_pixels", None)
+    for name in PERCEPTION_KERNELS:
+        monkeypatch.setattr(pk, name, None)
+
+
+def bits(a: np.ndarray) -> bytes:
+    a = np.ascontiguousarray(a)
+    return a.dtype.str.encode() + repr(a.shape).encode() + a.tobytes()
+
+
+def test_kernels_are_compiled_and_avlib_numba_0_disables_them(monkeypatch):
+    assert jit.enabled()
+    assert scene_mod.table_depth is not None and all(getattr(pk, n) is not None for n in PERCEPTION_KERNELS)
+    monkeypatch.setenv(jit.DISABLE_ENV, "0")
+    assert not jit.enabled() and jit.njit(lambda x: x) is None
+
+
+def _views():
+    """Viewpoints over the whole valid viewsphere, the pole and the grazing limit included."""
+    return [Viewpoint(180.0, 180.0 / 7.0), Viewpoint(0.0, 0.0), Viewpoint(33.0, 85.0)] + [
+        Viewpoint(float(a), float(p)) for a in range(0, 360, 45) for p in (10.0, 45.0, 70.0)]
+
+
+@pytest.fixture(scope="module")
+def prism_scene():
+    from avlib.sim.scene import Scene
+
+    with Scene("prism_10x8x4", 30.0, config=paper()) as s:
+        yield s
+
+
+def _render_and_observe(scene, vps, cfg):
+    out = []
+    start = None
+    for vp in vps:
+        depth, T = scene.render(vp)
+        view = cloud.observe(depth, T, vp, cfg, table_hint=start)
+        start = start or view.plane
+        p, vs = view.plane, view.object_voxels
+        out.append((bits(depth), (p.a, p.b, p.c, p.z0, p.n_inliers), bits(vs.keys), bits(vs.sums), bits(vs.counts)))
+    return out
+
+
+def test_rendered_and_perceived_views_are_the_numpy_ones_bit_for_bit(prism_scene, monkeypatch):
+    cfg = paper()
+    vps = _views()
+    compiled = _render_and_observe(prism_scene, vps, cfg)
+    numpy_path(monkeypatch)
+    prism_scene._renderers.clear()
+    reference = _render_and_observe(prism_scene, vps, cfg)
+    prism_scene._renderers.clear()
+    assert len(compiled) == len(vps)
+    for vp, a, b in zip(vps, compiled, reference):
+        assert a == b, vp
+    assert len({c[0] for c in compiled}) == len(vps)  # the views differ from each other
+
+
+def test_ycb_views_are_the_numpy_ones_bit_for_bit(ycb_root, monkeypatch):
+    """A YCB mesh: a projected hull of many vertices."""
+    from avlib.sim.scene import Scene
+
+    cfg = paper()
+    vps = _views()[:6]
+    with Scene("006_mustard_bottle", 70.0, config=cfg, ycb_root=ycb_root) as s:
+        compiled = _render_and_observe(s, vps, cfg)
+        numpy_path(monkeypatch)
+        s._renderers.clear()
+        assert _render_and_observe(s, vps, cfg) == compiled
+
+
+def _box_renderer():
+    """A renderer with the table box only; its mesh list drives the fast path through one tiny triangle."""
+    cfg = paper()
+    lo, hi = np.array([-0.3, -0.4, 0.6]), np.array([0.5, 0.4, 0.7])
+    tri = (np.array([[0.0, 0.0, 0.72], [0.01, 0.0, 0.72], [0.0, 0.01, 0.72]]), np.array([[0, 1, 2]]))
+    return scene_mod.Open3DRenderer([tri], cfg.camera, box=(lo, hi)), cfg
+
+
+@pytest.mark.parametrize("origin, sees_box", [
+    ((0.1, 0.0, 1.2), True),    # straight above the box: only the top face can be hit
+    ((1.4, 0.3, 0.9), True),    # above the top, beside the box: the side faces too
+    ((1.2, -1.1, 0.65), True),  # below the top face: every ray through the slab test
+    ((0.0, 0.0, 0.65), False),  # inside the box: every ray starts inside (entry distance 0), no return
+])
+def test_table_depth_matches_the_numpy_ray_box_on_every_pixel(origin, sees_box):
+    rd, cfg = _box_renderer()
+    rng = np.random.default_rng(7)
+    o = np.asarray(origin)
+    looks = [np.array([0.1, 0.0, 0.65]) - o, rng.normal(size=3), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0, 0])]
+    n_finite = 0
+    for look in looks:
+        z = look / np.linalg.norm(look)
+        x = np.cross(z, [0.0, 0.0, 1.0]) if abs(z[2]) < 0.99 else np.array([1.0, 0, 0])
+        x /= np.linalg.norm(x)
+        T = np.eye(4)
+        T[:3, :3] = np.stack([x, np.cross(z, x), z], 1)
+        T[:3, 3] = o
+        R, of = np.asarray(T[:3, :3], np.float32), np.asarray(o, np.float32)
+        got = scene_mod.table_depth(rd._xs, rd._ys, R, of, *rd.box, np.float32(cfg.camera.near),
+                                    np.float32(cfg.camera.far))
+        dw = [((R[k, 0] * rd._xs)[None, :] + (R[k, 1] * rd._ys)[:, None] + R[k, 2]).reshape(-1) for k in range(3)]
+        want = scene_mod.clip_depth(scene_mod._ray_box_top_first(of, dw, *rd.box), cfg.camera)
+        assert got.view(np.uint32).tobytes() == want.view(np.uint32).tobytes()
+        n_finite += int(np.isfinite(want).sum())
+    assert (n_finite > 0) == sees_box
+
+
+def test_a_ray_parallel_to_a_face_is_handled_as_numpy_does():
+    """dz = 0 (a horizontal ray) divides by zero: inf or NaN, never an exception, and the same answer."""
+    rd, cfg = _box_renderer()
+    lo, hi = rd.box
+    xs, ys = np.array([0.0, 1.0, -1.0], np.float32), np.array([0.0], np.float32)
+    for o in (np.array([2.0, 0.0, 0.65], np.float32), np.array([2.0, 0.0, 0.7], np.float32),
+              np.array([0.0, 0.0, 0.9], np.float32)):
+        R = np.array([[0, 0, -1], [0, 1, 0], [1, 0, 0]], np.float32)  # camera z = world -x, rays horizontal
+        got = scene_mod.table_depth(xs, ys, R, o, lo, hi, np.float32(0.01), np.float32(10.0))
+        dw = [((R[k, 0] * xs)[None, :] + (R[k, 1] * ys)[:, None] + R[k, 2]).reshape(-1) for k in range(3)]
+        with np.errstate(all="ignore"):
+            want = scene_mod._ray_box_top_first(o, dw, lo, hi)
+        want = np.where((want >= np.float32(0.01)) & (want <= np.float32(10.0)), want, np.float32(np.nan))
+        assert np.array_equal(got, want, equal_nan=True), o
+
+
+def test_polygon_pixels_match_the_numpy_spans():
+    from scipy.spatial import ConvexHull
+
+    rng = np.random.default_rng(3)
+    cases = [np.array([[100.0, 50.0], [300.0, 50.0], [300.0, 200.0], [100.0, 200.0]]),  # horizontal edges
+             np.array([[320.0, 10.0], [600.0, 240.0], [320.0, 470.0], [40.0, 240.0]]),   # vertices on pixel rows
+             np.array([[-50.0, -20.0], [700.0, 100.0], [200.0, 900.0]])]                 # beyond the image
+    for _ in range(40):
+        pts = rng.uniform([0, 0], [640, 480], size=(int(rng.integers(3, 30)), 2))
+        cases.append(pts[ConvexHull(pts).vertices])
+    n_pixels = 0
+    for poly in cases:
+        u0, v0 = max(0, int(np.floor(poly[:, 0].min())) - 1), max(0, int(np.floor(poly[:, 1].min())) - 1)
+        u1, v1 = min(639, int(np.ceil(poly[:, 0].max())) + 1), min(479, int(np.ceil(poly[:, 1].max())) + 1)
+        got, ok = scene_mod.polygon_pixels(poly, u0, u1, v0, v1, 640)
+        want = scene_mod._polygon_pixels(poly, u0, u1, v0, v1, 640)
+        assert ok and want is not None
+        assert got.dtype == want.dtype and np.array_equal(got, want)
+        n_pixels += len(got)
+    assert n_pixels > 10_000
+
+
+def _clouds(rng, n):
+    """World points around the table top (0.5, 0, 0.7) with repeated values and voxel-boundary coordinates."""
+    p = rng.normal([0.5, 0.0, 0.72], [0.1, 0.1, 0.04], size=(n, 3))
+    p[: n // 10] = np.round(p[: n // 10] / 0.0075) * 0.0075  # exactly on voxel faces
+    p[n // 10: n // 5] = p[0]  # one voxel with many points
+    return p
+
+
+def test_voxel_sums_match_numpy_bit_for_bit(monkeypatch):
+    rng = np.random.default_rng(11)
+    clouds = [_clouds(rng, n) for n in (1, 2, 17, 5000)] + [rng.normal(size=(3000, 3)) * 0.02,
+                                                            -np.abs(rng.normal(size=(500, 3)))]
+    compiled = [cloud.voxel_sums(p, 0.0075) for p in clouds]
+    numpy_path(monkeypatch)
+    for p, a in zip(clouds, compiled):
+        b = cloud.voxel_sums(p, 0.0075)
+        assert bits(a.keys) == bits(b.keys) and bits(a.sums) == bits(b.sums) and bits(a.counts) == bits(b.counts)
+    assert len(compiled[3].counts) > 100 and compiled[3].counts.max() >= 500
+
+
+def test_plane_fit_and_object_extraction_match_numpy(monkeypatch):
+    cfg = paper().perception
+    results = []
+    for compiled in (True, False):
+        if not compiled:
+            numpy_path(monkeypatch)
+        rng = np.random.default_rng(5)
+        out = []
+        for _ in range(5):
+            table = np.column_stack([rng.uniform(0.2, 0.8, 20000), rng.uniform(-0.3, 0.3, 20000),
+                                     0.7 + 0.001 * rng.normal(size=20000)])
+            obj = rng.uniform([0.45, -0.05, 0.69], [0.55, 0.05, 0.76], size=(3000, 3))
+            pts = np.concatenate([table, obj])
+            plane = cloud.fit_table_plane(table, 0.7, cfg)
+            cand = cloud.extract_object(pts, plane, np.array([0.5, 0.0, 0.7]), cfg, table)
+            out.append(((plane.a, plane.b, plane.c, plane.z0, plane.n_inliers), bits(cand)))
+        results.append(out)
+    assert results[0] == results[1]
+    assert all(0 < len(c) for _, c in results[0])
+
+
+def test_float32_points_keep_the_numpy_arithmetic():
+    pts = _clouds(np.random.default_rng(2), 2000).astype(np.float32)
+    plane = cloud.TablePlane(0.0, 0.0, np.float32(0.7), 0.7, 1)
+    cand = cloud.extract_object(pts, plane, np.array([0.5, 0.0, 0.7]), paper().perception, pts)
+    assert cand.dtype == np.float32  # numpy's path (float32 rows), not a kernel's float64 copy
