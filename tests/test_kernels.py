@@ -212,3 +212,32 @@ def test_float32_points_keep_the_numpy_arithmetic():
     plane = cloud.TablePlane(0.0, 0.0, np.float32(0.7), 0.7, 1)
     cand = cloud.extract_object(pts, plane, np.array([0.5, 0.0, 0.7]), paper().perception, pts)
     assert cand.dtype == np.float32  # numpy's path (float32 rows), not a kernel's float64 copy
+
+
+def test_pair_may_exist_never_misses_an_antipodal_pair():
+    """The proof's compiled pair test is sound: False only where `_antipodal_pairs` finds no pair (random clouds
+    with random and with antipodal normals, pairs at the width and quality limits); and it is not vacuous: it
+    answers False on most clouds without pairs."""
+    from avlib.grasp import kernels as gk
+    from avlib.grasp.synthesis import GraspConfig, _antipodal_pairs
+
+    cfg = GraspConfig()
+    rng = np.random.default_rng(13)
+    n_pairs = n_none = n_false = 0
+    for trial in range(300):
+        n = int(rng.integers(2, 60))
+        P = rng.uniform(0.0, 0.05 if trial % 2 else 0.12, size=(n, 3))
+        N = rng.normal(size=(n, 3))
+        if trial % 3 == 0:  # two opposite faces: antipodal pairs across a gap near the width limit
+            gap = cfg.max_width - cfg.voxel + rng.uniform(-2e-3, 1e-3)
+            P[: n // 2, 0], P[n // 2:, 0] = 0.0, gap
+            tilt = np.radians(rng.uniform(0, 16))  # the quality limit (150 deg) is at 15 deg for both normals
+            N[:] = [np.cos(tilt), np.sin(tilt), 0.0]
+        N /= np.linalg.norm(N, axis=1, keepdims=True)
+        found = len(_antipodal_pairs(P, N, np.arange(n), cfg, slack=1e-9)[3]) > 0
+        maybe = gk.pair_may_exist(P, N, cfg.max_width - cfg.voxel + 1e-9, cfg.voxel, cfg.max_width, cfg.min_quality)
+        assert maybe or not found, trial
+        n_pairs += found
+        n_none += not found
+        n_false += not maybe
+    assert n_pairs >= 30 and n_none >= 30 and n_false >= 0.9 * n_none, (n_pairs, n_none, n_false)

@@ -217,6 +217,7 @@ class GripperChecker:
         # gripper) once the search ends without a grasp, if `classify` is set (costs exact tests; off in episodes)
         self.classify = False
         self._deferred: list[tuple[np.ndarray, np.ndarray, float, np.ndarray]] = []
+        self._n_deferred = 0  # deferred while `classify` is off: counted as gripper-blocked at the end
         self.max_witnesses = max_witnesses
         self._wit = np.zeros((0, 3))
         self._box_order = [0, 1, 2, 3]  # camera, right finger, left finger, hand (the original's order)
@@ -315,13 +316,26 @@ class GripperChecker:
                 coll, free = self._ball_status(wc[:, :, j][sel], self._r_in[j], self._r_out[j], self._allowed[j])
                 bad[sel] |= coll
                 m_free[:, :, j][sel] = free
-            for i, k in enumerate(ks):
-                if bad[i].all():
-                    if b_free[i].all():
-                        self.n_gripper_blocked += 1
-                    else:  # its exact axis test never ran: which stage removed it is decided at the end
-                        self._deferred.append((Rb[i], ca[i], float(w[i]), b_free[i]))
-                    continue
+            # candidates the pre-tests reject at every pitch are only counted, in candidate order up to each
+            # candidate that reaches the exact tests (the counts are read when a grasp is yielded)
+            all_bad = bad.all(axis=1)
+            axis_free = b_free.all(axis=1)
+            blocked = np.r_[0, np.cumsum(all_bad & axis_free)]  # blocked[i]: among rows < i
+            deferred = all_bad & ~axis_free
+            n_deferred = np.r_[0, np.cumsum(deferred)]
+            done = 0
+            for i in [*np.flatnonzero(~all_bad).tolist(), len(ks)]:
+                self.n_gripper_blocked += int(blocked[i] - blocked[done])
+                if n_deferred[i] > n_deferred[done]:  # their exact axis test never ran: decided at the end
+                    if self.classify:
+                        self._deferred.extend((Rb[r], ca[r], float(w[r]), b_free[r])
+                                              for r in done + np.flatnonzero(deferred[done:i]))
+                    else:
+                        self._n_deferred += int(n_deferred[i] - n_deferred[done])
+                done = i + 1
+                if i == len(ks):
+                    break
+                k = ks[i]
                 wk = float(w[i])
                 self.n_exact += 1
                 if self._axis_collides(Rb[i], ca[i], wk, b_free[i]):
@@ -356,7 +370,9 @@ class GripperChecker:
                 self.n_axis_blocked += 1
             else:
                 self.n_gripper_blocked += 1
+        self.n_gripper_blocked += self._n_deferred
         self._deferred = []
+        self._n_deferred = 0
 
     def _axis_collides(self, Rb: np.ndarray, c: np.ndarray, w: float, known_free: np.ndarray) -> bool:
         """The exact test of the two axis-check boxes at alpha = 0 (base frame Rb, grasp centre c, width w in m),

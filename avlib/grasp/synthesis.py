@@ -35,6 +35,7 @@ from typing import Callable, Literal, NamedTuple, Protocol
 import numpy as np
 
 from avlib.geometry import column_bounds, in_bounds
+from avlib.grasp import kernels
 from avlib.grasp.collision import (
     AXIS_BOX_HALF,
     Box,
@@ -420,7 +421,12 @@ def _axis_blocks_all(P: np.ndarray, U: np.ndarray, normals: np.ndarray, ok: np.n
     the same None as the full search, without the patch test. False when that cannot be shown (most often: a
     pair exists), and then the full search runs. Not used with planar candidates (they come from P alone)."""
     H = np.flatnonzero(ok)
-    if len(_antipodal_pairs(P, normals, H, cfg, slack=1e-9)[3]):
+    if kernels.pair_may_exist is not None:  # compiled: every pair, with margins (False: the call below finds none)
+        if len(H) >= 2 and kernels.pair_may_exist(np.ascontiguousarray(P[H]), np.ascontiguousarray(normals[H], float),
+                                                  cfg.max_width - cfg.voxel + 1e-9, cfg.voxel, cfg.max_width,
+                                                  cfg.min_quality):
+            return False
+    elif len(_antipodal_pairs(P, normals, H, cfg, slack=1e-9)[3]):
         return False
     if not cfg.thin_candidates or len(H) == 0:
         return True
