@@ -25,6 +25,12 @@ grasps and 146 of 146 views the same bit for bit. The views' times moved by up t
 although the render code is the same; timing the views alone, three pairs: perception 1.023-1.050 -> 0.974-1.035 s
 (about 3 % faster: the object crop's table-hull shortcut), render 0.787-0.799 -> 0.790-0.830 s (unchanged).
 
+Compiled kernels (4f79e96: render and perception; 75962a9: the proof's pair test), later on 2026-12-24 when the
+machine had sped up (the numpy views took 1.27 s against 2.24 s in the morning): `--views-only` with the kernels and
+with AVLIB_NUMBA=0, in the order on, off, off, on: render 0.427 / 0.568 / 0.556 / 0.420 s, perception 0.338 / 0.697
+/ 0.677 / 0.330 s (1.32x, 2.06x), 146 of 146 views bit for bit; synthesis 2.55 -> 2.05 s against 4f79e96 (1.24x),
+482 of 482 grasps bit for bit.
+
 Usage: python benchmarks/ssl_pieces.py [--poses 1] [--repeat 3] [--views-only] [--json FILE] [--against FILE]
 """
 from __future__ import annotations
