@@ -77,21 +77,6 @@ def _plane_band_py(pts, a, b, c, lo, hi, cx, cy, hx, hy, zlo, zhi):
     return out[:n]
 
 
-def _abs_band_py(pts, a, b, c, tol):
-    """Rows of pts (n,3) with |z - ((a x + b y) + c)| <= tol: the inliers of plane z = a x + b y + c."""
-    out = np.empty_like(pts)
-    n = 0
-    for i in range(pts.shape[0]):
-        x = pts[i, 0]
-        y = pts[i, 1]
-        z = pts[i, 2]
-        out[n, 0] = x
-        out[n, 1] = y
-        out[n, 2] = z
-        n += abs(z - ((a * x + b * y) + c)) <= tol
-    return out[:n]
-
-
 def _z_band_py(pts, z0, tol):
     """Rows of pts (n,3) with |z - z0| <= tol."""
     out = np.empty_like(pts)
@@ -158,6 +143,14 @@ heights_table = njit(_heights_table_py)
 indices_above = njit(_indices_above_py)
 world_crop = njit(_world_crop_py)
 plane_band = njit(_plane_band_py)
-abs_band = njit(_abs_band_py)
+
+
+def _abs_band(pts, a, b, c, tol):
+    """Rows of pts (n,3) with |z - ((a x + b y) + c)| <= tol, the inliers of plane z = a x + b y + c: `plane_band`
+    with -tol <= h (h > the float below -tol) and no box (|x - 0| <= inf holds for every finite x)."""
+    return plane_band(pts, a, b, c, np.nextafter(-tol, -np.inf), tol, 0.0, 0.0, np.inf, np.inf, -np.inf, np.inf)
+
+
+abs_band = None if plane_band is None else _abs_band
 z_band = njit(_z_band_py)
 voxel_sums_packed = njit(_voxel_sums_py)
