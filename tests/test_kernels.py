@@ -241,3 +241,26 @@ def test_pair_may_exist_never_misses_an_antipodal_pair():
         n_none += not found
         n_false += not maybe
     assert n_pairs >= 30 and n_none >= 30 and n_false >= 0.9 * n_none, (n_pairs, n_none, n_false)
+
+
+def test_the_no_grasp_proof_decides_the_same_without_the_pair_kernel(prism_scene, monkeypatch):
+    """_axis_blocks_all with the compiled pair test and with its numpy fallback (`_antipodal_pairs`), on the fused
+    states of a walk around a prism: the same verdict on every state, and the proof holds on some of them."""
+    from avlib.geometry import move
+    from avlib.grasp import kernels as gk
+    from avlib.grasp.synthesis import GraspConfig, _axis_blocks_all, _height_curvature_ok, contact_normals
+    from avlib.perception.capture import capture
+
+    cfg = GraspConfig()
+    vps = [Viewpoint(180.0, 180.0 / 7.0)]
+    for d in (0, 3, 3, 5, 6, 1):
+        vps.append(move(vps[-1], d))
+    states = capture(prism_scene, vps).states
+    inputs = []
+    for s in states:
+        n, curv, _ = contact_normals(s, cfg)
+        inputs.append((s.object_points, s.unexplored_points, n, _height_curvature_ok(s.object_points, n, curv, cfg)))
+    compiled = [_axis_blocks_all(P, U, n, ok, cfg) for P, U, n, ok in inputs]
+    monkeypatch.setattr(gk, "pair_may_exist", None)
+    assert [_axis_blocks_all(P, U, n, ok, cfg) for P, U, n, ok in inputs] == compiled
+    assert any(compiled) and not all(compiled), compiled
