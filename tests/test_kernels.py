@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 pytest.importorskip("numba")
+if not __import__("avlib.jit").jit.enabled():
+    pytest.skip("compiled kernels disabled (AVLIB_NUMBA=0): nothing to compare", allow_module_level=True)
 
 import avlib.perception.cloud as cloud  # noqa: E402
 import avlib.perception.kernels as pk  # noqa: E402
@@ -33,7 +35,10 @@ def bits(a: np.ndarray) -> bytes:
 
 def test_kernels_are_compiled_and_avlib_numba_0_disables_them(monkeypatch):
     assert jit.enabled()
-    assert scene_mod.table_depth is not None and all(getattr(pk, n) is not None for n in PERCEPTION_KERNELS)
+    from avlib.grasp import kernels as gk
+
+    assert scene_mod.table_depth is not None and scene_mod.polygon_pixels is not None
+    assert all(getattr(pk, n) is not None for n in PERCEPTION_KERNELS) and gk.pair_may_exist is not None
     monkeypatch.setenv(jit.DISABLE_ENV, "0")
     assert not jit.enabled() and jit.njit(lambda x: x) is None
 
@@ -207,11 +212,25 @@ def test_plane_fit_and_object_extraction_match_numpy(monkeypatch):
     assert all(0 < len(c) for _, c in results[0])
 
 
-def test_float32_points_keep_the_numpy_arithmetic():
-    pts = _clouds(np.random.default_rng(2), 2000).astype(np.float32)
-    plane = cloud.TablePlane(0.0, 0.0, np.float32(0.7), 0.7, 1)
-    cand = cloud.extract_object(pts, plane, np.array([0.5, 0.0, 0.7]), paper().perception, pts)
-    assert cand.dtype == np.float32  # numpy's path (float32 rows), not a kernel's float64 copy
+def test_float32_points_keep_the_numpy_arithmetic(monkeypatch):
+    """float32 clouds stay on the numpy path, whose height arithmetic is float32: the kernels' float64 would keep
+    other points near the height threshold (shown on the kernel itself), and extract_object equals numpy's."""
+    cfg = paper().perception
+    rng = np.random.default_rng(2)
+    n = 20000
+    plane = cloud.TablePlane(1e-3, -2e-3, 0.7, 0.7, 1)
+    x, y = rng.uniform(0.45, 0.55, n), rng.uniform(-0.05, 0.05, n)
+    z = plane.c + plane.a * x + plane.b * y + cfg.object_min_height + rng.normal(0, 1e-7, n)  # at the threshold
+    pts = np.column_stack([x, y, z]).astype(np.float32)
+    centre = np.array([0.5, 0.0, 0.7])
+    compiled = cloud.extract_object(pts, plane, centre, cfg, pts)
+    c = centre
+    in_f64 = pk.plane_band(pts.astype(np.float64), plane.a, plane.b, plane.c, cfg.object_min_height,
+                           cfg.object_max_height, c[0], c[1], *cfg.object_half_xy, c[2] - 1.0, c[2] + 10.0)
+    numpy_path(monkeypatch)
+    reference = cloud.extract_object(pts, plane, centre, cfg, pts)
+    assert compiled.dtype == np.float32 and bits(compiled) == bits(reference)
+    assert len(in_f64) != len(reference) and 0 < len(reference) < n  # float64 arithmetic keeps other points
 
 
 def test_pair_may_exist_never_misses_an_antipodal_pair():
@@ -234,6 +253,11 @@ def test_pair_may_exist_never_misses_an_antipodal_pair():
             tilt = np.radians(rng.uniform(0, 16))  # the quality limit (150 deg) is at 15 deg for both normals
             N[:] = [np.cos(tilt), np.sin(tilt), 0.0]
         N /= np.linalg.norm(N, axis=1, keepdims=True)
+        if trial % 5 == 1:  # a normal (almost) exactly along a pair's axis: arccos near 1 magnifies rounding
+            axis = P[1] - P[0]
+            N[0] = axis / np.linalg.norm(axis)
+            N[1] = N[0] + rng.normal(0, 1e-9, 3)
+        N /= np.linalg.norm(N, axis=1, keepdims=True)
         found = len(_antipodal_pairs(P, N, np.arange(n), cfg, slack=1e-9)[3]) > 0
         maybe = gk.pair_may_exist(P, N, cfg.max_width - cfg.voxel + 1e-9, cfg.voxel, cfg.max_width, cfg.min_quality)
         assert maybe or not found, trial
@@ -241,6 +265,45 @@ def test_pair_may_exist_never_misses_an_antipodal_pair():
         n_none += not found
         n_false += not maybe
     assert n_pairs >= 30 and n_none >= 30 and n_false >= 0.9 * n_none, (n_pairs, n_none, n_false)
+
+
+@pytest.mark.parametrize("min_quality", [80.0, 90.0, 150.0, 170.0])
+def test_pair_may_exist_is_sound_at_the_limits(min_quality):
+    """Pairs a review found (a normal along the pair axis at quality exactly 150; a normal perpendicular to it
+    with min_quality 80), and random pairs with one normal exactly perpendicular to or along the axis, under
+    quality limits below, at and above 90 deg: the kernel never says "no pair" where the numpy search finds one."""
+    from dataclasses import replace
+
+    from avlib.grasp import kernels as gk
+    from avlib.grasp.synthesis import GraspConfig, _antipodal_pairs
+
+    cfg = replace(GraspConfig(), min_quality=min_quality)
+    cases = [(np.array([[0.4463165293511011, 0.44597188080659717, 0.30623627773432854],
+                        [0.4608819755573679, 0.46642417890747934, 0.32265429464274353]]),
+              np.array([[0.48551487354222544, 0.6817432700294057, 0.5472672302804997],
+                        [0.8038836628560326, 0.2740484663394655, 0.5278906086398538]])),
+             (np.array([[0.541500877123614, 0.5423822369209481, 0.4545976683126426],
+                        [0.5487832022649128, 0.5620591400612932, 0.4564978388880507]]),
+              np.array([[0.8902455645357684, -0.35681421592924356, 0.28310148380958783],
+                        [0.345672599178168, 0.9340102399062982, 0.090196041640355]]))]
+    rng = np.random.default_rng(int(min_quality))
+    for _ in range(1500):
+        P = rng.uniform(0.4, 0.46, size=(2, 3))
+        axis = (P[1] - P[0]) / np.linalg.norm(P[1] - P[0])
+        n0 = rng.normal(size=3)
+        if rng.random() < 0.5:
+            n0 -= (n0 @ axis) * axis  # perpendicular to the axis
+        else:
+            n0 = axis + rng.normal(0, 1e-9, 3)
+        n1 = rng.normal(size=3)
+        cases.append((P, np.stack([n0 / np.linalg.norm(n0), n1 / np.linalg.norm(n1)])))
+    n_found = 0
+    for P, N in cases:
+        found = len(_antipodal_pairs(P, N, np.arange(2), cfg, slack=1e-9)[3]) > 0
+        assert gk.pair_may_exist(P, N, cfg.max_width - cfg.voxel + 1e-9, cfg.voxel, cfg.max_width,
+                                 cfg.min_quality) or not found, (P, N)
+        n_found += found
+    assert n_found > 0
 
 
 def test_the_no_grasp_proof_decides_the_same_without_the_pair_kernel(prism_scene, monkeypatch):
