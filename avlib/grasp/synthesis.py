@@ -422,9 +422,8 @@ def _axis_blocks_all(P: np.ndarray, U: np.ndarray, normals: np.ndarray, ok: np.n
     pair exists), and then the full search runs. Not used with planar candidates (they come from P alone)."""
     H = np.flatnonzero(ok)
     if kernels.pair_may_exist is not None:  # compiled: every pair, with margins (False: the call below finds none)
-        if len(H) >= 2 and kernels.pair_may_exist(np.ascontiguousarray(P[H]), np.ascontiguousarray(normals[H], float),
-                                                  cfg.max_width - cfg.voxel + 1e-9, cfg.voxel, cfg.max_width,
-                                                  cfg.min_quality):
+        if len(H) >= 2 and kernels.pair_may_exist(P[H], normals[H], cfg.max_width - cfg.voxel + 1e-9, cfg.voxel,
+                                                  cfg.max_width, cfg.min_quality):
             return False
     elif len(_antipodal_pairs(P, normals, H, cfg, slack=1e-9)[3]):
         return False

@@ -248,16 +248,20 @@ def crop_box(points: np.ndarray, centre: np.ndarray, half_xy: tuple[float, float
             & (points[:, 2] >= centre[2] + z_range[0]) & (points[:, 2] <= centre[2] + z_range[1]))
 
 
+def _crop_bounds(centre: np.ndarray, half_xy: tuple[float, float],
+                 z_range: tuple[float, float]) -> tuple[float, float, float, float, float, float]:
+    """crop_box's box as the kernels take it: (cx, cy, hx, hy, zlo, zhi), with its z bounds computed as there."""
+    return centre[0], centre[1], half_xy[0], half_xy[1], centre[2] + z_range[0], centre[2] + z_range[1]
+
+
 def extract_object(points: np.ndarray, plane: TablePlane, table_centre: np.ndarray,
                    cfg: PerceptionConfig, table_points: np.ndarray | None = None) -> np.ndarray:
     """Points above the table plane by object_min_height..object_max_height, within the object crop and over
     the 2-D convex hull of the table's inliers (docs/method.md M2.5)."""
     tp = points if table_points is None else table_points
     if _compiled(kernels.plane_band, points, tp):
-        c = np.asarray(table_centre, float)
-        cand = kernels.plane_band(points, plane.a, plane.b, plane.c,
-                                  cfg.object_min_height, cfg.object_max_height, c[0], c[1], *cfg.object_half_xy,
-                                  c[2] + -1.0, c[2] + 10.0)
+        cand = kernels.plane_band(points, plane.a, plane.b, plane.c, cfg.object_min_height, cfg.object_max_height,
+                                  *_crop_bounds(np.asarray(table_centre, float), cfg.object_half_xy, (-1.0, 10.0)))
         if len(cand) == 0:
             return cand
         inl = kernels.abs_band(tp, plane.a, plane.b, plane.c, cfg.table_inlier)
@@ -359,8 +363,7 @@ def observe(depth: np.ndarray, T_wc: np.ndarray, viewpoint: Viewpoint, config: A
     def world_cropped(idx: np.ndarray) -> np.ndarray:
         """World points of pixels idx inside the pass-through crop."""
         if kernels.world_crop is not None:
-            return kernels.world_crop(flat, xf, yf, idx, T, tc[0], tc[1], *pc.crop_half_xy,
-                                      tc[2] + pc.crop_z[0], tc[2] + pc.crop_z[1])
+            return kernels.world_crop(flat, xf, yf, idx, T, *_crop_bounds(tc, pc.crop_half_xy, pc.crop_z))
         z = flat[idx].astype(np.float64)
         pts = apply_transform(T, np.stack([xf[idx] * z, yf[idx] * z, z], axis=1))
         return pts[crop_box(pts, tc, pc.crop_half_xy, pc.crop_z)]

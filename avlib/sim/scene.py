@@ -128,31 +128,21 @@ class Open3DRenderer:
         R = np.asarray(T_wc[:3, :3], np.float32)
         o = np.asarray(T_wc[:3, 3], np.float32)
         xs, ys = self._xs, self._ys
-        if table_depth is not None:  # compiled: the box's clipped depth in one pass, then the mesh pixels cast
+        if table_depth is not None:  # compiled: the box's clipped depth in one pass
             depth = table_depth(xs, ys, R, o, *self.box, np.float32(cam.near), np.float32(cam.far))
-            if u0 <= u1 and v0 <= v1:
-                idx = self._hull_pixels(Tinv, u0, u1, v0, v1)
-                if idx is None:  # no usable hull: every pixel of the rectangle
-                    idx = (np.arange(v0, v1 + 1)[:, None] * cam.width + np.arange(u0, u1 + 1)).reshape(-1)
-                if len(idx):
-                    r, c = np.divmod(idx, cam.width)
-                    # the same float32 products and sums per pixel as the numpy path's dw below
-                    dirs = np.stack([(R[k, 0] * xs[c] + R[k, 1] * ys[r]) + R[k, 2] for k in range(3)], 1)
-                    depth[idx] = clip_depth(self._cast(o, dirs), cam)
-            return depth.reshape(cam.height, cam.width)
-        # world ray directions R (x, y, 1): the same float32 products and sums per pixel as R[k, 0] * x + R[k, 1] * y
-        # + R[k, 2] over the flat pixel arrays, with the products taken once per column and per row
-        dw = [((R[k, 0] * xs)[None, :] + (R[k, 1] * ys)[:, None] + R[k, 2]).reshape(-1) for k in range(3)]
-        depth = _ray_box_top_first(o, dw, *self.box)
-        if u0 <= u1 and v0 <= v1:
+        else:  # world ray directions R (x, y, 1), the products taken once per column and per row
+            dw = [((R[k, 0] * xs)[None, :] + (R[k, 1] * ys)[:, None] + R[k, 2]).reshape(-1) for k in range(3)]
+            depth = clip_depth(_ray_box_top_first(o, dw, *self.box), cam)
+        if u0 <= u1 and v0 <= v1:  # then the pixels whose rays may meet the meshes, cast through Embree
             idx = self._hull_pixels(Tinv, u0, u1, v0, v1)
             if idx is None:  # no usable hull: every pixel of the rectangle
-                img = depth.reshape(cam.height, cam.width)
-                sub = np.stack([d.reshape(cam.height, cam.width)[v0:v1 + 1, u0:u1 + 1].reshape(-1) for d in dw], 1)
-                img[v0:v1 + 1, u0:u1 + 1] = self._cast(o, sub).reshape(v1 - v0 + 1, u1 - u0 + 1)
-            elif len(idx):
-                depth[idx] = self._cast(o, np.stack([d[idx] for d in dw], 1))
-        return clip_depth(depth.reshape(cam.height, cam.width), cam)
+                idx = (np.arange(v0, v1 + 1)[:, None] * cam.width + np.arange(u0, u1 + 1)).reshape(-1)
+            if len(idx):
+                r, c = np.divmod(idx, cam.width)
+                # the same float32 products and sums per pixel as dw above: R[k, 0] * x + R[k, 1] * y + R[k, 2]
+                dirs = np.stack([(R[k, 0] * xs[c] + R[k, 1] * ys[r]) + R[k, 2] for k in range(3)], 1)
+                depth[idx] = clip_depth(self._cast(o, dirs), cam)
+        return depth.reshape(cam.height, cam.width)
 
     def _hull_pixels(self, Tinv: np.ndarray, u0: int, u1: int, v0: int, v1: int) -> np.ndarray | None:
         """Flat indices of the pixels of rectangle [u0,u1] x [v0,v1] whose rays may meet the meshes: the pixel
