@@ -326,4 +326,94 @@ def test_the_no_grasp_proof_decides_the_same_without_the_pair_kernel(prism_scene
     compiled = [_axis_blocks_all(P, U, n, ok, cfg) for P, U, n, ok in inputs]
     monkeypatch.setattr(gk, "pair_may_exist", None)
     assert [_axis_blocks_all(P, U, n, ok, cfg) for P, U, n, ok in inputs] == compiled
+    monkeypatch.setattr(pk, "grid_build", None)  # and the axis cubes' test by k-d tree
+    assert [_axis_blocks_all(P, U, n, ok, cfg) for P, U, n, ok in inputs] == compiled
     assert any(compiled) and not all(compiled), compiled
+
+
+def _tree_count(U, q, r, cap, zmin=-np.inf):
+    from avlib.perception.normals import kdtree
+
+    dist, _ = kdtree(U[U[:, 2] >= zmin]).query(q, k=cap, distance_upper_bound=r)
+    return np.isfinite(dist.reshape(len(q), -1)).sum(axis=1)
+
+
+def test_near_points_count_what_the_kd_tree_finds():
+    """NearPoints' grid counts (capped, above zmin) are the k-d tree's on lattice-like and random clouds, for
+    several radii and cell sizes (a cell smaller or larger than the radius), queries inside and outside the cloud."""
+    from avlib.perception.normals import NearPoints
+
+    rng = np.random.default_rng(5)
+    n_nonzero = 0
+    for trial in range(40):
+        if trial % 2:
+            g = np.stack(np.meshgrid(*[np.arange(12) * 0.0075] * 3, indexing="ij"), -1).reshape(-1, 3)
+            U = (g + rng.uniform(-0.1, 0.1, 3))[rng.random(len(g)) < 0.6]
+        else:
+            U = rng.uniform(-0.05, 0.05, (int(rng.integers(1, 3000)), 3))
+        q = np.concatenate([U[rng.integers(0, len(U), 200)] + rng.normal(0, 0.01, (200, 3)),
+                            rng.uniform(-0.3, 0.3, (50, 3))])
+        r = float(rng.choice([0.003, 0.01125, 0.0125, 0.05]))
+        cell = float(rng.choice([0.5 * r, r, 3 * r]))
+        zmin = -np.inf if trial % 3 else float(np.median(U[:, 2]))
+        near = NearPoints(U, cell)
+        assert near._grid is not None
+        for cap in (1, 4, 50):
+            got = near.count(q, r, cap, zmin)
+            assert np.array_equal(got, _tree_count(U, q, r, cap, zmin)), (trial, cap)
+            n_nonzero += int((got > 0).sum())
+    assert n_nonzero > 1000
+
+
+def test_near_points_leave_points_at_the_radius_to_the_kd_tree():
+    """Points within a few ulps of the radius (where the grid's and the tree's squared distances may round apart)
+    are marked ambiguous and counted by the tree: without that the counts would differ."""
+    from avlib.perception.normals import NearPoints
+
+    rng = np.random.default_rng(9)
+    r = 0.01125
+    q = np.stack(np.meshgrid(*[np.arange(7) * 0.05] * 3, indexing="ij"), -1).reshape(-1, 3)[:300]  # far apart
+    u = rng.normal(size=(300, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    scale = 1.0 + rng.choice([-4e-16, -2e-16, 0.0, 2e-16, 4e-16], 300)
+    U = q + r * scale[:, None] * u  # one point per query, at the radius up to a few ulps
+    near = NearPoints(U, r)
+    counts, amb = near.status(q, r, 4)
+    expected = _tree_count(U, q, r, 4)
+    assert amb.sum() >= 250 and 0 < expected.sum() < len(q)
+    assert not np.array_equal(counts, expected)  # the grid alone would be wrong here
+    assert np.array_equal(near.count(q, r, 4), expected)
+
+
+def test_near_points_without_a_grid_ask_the_kd_tree(monkeypatch):
+    """Non-finite queries or no numba: the tree answers (and refuses a NaN query as it would alone)."""
+    from avlib.perception.normals import NearPoints
+
+    rng = np.random.default_rng(2)
+    U = rng.uniform(0, 0.05, (500, 3))
+    q = rng.uniform(0, 0.05, (100, 3))
+    expected = _tree_count(U, q, 0.01, 4)
+    bad = q.copy()
+    bad[3] = np.nan
+    assert NearPoints(U, 0.01).status(bad, 0.01, 4) is None
+    with pytest.raises(ValueError, match="finite"):
+        NearPoints(U, 0.01).count(bad, 0.01, 4)
+    monkeypatch.setattr(pk, "grid_build", None)
+    near = NearPoints(U, 0.01)
+    assert near._grid is None and np.array_equal(near.count(q, 0.01, 4), expected)
+
+
+def test_normals_are_oriented_the_same_without_the_grid(prism_scene, monkeypatch):
+    """contact_normals (outward orientation by counts of unexplored points) with the grid and with k-d trees only,
+    on the fused states of a walk around a prism: the same normals bit for bit."""
+    from avlib.geometry import move
+    from avlib.grasp.synthesis import GraspConfig, contact_normals
+    from avlib.perception.capture import capture
+
+    vps = [Viewpoint(180.0, 180.0 / 7.0)]
+    for d in (0, 3, 3, 5):
+        vps.append(move(vps[-1], d))
+    states = capture(prism_scene, vps).states
+    with_grid = [contact_normals(s, GraspConfig())[0] for s in states]
+    monkeypatch.setattr(pk, "grid_build", None)
+    assert [bits(n) for n in with_grid] == [bits(contact_normals(s, GraspConfig())[0]) for s in states]

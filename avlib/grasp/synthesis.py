@@ -48,7 +48,14 @@ from avlib.grasp.collision import (
     reach_radius,
 )
 from avlib.grasp.patch import PatchParams, patch_ok
-from avlib.perception.normals import kdtree, normals_and_curvature, orient_normals
+from avlib.perception.normals import (
+    NearPoints,
+    any_near,
+    kdtree,
+    neighbour_offset,
+    normals_and_curvature,
+    orient_normals,
+)
 
 __all__ = ["FUNNEL_STAGES", "GraspConfig", "GraspInput", "Grasp", "Candidate", "synthesize", "grasp_before",
            "compare_candidates", "sort_candidates", "gripper_boxes", "points_in_gripper", "object_centroid",
@@ -281,7 +288,7 @@ def contact_normals(state: GraspInput, config: GraspConfig | None = None
     return _orient(P, n, U, float(state.table_height), centroid, cfg), curv, centroid
 
 
-def _orient(P, n, U, table_height, centroid, cfg: GraspConfig) -> np.ndarray:
+def _orient(P, n, U, table_height, centroid, cfg: GraspConfig, near_u: NearPoints | None = None) -> np.ndarray:
     mode = cfg.normal_orientation
     if mode == "origin":  # the original (PCL default viewpoint): towards the robot base
         flip = np.einsum("ij,ij->i", n, -P) < 0
@@ -291,8 +298,8 @@ def _orient(P, n, U, table_height, centroid, cfg: GraspConfig) -> np.ndarray:
     if mode == "centroid":
         return orient_normals(P, n, centroid, None, cfg.voxel)
     if mode == "outward":
-        above = U[U[:, 2] >= table_height]
-        return orient_normals(P, n, centroid, kdtree(above) if len(above) else None, cfg.voxel)
+        near = near_u if near_u is not None else NearPoints(U, 1.5 * cfg.voxel)
+        return orient_normals(P, n, centroid, near, cfg.voxel, zmin=table_height)  # the points of U above the table
     raise ValueError(f"unknown normal_orientation {mode!r}; use 'outward', 'centroid' or 'origin'")
 
 
@@ -330,13 +337,15 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
     # 3.1-3.2
     normals, curv = normals_and_curvature(P, cfg.k_normals)
     centroid = object_centroid(P, U)
-    normals = _orient(P, normals, U, th, centroid, cfg)
+    near_u = NearPoints(U, 1.5 * cfg.voxel)  # the orientation's counts and the proof's axis-cube test
+    normals = _orient(P, normals, U, th, centroid, cfg, near_u)
     t1 = time.perf_counter()
 
     # 3.3
     ok = _height_curvature_ok(P, normals, curv, cfg)
     info["n_curvature_height_ok"] = int(ok.sum())
-    if not funnel and cfg.patch_filter and not cfg.planar_candidates and _axis_blocks_all(P, U, normals, ok, cfg):
+    if (not funnel and cfg.patch_filter and not cfg.planar_candidates
+            and _axis_blocks_all(P, U, normals, ok, cfg, near_u)):
         info["stage"] = "axis_boxes"  # proved without the contact-patch test (`_axis_blocks_all`)
         info["t_total"] = time.perf_counter() - t0
         return None
@@ -411,7 +420,8 @@ def _usable_contacts(P: np.ndarray, normals: np.ndarray, ok: np.ndarray, cfg: Gr
     return np.flatnonzero(ok)
 
 
-def _axis_blocks_all(P: np.ndarray, U: np.ndarray, normals: np.ndarray, ok: np.ndarray, cfg: GraspConfig) -> bool:
+def _axis_blocks_all(P: np.ndarray, U: np.ndarray, normals: np.ndarray, ok: np.ndarray, cfg: GraspConfig,
+                     near_u: NearPoints | None = None) -> bool:
     """True when no candidate can pass its axis-box test, proved before the contact-patch test: the points of
     `ok` (a superset of the usable contacts) form no antipodal pair, and each of their thin candidates (those
     with a gripper frame) has a point of the collision cloud (unexplored U + object P, world m) within the
@@ -436,23 +446,18 @@ def _axis_blocks_all(P: np.ndarray, U: np.ndarray, normals: np.ndarray, ok: np.n
         return True
     side = axis_box_centres(R[valid], 0.5 * (p1s + p2s)[valid], ws[valid])  # (K, 2, 3)
     r_in = AXIS_BOX_HALF * (1 - 1e-9)
+    centres = side.reshape(-1, 3)
+    hit = any_near((near_u if near_u is not None else NearPoints(U, 1.5 * cfg.voxel), NearPoints(P, r_in)),
+                   centres, r_in)  # the grids give the k-d tree's answer below, or None
+    if hit is not None:
+        return bool(hit.reshape(-1, 2).any(axis=1).all())
     cloud = np.concatenate([U, P])
-    lo, hi = column_bounds(side.reshape(-1, 3))
+    lo, hi = column_bounds(centres)
     cloud = cloud[in_bounds(cloud, lo - r_in, hi + r_in)]  # every point within r_in of a cube centre
     if len(cloud) == 0:
         return False
-    d, _ = kdtree(cloud).query(side.reshape(-1, 3), k=[1], distance_upper_bound=r_in)
+    d, _ = kdtree(cloud).query(centres, k=[1], distance_upper_bound=r_in)
     return bool((d[:, 0] < r_in).reshape(-1, 2).any(axis=1).all())
-
-
-def neighbour_offset(P: np.ndarray, normals: np.ndarray, idx: np.ndarray, k: int) -> np.ndarray:
-    """For the points P[idx] (world m): the distance (m), in the tangent plane of each point's normal, from the
-    point to the centroid of its k nearest neighbours in P (the point included, as in the normal estimate)."""
-    _, nb = kdtree(P).query(P[idx], k=min(k, len(P)))
-    off = P[np.asarray(nb).reshape(len(idx), -1)].mean(axis=1) - P[idx]
-    n = normals[idx]
-    off -= np.einsum("ij,ij->i", off, n)[:, None] * n
-    return np.linalg.norm(off, axis=1)
 
 
 def _antipodal_pairs(P: np.ndarray, normals: np.ndarray, usable: np.ndarray, cfg: GraspConfig,

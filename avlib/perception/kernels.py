@@ -2,7 +2,8 @@
 
 Each kernel is one loop doing, per pixel or point, the float64 operations of the numpy expression it replaces in
 avlib.perception.cloud, in the same order, and keeping the rows in their order; so its output is bit for bit the
-numpy one (tests/test_kernels.py). World frame, metres.
+numpy one (tests/test_kernels.py). World frame, metres. `grid_build` and `near_status` are the uniform grid of
+avlib.perception.normals.NearPoints ("within r" counts that a k-d tree would give, ambiguous queries marked).
 """
 from __future__ import annotations
 
@@ -139,6 +140,122 @@ def _voxel_sums_py(points, leaf):
     return out_keys, out_sums, out_counts
 
 
+def _grid_build_py(pts, h):
+    """A uniform grid over the points pts (n,3), n >= 1, with cells of edge about h (m, grown when the points'
+    box would need more than 8 n + 64 cells): (lo (3,), h, dims (3,), start (cells + 1,), cell-sorted copy of pts
+    (n,3)); the points of cell c are rows start[c]:start[c+1], in their order in pts."""
+    n = pts.shape[0]
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for k in range(3):
+        lo[k] = pts[0, k]
+        hi[k] = pts[0, k]
+    for i in range(1, n):
+        for k in range(3):
+            if pts[i, k] < lo[k]:
+                lo[k] = pts[i, k]
+            if pts[i, k] > hi[k]:
+                hi[k] = pts[i, k]
+    while True:  # (finite points only)
+        cells_f = 1.0
+        for k in range(3):
+            cells_f *= np.floor((hi[k] - lo[k]) / h) + 1.0
+        if cells_f <= 8.0 * n + 64.0:
+            break
+        h *= 2.0
+    dims = np.empty(3, np.int64)
+    cells = 1
+    for k in range(3):
+        dims[k] = np.int64((hi[k] - lo[k]) / h) + 1
+        cells *= dims[k]
+    cell = np.empty(n, np.int64)
+    start = np.zeros(cells + 1, np.int64)
+    for i in range(n):
+        c = 0
+        for k in range(3):
+            ck = np.int64((pts[i, k] - lo[k]) / h)
+            if ck > dims[k] - 1:
+                ck = dims[k] - 1
+            c = c * dims[k] + ck
+        cell[i] = c
+        start[c + 1] += 1
+    for c in range(cells):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    out = np.empty((n, 3))
+    for i in range(n):
+        j = fill[cell[i]]
+        fill[cell[i]] += 1
+        out[j, 0] = pts[i, 0]
+        out[j, 1] = pts[i, 1]
+        out[j, 2] = pts[i, 2]
+    return lo, h, dims, start, out
+
+
+def _cell_range_py(x, R, lo, h, dim):
+    """First and last cell index along one axis that points within R of coordinate x may fall in (last < first:
+    none)."""
+    f0 = (x - R - lo) / h
+    f1 = (x + R - lo) / h
+    if not (f1 >= 0.0) or not (f0 < dim):
+        return 0, -1
+    c0 = 0 if f0 < 0.0 else np.int64(f0)
+    c1 = dim - 1 if f1 >= dim - 1 else np.int64(f1)
+    return c0, c1
+
+
+_cell_range = njit(_cell_range_py) or _cell_range_py
+
+
+def _near_status_py(lo, h, dims, start, pts, q, r, cap, zmin):
+    """For each query q[i] (m,3): (count, ambiguous) of the grid's points p with p_z >= zmin whose squared distance
+    d2 = dx^2 + dy^2 + dz^2 is below r^2, counted up to `cap`; d2 within a 1e-12 fraction of r^2 counts as neither
+    and marks the query ambiguous (unless `cap` points are certainly below). A k-d tree's `d2 < r^2` (cKDTree.query
+    with distance_upper_bound r) gives the same count wherever the query is not ambiguous: its d2 differs from
+    this one by a few ulps at most."""
+    m = q.shape[0]
+    r2 = r * r
+    r2lo = r2 * (1.0 - 1e-12)
+    r2hi = r2 * (1.0 + 1e-12)
+    R = r * (1.0 + 1e-6) + 1e-12  # the cells searched cover every point within R along each axis
+    counts = np.zeros(m, np.int64)
+    amb = np.zeros(m, np.bool_)
+    ny = dims[1]
+    nz = dims[2]
+    for i in range(m):
+        qx = q[i, 0]
+        qy = q[i, 1]
+        qz = q[i, 2]
+        x0, x1 = _cell_range(qx, R, lo[0], h, dims[0])
+        y0, y1 = _cell_range(qy, R, lo[1], h, ny)
+        z0, z1 = _cell_range(qz, R, lo[2], h, nz)
+        cnt = 0
+        unsure = False
+        for cx in range(x0, x1 + 1):
+            for cy in range(y0, y1 + 1):
+                base = (cx * ny + cy) * nz
+                for j in range(start[base + z0], start[base + z1 + 1] if z1 >= z0 else start[base + z0]):
+                    if not (pts[j, 2] >= zmin):
+                        continue
+                    dx = qx - pts[j, 0]
+                    dy = qy - pts[j, 1]
+                    dz = qz - pts[j, 2]
+                    d2 = dx * dx + dy * dy + dz * dz
+                    if d2 < r2lo:
+                        cnt += 1
+                        if cnt >= cap:
+                            break
+                    elif d2 <= r2hi:
+                        unsure = True
+                if cnt >= cap:
+                    break
+            if cnt >= cap:
+                break
+        counts[i] = cnt
+        amb[i] = unsure and cnt < cap
+    return counts, amb
+
+
 heights_table = njit(_heights_table_py)
 indices_above = njit(_indices_above_py)
 world_crop = njit(_world_crop_py)
@@ -154,3 +271,5 @@ def _abs_band(pts, a, b, c, tol):
 abs_band = None if plane_band is None else _abs_band
 z_band = njit(_z_band_py)
 voxel_sums_packed = njit(_voxel_sums_py)
+grid_build = njit(_grid_build_py)
+near_status = njit(_near_status_py)
