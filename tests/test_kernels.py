@@ -24,6 +24,7 @@ def numpy_path(monkeypatch) -> None:
     """Take every kernel away, as without numba."""
     monkeypatch.setattr(scene_mod, "table_depth", None)
     monkeypatch.setattr(scene_mod, "polygon_pixels", None)
+    monkeypatch.setattr(scene_mod, "pixel_rays", None)
     for name in PERCEPTION_KERNELS:
         monkeypatch.setattr(pk, name, None)
 
@@ -37,8 +38,10 @@ def test_kernels_are_compiled_and_avlib_numba_0_disables_them(monkeypatch):
     assert jit.enabled()
     from avlib.grasp import kernels as gk
 
-    assert scene_mod.table_depth is not None and scene_mod.polygon_pixels is not None
-    assert all(getattr(pk, n) is not None for n in PERCEPTION_KERNELS) and gk.pair_may_exist is not None
+    assert all(getattr(scene_mod, n) is not None for n in ("table_depth", "polygon_pixels", "pixel_rays",
+                                                           "scatter_clipped"))
+    assert all(getattr(pk, n) is not None for n in PERCEPTION_KERNELS + ("grid_build", "near_status"))
+    assert gk.pair_may_exist is not None
     monkeypatch.setenv(jit.DISABLE_ENV, "0")
     assert not jit.enabled() and jit.njit(lambda x: x) is None
 

@@ -2,7 +2,8 @@
 
 `table_depth` is `clip_depth(_ray_box_top_first(o, dw, lo, hi))` of avlib.sim.scene in one loop over the pixels:
 the same float32 operations in the same order per pixel (ray direction R (x, y, 1), top-face hit, slab test of the
-box for the rays from above that miss the top, clipping to [near, far]), so the depth is bit for bit the numpy one.
+box for the rays from above that miss the top, clipping to [near, far]), so the depth is bit for bit the numpy one
+(without fast-math, so vector instructions do each lane's IEEE operations as the scalar code would).
 """
 from __future__ import annotations
 
@@ -11,82 +12,65 @@ import numpy as np
 from avlib.jit import njit
 
 
-def _box_entry_py(dx, dy, dz, o, lo, hi):
-    """Entry distance of the ray o + t (dx, dy, dz) into the box [lo, hi] (float32), inf on a miss: _ray_box of
-    avlib.sim.scene for one ray (np.fmin/np.fmax ignore NaN, np.maximum/np.minimum propagate it)."""
-    inf = np.float32(np.inf)
+def _slab_py(o_k, lo_k, hi_k, dk, tmin, tmax):
+    """One axis of _ray_box of avlib.sim.scene (float32): (tmin, tmax) after the slab [lo_k, hi_k] for the ray
+    coordinate o_k + t dk; np.fmin/np.fmax ignore NaN, np.maximum/np.minimum propagate it. Selects only, no
+    branches, so that the pixel loop below compiles to vector instructions."""
+    inv = np.float32(1.0) / dk
+    t1 = (lo_k - o_k) * inv
+    t2 = (hi_k - o_k) * inv
+    n1 = t1 != t1
+    n2 = t2 != t2
+    mn = t2 if n1 else (t1 if n2 else (t1 if t1 <= t2 else t2))
+    mx = t2 if n1 else (t1 if n2 else (t1 if t1 >= t2 else t2))
+    tmin_new = mn if mn > tmin else tmin
+    tmax_new = mx if mx < tmax else tmax
     nan = np.float32(np.nan)
-    tmin = np.float32(0.0)
-    tmax = inf
-    for k in range(3):
-        dk = dx if k == 0 else (dy if k == 1 else dz)
-        inv = np.float32(1.0) / dk
-        t1 = (lo[k] - o[k]) * inv
-        t2 = (hi[k] - o[k]) * inv
-        if t1 != t1:
-            mn = t2
-            mx = t2
-        elif t2 != t2:
-            mn = t1
-            mx = t1
-        else:
-            mn = t1 if t1 <= t2 else t2
-            mx = t1 if t1 >= t2 else t2
-        if tmin != tmin or mn != mn:
-            tmin = nan
-        elif mn > tmin:
-            tmin = mn
-        if tmax != tmax or mx != mx:
-            tmax = nan
-        elif mx < tmax:
-            tmax = mx
-    return tmin if (tmax >= tmin and tmin > 0) else inf
+    return (nan if (tmin != tmin) | (mn != mn) else tmin_new), (nan if (tmax != tmax) | (mx != mx) else tmax_new)
 
 
-_box_entry = njit(_box_entry_py)
+_slab = njit(_slab_py) or _slab_py
 
 
 def _table_depth_py(xs, ys, R, o, lo, hi, near, far):
     """(H*W,) float32 clipped z-depth of the box [lo, hi] alone, row-major. xs (W,), ys (H,): the camera ray's x per
-    column and y per row; R (3,3), o, lo, hi (3,), near, far: all float32."""
+    column and y per row; R (3,3), o, lo, hi (3,), near, far: all float32. Every pixel computes both the top-face
+    hit and the slab test and selects one as _ray_box_top_first does (branch-free: about 4x quicker than
+    testing only the rays that miss the top, as the numpy code does)."""
     W = xs.shape[0]
     H = ys.shape[0]
     out = np.empty(H * W, np.float32)
     inf = np.float32(np.inf)
     nan = np.float32(np.nan)
-    above = o[2] > hi[2]
-    over = lo[0] <= o[0] and o[0] <= hi[0] and lo[1] <= o[1] and o[1] <= hi[1]
-    num = hi[2] - o[2]
-    rest = np.zeros(W, np.bool_)
+    zero = np.float32(0.0)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], \
+        R[2, 1], R[2, 2]
+    o0, o1, o2, lo0, lo1, lo2, hi0, hi1, hi2 = o[0], o[1], o[2], lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]
+    above = o2 > hi2
+    side = not (lo0 <= o0 and o0 <= hi0 and lo1 <= o1 and o1 <= hi1)  # not straight above: a side may be hit
+    num = hi2 - o2
     for r in range(H):
-        a0 = R[0, 1] * ys[r]
-        a1 = R[1, 1] * ys[r]
-        a2 = R[2, 1] * ys[r]
+        a0 = r01 * ys[r]
+        a1 = r11 * ys[r]
+        a2 = r21 * ys[r]
         base = r * W
-        n_rest = 0
-        if above:  # branch-free (vectorised) top face; the rays that may meet a side are marked for the slab test
-            for c in range(W):
-                dx = (R[0, 0] * xs[c] + a0) + R[0, 2]
-                dy = (R[1, 0] * xs[c] + a1) + R[1, 2]
-                dz = (R[2, 0] * xs[c] + a2) + R[2, 2]
-                t = num / dz
-                x = o[0] + t * dx
-                y = o[1] + t * dy
-                top = (t > 0) & (x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1])
-                d = t if top else inf
-                out[base + c] = d if ((d >= near) & (d <= far)) else nan
-                m = (not top) & (dz < 0) & (not over)
-                rest[c] = m
-                n_rest += m
-        if not above or n_rest:
-            for c in range(W):
-                if above and not rest[c]:
-                    continue
-                dx = (R[0, 0] * xs[c] + a0) + R[0, 2]
-                dy = (R[1, 0] * xs[c] + a1) + R[1, 2]
-                dz = (R[2, 0] * xs[c] + a2) + R[2, 2]
-                d = _box_entry(dx, dy, dz, o, lo, hi)
-                out[base + c] = d if ((d >= near) & (d <= far)) else nan
+        for c in range(W):
+            dx = (r00 * xs[c] + a0) + r02
+            dy = (r10 * xs[c] + a1) + r12
+            dz = (r20 * xs[c] + a2) + r22
+            t = num / dz  # from above: the top face
+            x = o0 + t * dx
+            y = o1 + t * dy
+            top = (t > 0) & (x >= lo0) & (x <= hi0) & (y >= lo1) & (y <= hi1)
+            tmin, tmax = _slab(o0, lo0, hi0, dx, zero, inf)  # the slab test (the rays that miss the top)
+            tmin, tmax = _slab(o1, lo1, hi1, dy, tmin, tmax)
+            tmin, tmax = _slab(o2, lo2, hi2, dz, tmin, tmax)
+            slab = tmin if (tmax >= tmin) & (tmin > 0) else inf
+            if above:  # a ray from above that misses the top meets a side only going down, and not from over the box
+                d = t if top else (slab if (dz < 0) & side else inf)
+            else:
+                d = slab
+            out[base + c] = d if (d >= near) & (d <= far) else nan
     return out
 
 
@@ -158,3 +142,34 @@ def _polygon_pixels_py(poly, u0, u1, v0, v1, width):
 
 
 polygon_pixels = njit(_polygon_pixels_py)
+
+
+def _pixel_rays_py(idx, xs, ys, R, o, width):
+    """(n,6) float32 rays (origin o, world direction) of the flat pixel indices idx (row-major, image `width`): the
+    direction (R[k,0] x + R[k,1] y) + R[k,2] per world axis k, as Open3DRenderer.render computes it in numpy."""
+    n = idx.shape[0]
+    out = np.empty((n, 6), np.float32)
+    for i in range(n):
+        r = idx[i] // width
+        c = idx[i] - r * width
+        x = xs[c]
+        y = ys[r]
+        out[i, 0] = o[0]
+        out[i, 1] = o[1]
+        out[i, 2] = o[2]
+        for k in range(3):
+            out[i, 3 + k] = (R[k, 0] * x + R[k, 1] * y) + R[k, 2]
+    return out
+
+
+def _scatter_clipped_py(depth, idx, t, near, far):
+    """depth[idx] = t clipped as clip_depth of avlib.sim.scene does (NaN outside [near, far] or non-finite), in
+    place; depth, t, near, far float32."""
+    nan = np.float32(np.nan)
+    for i in range(idx.shape[0]):
+        v = t[i]
+        depth[idx[i]] = v if (v >= near) & (v <= far) else nan
+
+
+pixel_rays = njit(_pixel_rays_py)
+scatter_clipped = njit(_scatter_clipped_py)

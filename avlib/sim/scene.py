@@ -17,7 +17,7 @@ import numpy as np
 from avlib.config import AvConfig, CameraConfig, paper
 from avlib.geometry import Viewpoint, camera_pose, check_valid, euler_zyx, invert
 from avlib.sim.client import PybulletOwner
-from avlib.sim.kernels import polygon_pixels, table_depth
+from avlib.sim.kernels import pixel_rays, polygon_pixels, scatter_clipped, table_depth
 from avlib.sim.objects import (
     ObjectError,
     ObjectSpec,
@@ -97,6 +97,10 @@ class Open3DRenderer:
         rays = np.empty((len(dirs_w), 6), np.float32)
         rays[:, :3] = origin
         rays[:, 3:] = dirs_w
+        return self._cast_rays(rays)
+
+    def _cast_rays(self, rays: np.ndarray) -> np.ndarray:
+        """Hit distance (units of the direction) of each (n,6) float32 ray (origin, direction); inf on a miss."""
         hit = self.scene.cast_rays(self._o3d.core.Tensor.from_numpy(rays), nthreads=self.nthreads)
         return hit["t_hit"].numpy()
 
@@ -137,7 +141,10 @@ class Open3DRenderer:
             idx = self._hull_pixels(Tinv, u0, u1, v0, v1)
             if idx is None:  # no usable hull: every pixel of the rectangle
                 idx = (np.arange(v0, v1 + 1)[:, None] * cam.width + np.arange(u0, u1 + 1)).reshape(-1)
-            if len(idx):
+            if len(idx) and pixel_rays is not None:  # compiled: the rays, then the clipped hits written back
+                t = self._cast_rays(pixel_rays(idx, xs, ys, R, o, cam.width))
+                scatter_clipped(depth, idx, t, np.float32(cam.near), np.float32(cam.far))
+            elif len(idx):
                 r, c = np.divmod(idx, cam.width)
                 # the same float32 products and sums per pixel as dw above: R[k, 0] * x + R[k, 1] * y + R[k, 2]
                 dirs = np.stack([(R[k, 0] * xs[c] + R[k, 1] * ys[r]) + R[k, 2] for k in range(3)], 1)
