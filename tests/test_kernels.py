@@ -420,3 +420,28 @@ def test_normals_are_oriented_the_same_without_the_grid(prism_scene, monkeypatch
     with_grid = [contact_normals(s, GraspConfig())[0] for s in states]
     monkeypatch.setattr(pk, "grid_build", None)
     assert [bits(n) for n in with_grid] == [bits(contact_normals(s, GraspConfig())[0]) for s in states]
+
+
+def test_keep_masks_are_the_numpy_ones(prism_scene, monkeypatch):
+    """The occlusion update's compiled keep mask is the numpy one on every lattice point, for views over the
+    viewsphere (points behind the camera and outside the image included) and each keep_outside rule."""
+    import avlib.perception.state as st
+    from avlib.perception.capture import capture
+
+    vps = [Viewpoint(180.0, 180.0 / 7.0), Viewpoint(0.0, 0.0), Viewpoint(33.0, 85.0), Viewpoint(270.0, 60.0)]
+    cap = capture(prism_scene, vps)
+    lat = cap.states[0].lattice
+    cam = paper().camera
+    rng = np.random.default_rng(4)
+    P = np.concatenate([lat.candidates, rng.uniform(-1, 1, (2000, 3)) + np.array([0.5, 0, 0.9])])
+    rules = [False, True, rng.random(len(P)) < 0.5]
+    got = [[st.keep_mask(P, v, lat.table_z, cam, keep_outside=r) for r in rules] for v in cap.views]
+    monkeypatch.setattr(pk, "keep_mask", None)
+    ref = [[st.keep_mask(P, v, lat.table_z, cam, keep_outside=r) for r in rules] for v in cap.views]
+    for g, r in zip(got, ref):
+        for a, b in zip(g, r):
+            assert np.array_equal(a, b)
+    assert 0.05 < np.mean([m.mean() for m in sum(ref, [])]) < 0.95  # both kept and deleted points
+    near = paper().camera.near
+    assert st.near_as_numpy_compares(near) == np.float32(near)
+    assert isinstance(st.near_as_numpy_compares(np.float64(near)), np.float64)

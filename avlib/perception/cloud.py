@@ -359,18 +359,18 @@ def observe(depth: np.ndarray, T_wc: np.ndarray, viewpoint: Viewpoint, config: A
         raise ValueError(f"depth image must be {cam.height}x{cam.width}, got {depth.shape}")
     flat = depth.reshape(-1)
     xf, yf = _pixel_factors(cam)
+    u, v = _pixel_axes(cam)  # xf = u per column, yf = v per row: the same factors per pixel
 
     def world_cropped(idx: np.ndarray) -> np.ndarray:
         """World points of pixels idx inside the pass-through crop."""
         if kernels.world_crop is not None:
-            return kernels.world_crop(flat, xf, yf, idx, T, *_crop_bounds(tc, pc.crop_half_xy, pc.crop_z))
+            return kernels.world_crop(flat, u, v, idx, T, *_crop_bounds(tc, pc.crop_half_xy, pc.crop_z))
         z = flat[idx].astype(np.float64)
         pts = apply_transform(T, np.stack([xf[idx] * z, yf[idx] * z, z], axis=1))
         return pts[crop_box(pts, tc, pc.crop_half_xy, pc.crop_z)]
 
     # world height of every pixel first (one row of T); most pixels are table and only a strided sample of
     # them is needed for the plane, and only pixels above it become points
-    u, v = _pixel_axes(cam)  # xf = u per column, yf = v per row: the same products and sums per pixel
     if kernels.heights_table is not None:
         zw, table_idx = kernels.heights_table(flat, u, v, T[2, 0], T[2, 1], T[2, 2], T[2, 3], float(tc[2]),
                                               pc.table_search)

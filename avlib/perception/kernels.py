@@ -18,16 +18,16 @@ def _heights_table_py(flat, u, v, t20, t21, t22, t23, table_z, search):
     W = u.shape[0]
     H = v.shape[0]
     zw = np.empty(H * W)
-    idx = np.empty(H * W, np.int64)
-    n = 0
-    for r in range(H):
+    for r in range(H):  # the heights first: a loop that compiles to vector instructions
         b = t21 * v[r]
         base = r * W
         for c in range(W):
-            z = np.float64(flat[base + c]) * ((t20 * u[c] + b) + t22) + t23
-            zw[base + c] = z
-            idx[n] = base + c
-            n += abs(z - table_z) <= search
+            zw[base + c] = np.float64(flat[base + c]) * ((t20 * u[c] + b) + t22) + t23
+    idx = np.empty(H * W, np.int64)
+    n = 0
+    for i in range(H * W):
+        idx[n] = i
+        n += abs(zw[i] - table_z) <= search
     return zw, idx[:n]
 
 
@@ -41,16 +41,19 @@ def _indices_above_py(values, threshold):
     return idx[:n]
 
 
-def _world_crop_py(flat, xf, yf, idx, T, cx, cy, hx, hy, zlo, zhi):
-    """World points of the pixels idx (depth flat, ray factors xf, yf per pixel) seen from world-from-camera T,
-    kept when |x - cx| <= hx, |y - cy| <= hy and zlo <= z <= zhi: crop_box(apply_transform(T, camera points))."""
+def _world_crop_py(flat, u, v, idx, T, cx, cy, hx, hy, zlo, zhi):
+    """World points of the flat pixel indices idx (depth flat, row-major; ray factors u per column, v per row, i.e.
+    xf = u and yf = v of the pixel) seen from world-from-camera T, kept when |x - cx| <= hx, |y - cy| <= hy and
+    zlo <= z <= zhi: crop_box(apply_transform(T, camera points))."""
     out = np.empty((idx.shape[0], 3))
+    W = u.shape[0]
     n = 0
     for j in range(idx.shape[0]):
         i = idx[j]
+        r = i // W
         z = np.float64(flat[i])
-        x = xf[i] * z
-        y = yf[i] * z
+        x = u[i - r * W] * z
+        y = v[r] * z
         wx = ((T[0, 0] * x + T[0, 1] * y) + T[0, 2] * z) + T[0, 3]
         wy = ((T[1, 0] * x + T[1, 1] * y) + T[1, 2] * z) + T[1, 3]
         wz = ((T[2, 0] * x + T[2, 1] * y) + T[2, 2] * z) + T[2, 3]
@@ -256,7 +259,35 @@ def _near_status_py(lo, h, dims, start, pts, q, r, cap, zmin):
     return counts, amb
 
 
+def _keep_mask_py(points, Ti, depth, fx, fy, cx, cy, near, factor, table_z, outside):
+    """The occlusion update of avlib.perception.state.keep_mask for points (n,3) (world m): Ti the camera-from-
+    world 4x4, depth (H,W) float32, near float32; outside (n,) bool: keep the point when it falls outside the
+    image. The camera point as apply_transform computes it, the pixel (u, v) = rint(fx X / Z + cx), rint(fy Y / Z +
+    cy) and the tests of image_pixels and keep_mask in their order and precision (d > near in float32)."""
+    n = points.shape[0]
+    H = depth.shape[0]
+    W = depth.shape[1]
+    keep = np.empty(n, np.bool_)
+    for i in range(n):
+        x = points[i, 0]
+        y = points[i, 1]
+        z = points[i, 2]
+        X = ((Ti[0, 0] * x + Ti[0, 1] * y) + Ti[0, 2] * z) + Ti[0, 3]
+        Y = ((Ti[1, 0] * x + Ti[1, 1] * y) + Ti[1, 2] * z) + Ti[1, 3]
+        Z = ((Ti[2, 0] * x + Ti[2, 1] * y) + Ti[2, 2] * z) + Ti[2, 3]
+        u = np.rint(fx * X / Z + cx)
+        v = np.rint(fy * Y / Z + cy)
+        inside = (Z > 1e-9) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+        k = (z < table_z) | (outside[i] & (not inside))
+        if inside and not k:
+            d = depth[np.int64(v), np.int64(u)]
+            k = (d > near) & (d <= factor * Z)
+        keep[i] = k
+    return keep
+
+
 heights_table = njit(_heights_table_py)
+keep_mask = njit(_keep_mask_py)
 indices_above = njit(_indices_above_py)
 world_crop = njit(_world_crop_py)
 plane_band = njit(_plane_band_py)

@@ -15,6 +15,7 @@ import numpy as np
 
 from avlib.config import AvConfig, CameraConfig, PerceptionConfig, ViewsphereConfig, paper
 from avlib.geometry import Viewpoint, camera_pose, invert
+from avlib.perception import kernels
 from avlib.perception.cloud import (
     NoObjectError,
     View,
@@ -120,6 +121,12 @@ def image_pixels(points: np.ndarray, T_wc: np.ndarray, cam: CameraConfig
     return u, v, Z, inside
 
 
+def near_as_numpy_compares(near: float) -> float:
+    """The near limit as numpy compares it with a float32 depth: a Python float in float32 (NEP 50), a numpy
+    float in its own precision."""
+    return near if isinstance(near, np.floating) else np.float32(near)
+
+
 def keep_mask(points: np.ndarray, view: View, table_z: float, cam: CameraConfig,
               occlusion_factor: float = 0.99, keep_outside: bool | np.ndarray = False) -> np.ndarray:
     """Occlusion update of one view (2.7): True for points the view cannot show to be free.
@@ -130,16 +137,23 @@ def keep_mask(points: np.ndarray, view: View, table_z: float, cam: CameraConfig,
     which we apply to the first view: it bounds the region of interest) and kept otherwise (later views did not
     see them); a boolean mask keeps exactly the outside points where it is True.
     """
+    if view.depth is None:
+        raise ValueError(f"the view at {view.viewpoint} holds no depth image (dropped by ViewCache(keep_depth=False)): "
+                         "render it again to compute its keep mask")
+    P = np.asarray(points)
+    if kernels.keep_mask is not None and P.dtype == np.float64 and P.ndim == 2 and P.shape[1] == 3:  # compiled
+        out = (np.broadcast_to(np.asarray(keep_outside, bool), len(P)) if np.ndim(keep_outside) == 0
+               else np.asarray(keep_outside, bool))
+        return kernels.keep_mask(P, invert(view.camera_pose), np.asarray(view.depth, np.float32), cam.fx, cam.fy,
+                                 cam.cx, cam.cy, near_as_numpy_compares(cam.near), float(occlusion_factor), float(table_z),
+                                 out)
     u, v, Z, inside = image_pixels(points, view.camera_pose, cam)
-    keep = np.asarray(points)[:, 2] < table_z
+    keep = P[:, 2] < table_z
     if isinstance(keep_outside, np.ndarray):
         keep |= keep_outside & ~inside
     elif keep_outside:
         keep |= ~inside
     idx = np.nonzero(inside & ~keep)[0]
-    if view.depth is None:
-        raise ValueError(f"the view at {view.viewpoint} holds no depth image (dropped by ViewCache(keep_depth=False)): "
-                         "render it again to compute its keep mask")
     d = view.depth[v[idx].astype(np.int64), u[idx].astype(np.int64)]
     occluded = (d > cam.near) & (d <= occlusion_factor * Z[idx])  # NaN compares False -> deleted
     keep[idx[occluded]] = True
