@@ -445,3 +445,20 @@ def test_keep_masks_are_the_numpy_ones(prism_scene, monkeypatch):
     near = paper().camera.near
     assert st.near_as_numpy_compares(near) == np.float32(near)
     assert isinstance(st.near_as_numpy_compares(np.float64(near)), np.float64)
+
+
+def test_the_rectangle_shortcut_answers_as_numpy(monkeypatch):
+    """The compiled support-polygon test of extract_object's shortcut gives the numpy answer on random clouds and
+    rectangles (both are sound; on such inputs they pick the same extreme points)."""
+    from avlib.perception.cloud import _rectangle_inside_hull
+
+    rng = np.random.default_rng(8)
+    cases = []
+    for _ in range(1500):
+        xy = rng.uniform(-1, 1, (int(rng.integers(3, 400)), 2)) * rng.uniform(0.1, 2, 2)
+        lo = rng.uniform(-1, 0.5, 2)
+        cases.append((xy, lo, lo + rng.uniform(0, 0.8, 2)))
+    got = [_rectangle_inside_hull(*c) for c in cases]
+    monkeypatch.setattr(pk, "rectangle_inside_support", None)
+    assert got == [_rectangle_inside_hull(*c) for c in cases]
+    assert 300 < sum(got) < 1200

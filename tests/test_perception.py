@@ -155,11 +155,17 @@ def test_voxel_grid_is_pcl_style():
     assert len(VoxelSums.empty().centroids) == 0
 
 
-def test_rectangle_inside_hull_is_shown_only_where_the_hull_holds_it():
+@pytest.mark.parametrize("compiled", [True, False])
+def test_rectangle_inside_hull_is_shown_only_where_the_hull_holds_it(compiled, monkeypatch):
     from scipy.spatial import ConvexHull
 
+    from avlib.perception import kernels
     from avlib.perception.cloud import _rectangle_inside_hull
 
+    if not compiled:
+        monkeypatch.setattr(kernels, "rectangle_inside_support", None)
+    elif kernels.rectangle_inside_support is None:
+        pytest.skip("compiled kernels disabled")
     rng = np.random.default_rng(2)
     shown = 0
     for _ in range(2000):

@@ -305,6 +305,9 @@ def _rectangle_inside_hull(xy: np.ndarray, lo: np.ndarray, hi: np.ndarray, margi
     polygon inside the hull). False means only "not shown"."""
     if len(xy) < 3:
         return False
+    if kernels.rectangle_inside_support is not None and xy.dtype == np.float64:  # compiled, same test
+        return bool(kernels.rectangle_inside_support(np.ascontiguousarray(xy), _SUPPORT_DIRS, float(lo[0]),
+                                                     float(lo[1]), float(hi[0]), float(hi[1]), margin))
     v = xy[np.argmax(xy @ _SUPPORT_DIRS, axis=0)]
     v = v[np.r_[True, np.any(v[1:] != v[:-1], axis=1)]]
     if len(v) >= 2 and np.array_equal(v[0], v[-1]):

@@ -286,7 +286,51 @@ def _keep_mask_py(points, Ti, depth, fx, fy, cx, cy, near, factor, table_z, outs
     return keep
 
 
+def _rectangle_inside_support_py(xy, dirs, lo0, lo1, hi0, hi1, margin):
+    """avlib.perception.cloud._rectangle_inside_hull in one loop: the points of xy (n,2) extreme in the directions
+    dirs (2, D) (the first maximum of x c + y s), consecutive repeats dropped, form a convex polygon inside the hull
+    of xy; True when every corner of the rectangle [lo, hi] lies inside each of its edges by margin x the edge
+    length. Sound whatever the rounding of x c + y s (the polygon's vertices are points of xy)."""
+    n = xy.shape[0]
+    D = dirs.shape[1]
+    if n < 3:
+        return False
+    vx = np.empty(D)
+    vy = np.empty(D)
+    m = 0
+    for k in range(D):
+        c = dirs[0, k]
+        s = dirs[1, k]
+        best = 0
+        bv = xy[0, 0] * c + xy[0, 1] * s
+        for i in range(1, n):
+            val = xy[i, 0] * c + xy[i, 1] * s
+            if val > bv:
+                bv = val
+                best = i
+        x = xy[best, 0]
+        y = xy[best, 1]
+        if m == 0 or x != vx[m - 1] or y != vy[m - 1]:
+            vx[m] = x
+            vy[m] = y
+            m += 1
+    if m >= 2 and vx[0] == vx[m - 1] and vy[0] == vy[m - 1]:
+        m -= 1
+    if m < 3:
+        return False
+    for k in range(m):
+        j = k + 1 if k + 1 < m else 0
+        ex = vx[j] - vx[k]
+        ey = vy[j] - vy[k]
+        lim = margin * np.hypot(ex, ey)
+        for cx, cy in ((lo0, lo1), (lo0, hi1), (hi0, lo1), (hi0, hi1)):
+            if not (ex * (cy - vy[k]) - ey * (cx - vx[k]) >= lim):
+                return False
+    return True
+
+
 heights_table = njit(_heights_table_py)
+rectangle_inside_support = njit(_rectangle_inside_support_py)
 keep_mask = njit(_keep_mask_py)
 indices_above = njit(_indices_above_py)
 world_crop = njit(_world_crop_py)
