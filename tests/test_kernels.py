@@ -17,7 +17,7 @@ from avlib.config import paper  # noqa: E402
 from avlib.geometry import Viewpoint  # noqa: E402
 
 PERCEPTION_KERNELS = ("heights_table", "indices_above", "world_crop", "plane_band", "abs_band", "z_band",
-                      "voxel_sums_packed")
+                      "voxel_sums_packed", "merge_voxel_sums_packed", "keep_mask", "rectangle_inside_support")
 
 
 def numpy_path(monkeypatch) -> None:
@@ -192,6 +192,28 @@ def test_voxel_sums_match_numpy_bit_for_bit(monkeypatch):
         b = cloud.voxel_sums(p, 0.0075)
         assert bits(a.keys) == bits(b.keys) and bits(a.sums) == bits(b.sums) and bits(a.counts) == bits(b.counts)
     assert len(compiled[3].counts) > 100 and compiled[3].counts.max() >= 500
+
+
+def test_merged_voxel_sums_match_numpy_bit_for_bit(monkeypatch):
+    """Merging the voxel sums of overlapping parts (as the fused views' object clouds): the same keys, sums (added
+    in part order; a -0.0 sum becomes 0.0 as in numpy's zeros + sum) and counts."""
+    rng = np.random.default_rng(12)
+    base = rng.normal(size=(4000, 3)) * 0.02
+    sets = []
+    for k in (2, 3, 7):
+        parts = [cloud.voxel_sums(base[rng.random(len(base)) < 0.4] + rng.normal(0, 1e-4, 3), 0.0075)
+                 for _ in range(k)]
+        sets.append(parts)
+    neg = cloud.VoxelSums(np.array([[0, 0, 0], [1, 0, 0]]), np.array([[-0.0, 1e-300, -1.0], [2.0, -0.0, 0.5]]),
+                          np.array([1, 2]))
+    sets.append([neg, cloud.VoxelSums.empty(), neg])
+    sets.append([neg, neg, cloud.voxel_sums(base[:10], 0.0075)])
+    compiled = [cloud.merge_voxel_sums(p) for p in sets]
+    numpy_path(monkeypatch)
+    for p, a in zip(sets, compiled):
+        b = cloud.merge_voxel_sums(p)
+        assert bits(a.keys) == bits(b.keys) and bits(a.sums) == bits(b.sums) and bits(a.counts) == bits(b.counts)
+    assert compiled[2].counts.max() > 7
 
 
 def test_plane_fit_and_object_extraction_match_numpy(monkeypatch):
@@ -462,3 +484,4 @@ def test_the_rectangle_shortcut_answers_as_numpy(monkeypatch):
     monkeypatch.setattr(pk, "rectangle_inside_support", None)
     assert got == [_rectangle_inside_hull(*c) for c in cases]
     assert 300 < sum(got) < 1200
+

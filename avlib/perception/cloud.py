@@ -127,6 +127,12 @@ def merge_voxel_sums(parts: list[VoxelSums]) -> VoxelSums:
         return VoxelSums.empty()
     if len(parts) == 1:
         return parts[0]
+    if kernels.merge_voxel_sums_packed is not None and all(p.keys.dtype == np.int64 and p.sums.dtype == np.float64
+                                                           and p.counts.dtype == np.int64 for p in parts):
+        packed, sums, counts = kernels.merge_voxel_sums_packed(np.concatenate([p.keys for p in parts]),
+                                                               np.concatenate([p.sums for p in parts]),
+                                                               np.concatenate([p.counts for p in parts]))
+        return VoxelSums(_unpack(packed), sums, counts)
     keys = np.concatenate([_pack(p.keys) for p in parts])
     uniq, inv = np.unique(keys, return_inverse=True)
     sums = np.zeros((len(uniq), 3))

@@ -329,7 +329,55 @@ def _rectangle_inside_support_py(xy, dirs, lo0, lo1, hi0, hi1, margin):
     return True
 
 
+def _merge_voxel_sums_py(keys, sums, counts):
+    """Voxel sums of the union of parts (avlib.perception.cloud.merge_voxel_sums), the parts' rows concatenated in
+    part order: keys (n,3) int64 (unique within a part), sums (n,3), counts (n,). Returns (packed keys sorted, sums,
+    counts); each voxel's sums start from 0.0 and add its parts' sums in part order, as the numpy code does."""
+    n = keys.shape[0]
+    size = 16
+    while size < 2 * n:
+        size *= 2
+    mask = size - 1
+    table = np.full(size, -1, np.int64)
+    vkeys = np.empty(n, np.int64)
+    out_s = np.zeros((n, 3))
+    out_c = np.zeros(n, np.int64)
+    m = 0
+    off = np.int64(1 << 20)
+    for i in range(n):
+        key = ((keys[i, 0] + off) << 42) | ((keys[i, 1] + off) << 21) | (keys[i, 2] + off)  # _pack
+        h = (key * np.int64(-7046029254386353131)) >> 20 & mask
+        while True:
+            j = table[h]
+            if j < 0:
+                table[h] = m
+                vkeys[m] = key
+                j = m
+                m += 1
+                break
+            if vkeys[j] == key:
+                break
+            h = (h + 1) & mask
+        out_s[j, 0] += sums[i, 0]
+        out_s[j, 1] += sums[i, 1]
+        out_s[j, 2] += sums[i, 2]
+        out_c[j] += counts[i]
+    order = np.argsort(vkeys[:m])
+    rk = np.empty(m, np.int64)
+    rs = np.empty((m, 3))
+    rc = np.empty(m, np.int64)
+    for r in range(m):
+        j = order[r]
+        rk[r] = vkeys[j]
+        rs[r, 0] = out_s[j, 0]
+        rs[r, 1] = out_s[j, 1]
+        rs[r, 2] = out_s[j, 2]
+        rc[r] = out_c[j]
+    return rk, rs, rc
+
+
 heights_table = njit(_heights_table_py)
+merge_voxel_sums_packed = njit(_merge_voxel_sums_py)
 rectangle_inside_support = njit(_rectangle_inside_support_py)
 keep_mask = njit(_keep_mask_py)
 indices_above = njit(_indices_above_py)
