@@ -67,6 +67,14 @@ old, 136.5 / 118.6 / 107.7 / 130.6 s (1.18x in all), the same rows on 20 of 20; 
 0.34 ms per view, synthesis 6.20 ms per call (was 10.79), 29.8 / 33.2 / 1.7 / 32.1 % of the time. The views alone
 (about 12.7 ms each, ~240 per pose) now cost more than the 1.8 s target.
 
+With the kernels of f44dd83-a395076 (a grid for the synthesis's near-point counts, a branch-free table depth,
+compiled keep mask, heights, rectangle shortcut and voxel-sum merge), on the evening of 2026-12-24 (a slower spell:
+the filing code took 147.5-151.4 s against 114.3 s in the afternoon): against 8cbdd19, new / old / old / new, 60.2 /
+75.2 / 75.4 / 59.5 s, medians 3.04 / 3.52 / 3.56 / 2.92 s (1.25-1.27x in all), the same rows on 20 of 20; against
+the filing code 8c72dcf, new / filed / filed / new, 64.9 / 147.5 / 151.4 / 51.3 s, medians 3.03 / 7.06 / 7.24 /
+2.38 s (2.3-3.0x), the same labels, steps and paths on 20 of 20. `--poses 5 --stages`: render 3.65 ms, perception
+3.50 ms, keep mask 0.23 ms per view, synthesis 4.44 ms per call (29 / 28 / 2 / 36 %).
+
 Since 2026-12-24 the script runs with one BLAS/OpenMP thread (unless the environment sets another number), as the
 generator's worker processes do; the measurements above ran with the library defaults (two threads on two cores).
 

@@ -31,6 +31,14 @@ with AVLIB_NUMBA=0, in the order on, off, off, on: render 0.427 / 0.568 / 0.556 
 / 0.677 / 0.330 s (1.32x, 2.06x), 146 of 146 views bit for bit; synthesis 2.55 -> 2.05 s against 4f79e96 (1.24x),
 482 of 482 grasps bit for bit.
 
+f44dd83-a395076 (the near-point grid of synthesis, the branch-free table depth and the other compiled loops),
+against 8cbdd19 on the evening of 2026-12-24, new / old / old / new: 146 of 146 views and 482 of 482 grasps bit for
+bit; synthesis 2.12 / 2.72 / 2.90 / 2.99 s, render 0.455 / 0.504 / 0.645 / 0.455 s, perception 0.462 / 0.425 /
+0.643 / 0.437 s: the machine drifted more than the code changed these sums (the whole-pose runs of
+ssl_generator.py, 1.25-1.27x, are the measurement to quote). Earlier the same day, one pair on a steadier spell:
+synthesis 3.033 -> 1.800 s with f44dd83's grid alone (1.69x; drift may have flattered it: timing both
+versions in one process, alternately, gave 2.78-2.95 -> 2.25-2.30 s, about 1.25x).
+
 Usage: python benchmarks/ssl_pieces.py [--poses 1] [--repeat 3] [--views-only] [--json FILE] [--against FILE]
 """
 from __future__ import annotations
