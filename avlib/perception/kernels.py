@@ -93,6 +93,41 @@ def _z_band_py(pts, z0, tol):
     return out[:n]
 
 
+def _slot_py(table, mask, vkeys, key, m):
+    """Voxel number of packed `key` in the open-addressing hash `table` (slot -> voxel number, -1 free; size mask+1,
+    a power of two over twice the voxels): (j, m) with m the voxel count after adding `key` if it is new."""
+    h = (key * np.int64(-7046029254386353131)) >> 20 & mask  # Fibonacci hashing (wrapping multiply)
+    while True:
+        j = table[h]
+        if j < 0:
+            table[h] = m
+            vkeys[m] = key
+            return m, m + 1
+        if vkeys[j] == key:
+            return j, m
+        h = (h + 1) & mask
+
+
+def _by_key_py(vkeys, sums, counts, m):
+    """The first m voxels (keys, (m,3) sums, counts) reordered by ascending key."""
+    order = np.argsort(vkeys[:m])
+    out_keys = np.empty(m, np.int64)
+    out_sums = np.empty((m, 3))
+    out_counts = np.empty(m, np.int64)
+    for r in range(m):
+        j = order[r]
+        out_keys[r] = vkeys[j]
+        out_sums[r, 0] = sums[j, 0]
+        out_sums[r, 1] = sums[j, 1]
+        out_sums[r, 2] = sums[j, 2]
+        out_counts[r] = counts[j]
+    return out_keys, out_sums, out_counts
+
+
+_slot = njit(_slot_py) or _slot_py
+_by_key = njit(_by_key_py) or _by_key_py
+
+
 def _voxel_sums_py(points, leaf):
     """PCL voxel grid sums of points (n,3): (packed keys sorted, coordinate sums, counts) where a point's key is
     _pack(floor(p / leaf)) of avlib.perception.cloud. Each voxel's sums add its points in their order, starting
@@ -112,35 +147,12 @@ def _voxel_sums_py(points, leaf):
         k0 = np.int64(np.floor(points[i, 0] / leaf)) + off
         k1 = np.int64(np.floor(points[i, 1] / leaf)) + off
         k2 = np.int64(np.floor(points[i, 2] / leaf)) + off
-        key = (k0 << 42) | (k1 << 21) | k2
-        h = (key * np.int64(-7046029254386353131)) >> 20 & mask  # Fibonacci hashing (wrapping multiply)
-        while True:
-            j = table[h]
-            if j < 0:
-                table[h] = m
-                vkeys[m] = key
-                j = m
-                m += 1
-                break
-            if vkeys[j] == key:
-                break
-            h = (h + 1) & mask
+        j, m = _slot(table, mask, vkeys, (k0 << 42) | (k1 << 21) | k2, m)
         sums[j, 0] += points[i, 0]
         sums[j, 1] += points[i, 1]
         sums[j, 2] += points[i, 2]
         counts[j] += 1
-    order = np.argsort(vkeys[:m])
-    out_sums = np.empty((m, 3))
-    out_counts = np.empty(m, np.int64)
-    out_keys = np.empty(m, np.int64)
-    for r in range(m):
-        j = order[r]
-        out_keys[r] = vkeys[j]
-        out_sums[r, 0] = sums[j, 0]
-        out_sums[r, 1] = sums[j, 1]
-        out_sums[r, 2] = sums[j, 2]
-        out_counts[r] = counts[j]
-    return out_keys, out_sums, out_counts
+    return _by_key(vkeys, sums, counts, m)
 
 
 def _grid_build_py(pts, h):
@@ -346,34 +358,12 @@ def _merge_voxel_sums_py(keys, sums, counts):
     off = np.int64(1 << 20)
     for i in range(n):
         key = ((keys[i, 0] + off) << 42) | ((keys[i, 1] + off) << 21) | (keys[i, 2] + off)  # _pack
-        h = (key * np.int64(-7046029254386353131)) >> 20 & mask
-        while True:
-            j = table[h]
-            if j < 0:
-                table[h] = m
-                vkeys[m] = key
-                j = m
-                m += 1
-                break
-            if vkeys[j] == key:
-                break
-            h = (h + 1) & mask
+        j, m = _slot(table, mask, vkeys, key, m)
         out_s[j, 0] += sums[i, 0]
         out_s[j, 1] += sums[i, 1]
         out_s[j, 2] += sums[i, 2]
         out_c[j] += counts[i]
-    order = np.argsort(vkeys[:m])
-    rk = np.empty(m, np.int64)
-    rs = np.empty((m, 3))
-    rc = np.empty(m, np.int64)
-    for r in range(m):
-        j = order[r]
-        rk[r] = vkeys[j]
-        rs[r, 0] = out_s[j, 0]
-        rs[r, 1] = out_s[j, 1]
-        rs[r, 2] = out_s[j, 2]
-        rc[r] = out_c[j]
-    return rk, rs, rc
+    return _by_key(vkeys, out_s, out_c, m)
 
 
 heights_table = njit(_heights_table_py)
