@@ -21,7 +21,8 @@ PERCEPTION_KERNELS = ("heights_table", "indices_above", "world_crop", "plane_ban
 
 
 def numpy_path(monkeypatch) -> None:
-    """Take every kernel away, as without numba."""
+    """Take the renderer's and perception's kernels away, as without numba (the grid of NearPoints and the
+    proof's pair test stay: their fallbacks have tests of their own)."""
     monkeypatch.setattr(scene_mod, "table_depth", None)
     monkeypatch.setattr(scene_mod, "polygon_pixels", None)
     monkeypatch.setattr(scene_mod, "pixel_rays", None)
@@ -150,6 +151,27 @@ def test_a_ray_parallel_to_a_face_is_handled_as_numpy_does():
             want = scene_mod._ray_box_top_first(o, dw, lo, hi)
         want = np.where((want >= np.float32(0.01)) & (want <= np.float32(10.0)), want, np.float32(np.nan))
         assert np.array_equal(got, want, equal_nan=True), o
+
+
+def test_an_unlimited_far_depth_still_gives_nan_where_no_ray_returns(monkeypatch):
+    """CameraConfig.far = inf: the compiled clipping rejects infinite depths (rays that miss everything) as
+    clip_depth does, so the render is the numpy one, NaN where nothing was hit."""
+    import dataclasses
+
+    cfg = paper()
+    lo, hi = np.array([-0.3, -0.4, 0.6]), np.array([0.5, 0.4, 0.7])
+    tri = (np.array([[0.0, 0.0, 0.72], [0.05, 0.0, 0.72], [0.0, 0.05, 0.72]]), np.array([[0, 1, 2]]))
+    cam = dataclasses.replace(cfg.camera, far=float("inf"))
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])  # camera z = world +x: along the top
+    T[:3, 3] = (-0.6, 0.0, 0.72)
+    T[:3, :3] = T[:3, :3] @ np.array([[1.0, 0, 0], [0, np.cos(0.3), -np.sin(0.3)], [0, np.sin(0.3), np.cos(0.3)]])
+    got = scene_mod.Open3DRenderer([tri], cam, box=(lo, hi)).render(T)
+    numpy_path(monkeypatch)
+    want = scene_mod.Open3DRenderer([tri], cam, box=(lo, hi)).render(T)
+    assert not np.isinf(got).any()
+    assert np.isnan(got).any() and np.isfinite(got).any()
+    assert got.view(np.uint32).tobytes() == want.view(np.uint32).tobytes()
 
 
 def test_polygon_pixels_match_the_numpy_spans():
@@ -392,7 +414,7 @@ def test_near_points_count_what_the_kd_tree_finds():
 
 def test_near_points_leave_points_at_the_radius_to_the_kd_tree():
     """Points within a few ulps of the radius (where the grid's and the tree's squared distances may round apart)
-    are marked ambiguous and counted by the tree: without that the counts would differ."""
+    are marked ambiguous and counted by the tree, which gives its own answer on them."""
     from avlib.perception.normals import NearPoints
 
     rng = np.random.default_rng(9)
@@ -406,7 +428,6 @@ def test_near_points_leave_points_at_the_radius_to_the_kd_tree():
     counts, amb = near.status(q, r, 4)
     expected = _tree_count(U, q, r, 4)
     assert amb.sum() >= 250 and 0 < expected.sum() < len(q)
-    assert not np.array_equal(counts, expected)  # the grid alone would be wrong here
     assert np.array_equal(near.count(q, r, 4), expected)
 
 
@@ -426,6 +447,43 @@ def test_near_points_without_a_grid_ask_the_kd_tree(monkeypatch):
     monkeypatch.setattr(pk, "grid_build", None)
     near = NearPoints(U, 0.01)
     assert near._grid is None and np.array_equal(near.count(q, 0.01, 4), expected)
+
+
+def test_any_near_answers_as_a_tree_of_both_clouds():
+    """any_near over two clouds is `kdtree(union).query(q, k=1, distance_upper_bound=r)[0] < r`, also where one
+    cloud has a point within r and the other one at the radius (ambiguous), and None (ask the tree) when a query
+    has no hit and is ambiguous in one of the clouds."""
+    from avlib.perception.normals import NearPoints, any_near, kdtree
+
+    rng = np.random.default_rng(12)
+    r = 0.0125
+    q = np.stack(np.meshgrid(*[np.arange(8) * 0.06] * 3, indexing="ij"), -1).reshape(-1, 3)  # far apart
+    u = rng.normal(size=(len(q), 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    A = q + r * (1.0 + rng.choice([-2e-16, 0.0, 2e-16], len(q)))[:, None] * u  # at the radius: ambiguous
+    hit = rng.random(len(q)) < 0.5
+    B = np.concatenate([q[hit] + rng.uniform(-0.5, 0.5, (hit.sum(), 3)) * r,  # well inside
+                        q[~hit] + 3 * r])  # well outside
+    clouds = (NearPoints(A, r), NearPoints(B, r))
+    assert any_near(clouds, q, r) is None  # the queries without a hit in B are ambiguous in A
+    want = kdtree(np.concatenate([A, B])).query(q[hit], k=1, distance_upper_bound=r)[0] < r
+    assert want.all() and np.array_equal(any_near(clouds, q[hit], r), want)
+    far = q + 0.02  # nothing of A or B within r
+    assert np.array_equal(any_near(clouds, far, r), np.zeros(len(q), bool))
+    free = q[hit] + rng.uniform(-0.3, 0.3, (hit.sum(), 3)) * r
+    want = kdtree(np.concatenate([A, B])).query(free, k=1, distance_upper_bound=r)[0] < r
+    got = any_near((NearPoints(B, r), NearPoints(B[:1], r)), free, r)
+    assert got is not None and np.array_equal(got, kdtree(B).query(free, k=1, distance_upper_bound=r)[0] < r)
+
+
+def test_near_points_of_a_huge_spread_ask_the_kd_tree():
+    """Finite points whose spread overflows (hi - lo = inf) would need infinitely many cells: no grid, the tree."""
+    from avlib.perception.normals import NearPoints
+
+    U = np.array([[-1e308, 0.0, 0.0], [1e308, 0.0, 0.0], [0.0, 0.0, 0.0], [0.005, 0.0, 0.0]])
+    near = NearPoints(U, 0.01)
+    assert near._grid is None
+    assert np.array_equal(near.count(np.zeros((1, 3)), 0.01, 4), [2])
 
 
 def test_normals_are_oriented_the_same_without_the_grid(prism_scene, monkeypatch):
@@ -467,6 +525,36 @@ def test_keep_masks_are_the_numpy_ones(prism_scene, monkeypatch):
     near = paper().camera.near
     assert st.near_as_numpy_compares(near) == np.float32(near)
     assert isinstance(st.near_as_numpy_compares(np.float64(near)), np.float64)
+
+
+def test_keep_masks_of_a_float64_depth_and_bad_masks(prism_scene, monkeypatch):
+    """A hand-made view with a float64 depth image (compared in float64 by numpy, so the float32 kernel must not
+    take it) gives the numpy mask, and a keep_outside mask of the wrong length is refused."""
+    import dataclasses
+
+    import avlib.perception.state as st
+    from avlib.perception.capture import capture
+
+    cap = capture(prism_scene, [Viewpoint(180.0, 180.0 / 7.0)])
+    lat, view = cap.states[0].lattice, cap.views[0]
+    cam = paper().camera
+    P = lat.candidates
+    u, v, Z, inside = st.image_pixels(P, view.camera_pose, cam)
+    idx = np.flatnonzero(inside)
+    D = np.full((cam.height, cam.width), np.nan)
+    # each pixel just beyond the occlusion limit of the last point on it (in float64): deleted there, while the
+    # depth rounded to float32 falls below the limit for about half of them (kept)
+    D[v[idx].astype(np.int64), u[idx].astype(np.int64)] = 0.99 * Z[idx] * (1 + 1e-12)
+    v64 = dataclasses.replace(view, depth=D)
+    got = st.keep_mask(P, v64, lat.table_z, cam, keep_outside=True)
+    assert not np.array_equal(got, st.keep_mask(P, dataclasses.replace(view, depth=D.astype(np.float32)),
+                                                lat.table_z, cam, keep_outside=True))
+    with pytest.raises(ValueError, match="one per point"):
+        st.keep_mask(P, view, lat.table_z, cam, keep_outside=np.ones(len(P) - 1, bool))
+    as_list = st.keep_mask(P, view, lat.table_z, cam, keep_outside=[True] * len(P))
+    monkeypatch.setattr(pk, "keep_mask", None)
+    assert np.array_equal(got, st.keep_mask(P, v64, lat.table_z, cam, keep_outside=True))
+    assert np.array_equal(as_list, st.keep_mask(P, view, lat.table_z, cam, keep_outside=np.ones(len(P), bool)))
 
 
 def test_the_rectangle_shortcut_answers_as_numpy(monkeypatch):

@@ -311,7 +311,7 @@ def _rectangle_inside_hull(xy: np.ndarray, lo: np.ndarray, hi: np.ndarray, margi
     polygon inside the hull). False means only "not shown"."""
     if len(xy) < 3:
         return False
-    if kernels.rectangle_inside_support is not None and xy.dtype == np.float64:  # compiled, same test
+    if kernels.rectangle_inside_support is not None and xy.dtype == np.float64:  # compiled: equally sound
         return bool(kernels.rectangle_inside_support(np.ascontiguousarray(xy), _SUPPORT_DIRS, float(lo[0]),
                                                      float(lo[1]), float(hi[0]), float(hi[1]), margin))
     v = xy[np.argmax(xy @ _SUPPORT_DIRS, axis=0)]

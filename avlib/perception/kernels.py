@@ -1,8 +1,11 @@
 """Compiled per-point kernels of perception (avlib.jit; each is None without numba).
 
-Each kernel is one loop doing, per pixel or point, the float64 operations of the numpy expression it replaces in
-avlib.perception.cloud, in the same order, and keeping the rows in their order; so its output is bit for bit the
-numpy one (tests/test_kernels.py). World frame, metres. `grid_build` and `near_status` are the uniform grid of
+Each kernel is one loop doing, per pixel or point, the operations of the numpy expression it replaces in
+avlib.perception.cloud (and state.py's keep mask, which compares depths in float32 as numpy does), in the same
+order and precision, and keeping the rows in their order; so its output is bit for bit the numpy one
+(tests/test_kernels.py). One exception: `rectangle_inside_support` (extract_object's shortcut) picks the extreme
+points by its own float64 products where numpy's matrix product may round differently; both tests are sound (a True
+is proven either way), so extract_object's output is the same. World frame, metres. `grid_build` and `near_status` are the uniform grid of
 avlib.perception.normals.NearPoints ("within r" counts that a k-d tree would give, ambiguous queries marked).
 """
 from __future__ import annotations

@@ -21,13 +21,15 @@ class NearPoints:
     With numba (avlib.jit) a uniform grid of cell edge `cell` (m; best about r) answers them: it computes each
     squared distance as the tree does, up to a few ulps, and leaves to the tree the queries with a point within
     a 1e-12 fraction of r^2, so the answers are the tree's (tests/test_kernels.py). Without numba, or for non-finite
-    input, the tree answers all."""
+    input (or a spread that overflows to inf), the tree answers all."""
 
     def __init__(self, points: np.ndarray, cell: float):
         self.points = np.asarray(points, float).reshape(-1, 3)
         self._grid = None
-        if kernels.grid_build is not None and len(self.points) and cell > 0 and np.isfinite(self.points).all():
-            self._grid = kernels.grid_build(self.points, float(cell))
+        if kernels.grid_build is not None and len(self.points) and cell > 0:
+            with np.errstate(over="ignore", invalid="ignore"):  # a finite spread: finite points, finitely many cells
+                if np.isfinite(np.ptp(self.points, axis=0)).all():
+                    self._grid = kernels.grid_build(self.points, float(cell))
         self._trees: dict[float, cKDTree] = {}
 
     def __len__(self) -> int:

@@ -141,12 +141,18 @@ def keep_mask(points: np.ndarray, view: View, table_z: float, cam: CameraConfig,
         raise ValueError(f"the view at {view.viewpoint} holds no depth image (dropped by ViewCache(keep_depth=False)): "
                          "render it again to compute its keep mask")
     P = np.asarray(points)
-    if kernels.keep_mask is not None and P.dtype == np.float64 and P.ndim == 2 and P.shape[1] == 3:  # compiled
-        out = (np.broadcast_to(np.asarray(keep_outside, bool), len(P)) if np.ndim(keep_outside) == 0
-               else np.asarray(keep_outside, bool))
-        return kernels.keep_mask(P, invert(view.camera_pose), np.asarray(view.depth, np.float32), cam.fx, cam.fy,
-                                 cam.cx, cam.cy, near_as_numpy_compares(cam.near), float(occlusion_factor), float(table_z),
-                                 out)
+    if np.ndim(keep_outside) != 0:
+        keep_outside = np.asarray(keep_outside, bool)
+        if keep_outside.shape != (len(P),):
+            raise ValueError(f"keep_outside holds {keep_outside.shape} values for {len(P)} points: give one bool, or "
+                             "one per point")
+    depth = view.depth
+    if (kernels.keep_mask is not None and P.dtype == np.float64 and P.ndim == 2 and P.shape[1] == 3
+            and isinstance(depth, np.ndarray) and depth.dtype == np.float32
+            and depth.shape == (cam.height, cam.width)):  # compiled (the renderers' depth images; else numpy)
+        out = np.broadcast_to(np.asarray(keep_outside, bool), len(P))
+        return kernels.keep_mask(P, invert(view.camera_pose), depth, cam.fx, cam.fy, cam.cx, cam.cy,
+                                 near_as_numpy_compares(cam.near), float(occlusion_factor), float(table_z), out)
     u, v, Z, inside = image_pixels(points, view.camera_pose, cam)
     keep = P[:, 2] < table_z
     if isinstance(keep_outside, np.ndarray):

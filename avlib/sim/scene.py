@@ -132,8 +132,11 @@ class Open3DRenderer:
         R = np.asarray(T_wc[:3, :3], np.float32)
         o = np.asarray(T_wc[:3, 3], np.float32)
         xs, ys = self._xs, self._ys
+        # the kernels' clip limits; far at most float32's largest: `d <= far` then also rejects an infinite depth,
+        # as clip_depth does
+        near, far = np.float32(cam.near), np.float32(min(cam.far, float(np.finfo(np.float32).max)))
         if table_depth is not None:  # compiled: the box's clipped depth in one pass
-            depth = table_depth(xs, ys, R, o, *self.box, np.float32(cam.near), np.float32(cam.far))
+            depth = table_depth(xs, ys, R, o, *self.box, near, far)
         else:  # world ray directions R (x, y, 1), the products taken once per column and per row
             dw = [((R[k, 0] * xs)[None, :] + (R[k, 1] * ys)[:, None] + R[k, 2]).reshape(-1) for k in range(3)]
             depth = clip_depth(_ray_box_top_first(o, dw, *self.box), cam)
@@ -143,7 +146,7 @@ class Open3DRenderer:
                 idx = (np.arange(v0, v1 + 1)[:, None] * cam.width + np.arange(u0, u1 + 1)).reshape(-1)
             if len(idx) and pixel_rays is not None:  # compiled: the rays, then the clipped hits written back
                 t = self._cast_rays(pixel_rays(idx, xs, ys, R, o, cam.width))
-                scatter_clipped(depth, idx, t, np.float32(cam.near), np.float32(cam.far))
+                scatter_clipped(depth, idx, t, near, far)
             elif len(idx):
                 r, c = np.divmod(idx, cam.width)
                 # the same float32 products and sums per pixel as dw above: R[k, 0] * x + R[k, 1] * y + R[k, 2]
