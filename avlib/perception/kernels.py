@@ -96,6 +96,15 @@ def _z_band_py(pts, z0, tol):
     return out[:n]
 
 
+def _new_table_py(n):
+    """An empty voxel hash for up to n voxels: (table (slots, -1 = free; a power of two >= 2 n), mask = slots - 1,
+    keys (n,), sums (n,3) zeros, counts (n,) zeros)."""
+    size = 16
+    while size < 2 * n:
+        size *= 2
+    return np.full(size, -1, np.int64), size - 1, np.empty(n, np.int64), np.zeros((n, 3)), np.zeros(n, np.int64)
+
+
 def _slot_py(table, mask, vkeys, key, m):
     """Voxel number of packed `key` in the open-addressing hash `table` (slot -> voxel number, -1 free; size mask+1,
     a power of two over twice the voxels): (j, m) with m the voxel count after adding `key` if it is new."""
@@ -127,6 +136,7 @@ def _by_key_py(vkeys, sums, counts, m):
     return out_keys, out_sums, out_counts
 
 
+_new_table = njit(_new_table_py) or _new_table_py
 _slot = njit(_slot_py) or _slot_py
 _by_key = njit(_by_key_py) or _by_key_py
 
@@ -136,14 +146,7 @@ def _voxel_sums_py(points, leaf):
     _pack(floor(p / leaf)) of avlib.perception.cloud. Each voxel's sums add its points in their order, starting
     from 0.0, as np.bincount does; the voxels are found by an open-addressing hash table, then sorted by key."""
     n = points.shape[0]
-    size = 16
-    while size < 2 * n:
-        size *= 2
-    mask = size - 1
-    table = np.full(size, -1, np.int64)  # slot -> voxel number
-    vkeys = np.empty(n, np.int64)
-    sums = np.zeros((n, 3))
-    counts = np.zeros(n, np.int64)
+    table, mask, vkeys, sums, counts = _new_table(n)
     m = 0
     off = np.int64(1 << 20)
     for i in range(n):
@@ -349,14 +352,7 @@ def _merge_voxel_sums_py(keys, sums, counts):
     part order: keys (n,3) int64 (unique within a part), sums (n,3), counts (n,). Returns (packed keys sorted, sums,
     counts); each voxel's sums start from 0.0 and add its parts' sums in part order, as the numpy code does."""
     n = keys.shape[0]
-    size = 16
-    while size < 2 * n:
-        size *= 2
-    mask = size - 1
-    table = np.full(size, -1, np.int64)
-    vkeys = np.empty(n, np.int64)
-    out_s = np.zeros((n, 3))
-    out_c = np.zeros(n, np.int64)
+    table, mask, vkeys, out_s, out_c = _new_table(n)
     m = 0
     off = np.int64(1 << 20)
     for i in range(n):
