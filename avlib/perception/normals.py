@@ -66,7 +66,6 @@ class NearPoints:
         return counts
 
 
-
 def any_near(clouds: tuple[NearPoints, ...], q: np.ndarray, r: float) -> np.ndarray | None:
     """Per query row of q (m,3): whether a point of one of the clouds lies within r of it (what
     `kdtree(union).query(q, k=1, distance_upper_bound=r)[0] < r` answers), from the grids; None when a grid is
@@ -138,16 +137,12 @@ def orient_normals(points: np.ndarray, normals: np.ndarray, centroid: np.ndarray
         return n
     away = np.einsum("ij,ij->i", n, points - centroid)
     score = np.zeros(len(n))
-    if unexplored is not None and (unexplored.n if isinstance(unexplored, cKDTree) else len(unexplored)) > 0:
-        d, r, kmax = 2.0 * voxel, 1.5 * voxel, 4
-
-        def count(q: np.ndarray) -> np.ndarray:  # unexplored points within r of q, capped at kmax
-            if isinstance(unexplored, NearPoints):
-                return unexplored.count(q, r, kmax, zmin)
-            dist, _ = unexplored.query(q, k=kmax, distance_upper_bound=r)
-            return np.isfinite(dist.reshape(len(q), -1)).sum(axis=1)
-
-        score = (count(points - d * n) - count(points + d * n)).astype(float)  # > 0: inside is behind n
+    if isinstance(unexplored, cKDTree):  # its points, asked as NearPoints (the same answers)
+        unexplored = NearPoints(unexplored.data, 1.5 * voxel)
+    if unexplored is not None and len(unexplored) > 0:
+        d, r, kmax = 2.0 * voxel, 1.5 * voxel, 4  # unexplored points within r of p -+ d n, capped at kmax
+        score = (unexplored.count(points - d * n, r, kmax, zmin)
+                 - unexplored.count(points + d * n, r, kmax, zmin)).astype(float)  # > 0: inside is behind n
     flip = (score < 0) | ((score == 0) & (away < 0))
     n[flip] *= -1.0
     return n
