@@ -132,8 +132,8 @@ def test_workers_above_the_cores_are_capped_with_a_note(work):
 
 
 _SLOW_BENCH = """
-import sys, tests._fake_episode as fe, avlib.study.runner as r
-r.run_task = fe.slow_episode   # the default episode function of `bench`, slowed, no simulator
+import sys, tests._fake_episode as fe, avlib.study.dispatch as d
+d.episode_fn_for = lambda preset: fe.slow_episode   # `bench`'s episode function, slowed, no simulator
 from avlib.cli import main
 sys.exit(main(sys.argv[1:]))
 """
@@ -170,7 +170,9 @@ def test_ctrl_c_during_bench_saves_rows_and_says_how_many(tmp_path, workers, sig
     assert f"interrupted: {n} of 16 episodes saved, rerun the same command to resume" in err
     from avlib.study.store import read_manifest
 
-    assert read_manifest(out)["runs"][-1]["status"] == "interrupted"
+    man = read_manifest(out)
+    assert man["runs"][-1]["status"] == "interrupted"
+    assert man["episode_fn"] == "tests._fake_episode:slow_episode"  # the slowed episodes ran, not the simulator's
 
 
 def test_the_episode_record_is_printed_even_when_the_recording_cannot_be_written(tmp_path, capsys, monkeypatch):
