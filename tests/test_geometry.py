@@ -165,3 +165,20 @@ def test_memoised_moves_equal_fresh_ones_and_keep_the_sign_of_zero():
         got, want = move(Viewpoint(az, 30.0), 2), fresh(Viewpoint(az, 30.0), 2)
         assert (got.azimuth, got.polar) == (want.azimuth, want.polar)
     assert G._move(0.0, 30.0, 2, 20.0, 1.0, 1.0) is not G._move(-0.0, 30.0, 2, 20.0, -1.0, 1.0)
+
+
+def test_cross_gives_the_bits_of_np_cross():
+    """geometry.cross is np.cross (broadcast rows, single vectors and a constant axis), bit for bit, also for
+    signed zeros, inf, NaN, subnormal and huge entries."""
+    from avlib.geometry import E_Z, cross
+
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(4000, 3)), rng.normal(size=(4000, 3))
+    special = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 1e-310, 1e308, -1.0])
+    a[:1000], b[:1000] = rng.choice(special, (1000, 3)), rng.choice(special, (1000, 3))
+    with np.errstate(all="ignore"):
+        pairs = [(a, b), (a, E_Z), (a[:5], b[7])] + [(a[i], b[i]) for i in range(0, 4000, 7)] + \
+            [(a[i], [0, 0, 1]) for i in range(0, 1000, 3)]
+        for x, y in pairs:
+            want, got = np.cross(x, y), cross(x, y)
+            assert got.shape == want.shape and got.dtype == want.dtype and got.tobytes() == want.tobytes()

@@ -573,3 +573,22 @@ def test_the_rectangle_shortcut_answers_as_numpy(monkeypatch):
     assert got == [_rectangle_inside_hull(*c) for c in cases]
     assert 300 < sum(got) < 1200
 
+
+
+def test_finite_spread_says_what_ptp_says():
+    """kernels.finite_spread(P) is np.isfinite(np.ptp(P, axis=0)).all(): finite points whose per-axis spread does
+    not overflow; NaN or inf anywhere (also in the first row) or a spread of 2e308 says no."""
+    rng = np.random.default_rng(5)
+    cases = [rng.uniform(-1, 1, (n, 3)) for n in (1, 2, 7, 1000)]
+    for v in (np.nan, np.inf, -np.inf):
+        for row in (0, 500, 999):
+            P = rng.uniform(-1, 1, (1000, 3))
+            P[row, row % 3] = v
+            cases.append(P)
+    cases.append(np.array([[-1e308, 0.0, 0.0], [1e308, 0.0, 0.0]]))
+    cases.append(np.array([[-1e308, 0.0, 0.0], [1e307, 0.0, 0.0]]))
+    cases.append(rng.uniform(-1, 1, (50, 6))[:, ::2])  # not contiguous
+    with np.errstate(over="ignore", invalid="ignore"):
+        want = [bool(np.isfinite(np.ptp(P, axis=0)).all()) for P in cases]
+    got = [bool(pk.finite_spread(P)) for P in cases]
+    assert got == want and True in want and False in want

@@ -12,6 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
+from avlib.geometry import E_Z, cross
 from avlib.perception.normals import kdtree
 
 # ---------------------------------------------------------------------------------------------------------
@@ -29,11 +30,11 @@ def base_frames(p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     p1, p2 = np.atleast_2d(p1), np.atleast_2d(p2)
     y = p1 - p2
     y = y / np.linalg.norm(y, axis=1, keepdims=True)
-    z = np.cross(y, [0.0, 0.0, 1.0])
+    z = cross(y, E_Z)
     nz = np.linalg.norm(z, axis=1)
     ok = nz > 1e-3
     z = z / np.where(ok, nz, 1.0)[:, None]
-    x = np.cross(y, z)
+    x = cross(y, z)
     f1 = z[:, 0] < 0
     x[f1] *= -1
     z[f1] *= -1

@@ -161,6 +161,28 @@ def _voxel_sums_py(points, leaf):
     return _by_key(vkeys, sums, counts, m)
 
 
+def _finite_spread_py(pts):
+    """Whether the points pts (n,3), n >= 1, are finite and so is each axis's spread max - min: what
+    np.isfinite(np.ptp(pts, axis=0)).all() says, in one pass (np.ptp's strided column reductions took 0.3 ms on
+    20 000 points)."""
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for k in range(3):
+        lo[k] = np.inf
+        hi[k] = -np.inf
+    for i in range(pts.shape[0]):
+        for k in range(3):
+            v = pts[i, k]
+            if not np.isfinite(v):
+                return False
+            lo[k] = min(lo[k], v)
+            hi[k] = max(hi[k], v)
+    for k in range(3):
+        if not np.isfinite(hi[k] - lo[k]):
+            return False
+    return True
+
+
 def _grid_build_py(pts, h):
     """A uniform grid over the points pts (n,3), n >= 1, with cells of edge about h (m, grown when the points'
     box would need more than 8 n + 64 cells): (lo (3,), h, dims (3,), start (cells + 1,), cell-sorted copy of pts
@@ -383,5 +405,6 @@ def _abs_band(pts, a, b, c, tol):
 abs_band = None if plane_band is None else _abs_band
 z_band = njit(_z_band_py)
 voxel_sums_packed = njit(_voxel_sums_py)
+finite_spread = njit(_finite_spread_py)
 grid_build = njit(_grid_build_py)
 near_status = njit(_near_status_py)

@@ -6,7 +6,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from avlib.geometry import E_Z, cross
 from avlib.perception import kernels
+
+_E_X = np.array([1.0, 0.0, 0.0])
+_E_X.setflags(write=False)
 
 
 def kdtree(points: np.ndarray) -> cKDTree:
@@ -26,10 +30,9 @@ class NearPoints:
     def __init__(self, points: np.ndarray, cell: float):
         self.points = np.asarray(points, float).reshape(-1, 3)
         self._grid = None
-        if kernels.grid_build is not None and len(self.points) and cell > 0:
-            with np.errstate(over="ignore", invalid="ignore"):  # a finite spread: finite points, finitely many cells
-                if np.isfinite(np.ptp(self.points, axis=0)).all():
-                    self._grid = kernels.grid_build(self.points, float(cell))
+        # a finite spread (finite points, finitely many cells): kernels.finite_spread
+        if kernels.grid_build is not None and len(self.points) and cell > 0 and kernels.finite_spread(self.points):
+            self._grid = kernels.grid_build(self.points, float(cell))
         self._trees: dict[float, cKDTree] = {}
 
     def __len__(self) -> int:
@@ -158,12 +161,12 @@ def tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     For a (near-)vertical normal the original's fallback degenerates; we use y = unit(n x x_world) there.
     """
     n = np.asarray(normals, float)
-    y = np.cross(n, [0.0, 0.0, 1.0])
+    y = cross(n, E_Z)
     ny = np.linalg.norm(y, axis=1)
     bad = ny < 1e-6
     if bad.any():
-        y[bad] = np.cross(n[bad], [1.0, 0.0, 0.0])
+        y[bad] = cross(n[bad], _E_X)
         ny[bad] = np.linalg.norm(y[bad], axis=1)
     y /= ny[:, None]
-    z = np.cross(n, y)
+    z = cross(n, y)
     return y, z
