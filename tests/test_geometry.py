@@ -165,6 +165,8 @@ def test_memoised_moves_equal_fresh_ones_and_keep_the_sign_of_zero():
         got, want = move(Viewpoint(az, 30.0), 2), fresh(Viewpoint(az, 30.0), 2)
         assert (got.azimuth, got.polar) == (want.azimuth, want.polar)
     assert G._move(0.0, 30.0, 2, 20.0, 1.0, 1.0) is not G._move(-0.0, 30.0, 2, 20.0, -1.0, 1.0)
+    assert move(Viewpoint(-0.0, 30.0), 2) is not move(Viewpoint(0.0, 30.0), 2)  # move passes the signs on
+    assert move(Viewpoint(10.0, -0.0), 2) is not move(Viewpoint(10.0, 0.0), 2)
 
 
 def test_cross_gives_the_bits_of_np_cross():

@@ -187,9 +187,13 @@ def test_registered_and_made_through_gymnasium():
     assert obs.shape == (52,)
     env.close()
     import importlib
+    import warnings
 
-    importlib.reload(avlib)  # registering again is skipped, not an error
-    assert "avlib/ActiveVision-v0" in gym.registry
+    spec = gym.registry["avlib/ActiveVision-v0"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # gymnasium warns when an id is registered over
+        importlib.reload(avlib)  # registering again is skipped, not an error
+    assert gym.registry["avlib/ActiveVision-v0"] is spec
 
 
 def test_haf_observation_handles_an_empty_object_cloud():

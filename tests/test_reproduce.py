@@ -6,6 +6,7 @@ import dataclasses
 import json
 import os
 import platform
+from pathlib import Path
 
 import pytest
 
@@ -37,6 +38,15 @@ def test_smoke_chain_runs_every_stage_and_the_benchmark_uses_the_models_it_train
     # the learned policies' models came from this run's training, not the committed ones
     meta = json.loads((plan.models / "ssl" / "pca_lda.json").read_text())
     assert meta["n_poses"] == plan.ssl_poses * len(plan.ssl_objects)
+    from avlib.files import file_sha256
+    from avlib.study.store import read_manifest
+
+    used: dict = {}  # the model files the bench runs recorded as loaded
+    for run in read_manifest(plan.bench)["runs"]:
+        used.update(run.get("models") or {})
+    for policy, f in (("pca_lda", plan.models / "ssl" / "pca_lda.joblib"),
+                      ("pca_lr", plan.models / "ssl" / "pca_lr.joblib"), ("dqn", plan.models / "dqn" / "dqn.pt")):
+        assert Path(used[policy]["path"]).resolve() == f.resolve() and used[policy]["sha256"] == file_sha256(f)
     assert (plan.figures / "fig10.png").is_file() and (plan.bench / "comparison.md").is_file()
     assert (plan.bench / "trials.parquet").is_file()
     record = json.loads(plan.state.read_text())

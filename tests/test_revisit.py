@@ -133,6 +133,7 @@ def test_registered_variants_rank_the_models_own_decision_first(tmp_path, monkey
         make_policy("dqn_nr", epsilon=0.1)
     files = models.model_files(["dqn", "dqn_nr", "random"])
     assert set(files) == {"dqn", "dqn_nr"} and files["dqn"] == files["dqn_nr"]
+    assert files["dqn"]["path"] == str(tmp_path / "dqn" / "dqn.pt")  # the model saved here, not the committed one
 
 
 def test_ssl_scores_argmax_is_the_prediction(tmp_path):
