@@ -166,6 +166,14 @@ def is_valid(vp: Viewpoint, cfg: ViewsphereConfig | None = None) -> bool:
     return vp.polar <= cfg.max_polar_deg + 1e-9
 
 
+def moves_all_valid(vp: Viewpoint, step_deg: float, cfg: ViewsphereConfig | None = None) -> bool:
+    """True when every compass move of `step_deg` from vp is valid, known without computing them: a move is an
+    arc of step_deg, so the polar angle grows by at most that much (by the triangle inequality on the sphere;
+    a 1e-6 deg margin covers the rounding of the move). False says only that some move may be invalid."""
+    cfg = cfg or ViewsphereConfig()
+    return vp.polar + step_deg + 1e-6 <= cfg.max_polar_deg
+
+
 def check_valid(vp: Viewpoint, cfg: ViewsphereConfig | None = None) -> Viewpoint:
     """Return `vp` or raise InvalidViewpointError with what to do."""
     cfg = cfg or ViewsphereConfig()

@@ -184,3 +184,24 @@ def test_cross_gives_the_bits_of_np_cross():
         for x, y in pairs:
             want, got = np.cross(x, y), cross(x, y)
             assert got.shape == want.shape and got.dtype == want.dtype and got.tobytes() == want.tobytes()
+
+
+def test_moves_all_valid_only_when_every_move_is():
+    """moves_all_valid(vp) says True only for viewpoints whose 8 moves are all valid (a move changes the polar
+    angle by at most its arc), and it is True up to the limit minus the step."""
+    from avlib.geometry import moves_all_valid
+
+    cfg = ViewsphereConfig()
+    rng = np.random.default_rng(4)
+    n_true = 0
+    for az, pol in zip(rng.uniform(0, 360, 3000), rng.uniform(0, cfg.max_polar_deg, 3000)):
+        vp = Viewpoint(float(az), float(pol))
+        every = all(is_valid(move(vp, d, cfg.step_deg), cfg) for d in range(8))
+        if moves_all_valid(vp, cfg.step_deg, cfg):
+            n_true += 1
+            assert every, vp
+    assert 0 < n_true < 3000
+    # the bound is tight: straight south from just inside the limit lands just inside it
+    edge = Viewpoint(10.0, cfg.max_polar_deg - cfg.step_deg - 1e-5)
+    assert moves_all_valid(edge, cfg.step_deg, cfg)
+    assert max(move(edge, d, cfg.step_deg).polar for d in range(8)) > cfg.max_polar_deg - 1e-4

@@ -307,14 +307,18 @@ def _random_walk(cache: ViewCache, memo: GraspMemo, pos: Viewpoint, state: Envir
                  dirs: list[int], limit: int, rng: np.random.Generator) -> tuple[list[int], Grasp] | None:
     """Up to `limit` moves, each uniform among the valid directions from the current viewpoint; stops at the
     first state with a grasp and returns (all directions from the home pose, grasp), else None."""
-    from avlib.geometry import is_valid, move
+    from avlib.geometry import is_valid, move, moves_all_valid
 
     vcfg = cache.config.viewsphere
     for _step in range(limit):
-        valid = [(dd, nv) for dd in range(8) if is_valid(nv := move(pos, dd, vcfg.step_deg), vcfg)]
-        if not valid:
-            return None
-        dd, pos = valid[int(rng.integers(len(valid)))]
+        if moves_all_valid(pos, vcfg.step_deg, vcfg):  # the same draw, without the 7 moves not taken
+            dd = int(rng.integers(8))
+            pos = move(pos, dd, vcfg.step_deg)
+        else:
+            valid = [(dd, nv) for dd in range(8) if is_valid(nv := move(pos, dd, vcfg.step_deg), vcfg)]
+            if not valid:
+                return None
+            dd, pos = valid[int(rng.integers(len(valid)))]
         state, keys = _extend(cache, state, keys, pos)
         dirs = dirs + [dd]
         g = memo.grasp(keys, state)
