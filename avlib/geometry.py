@@ -74,10 +74,13 @@ def parse_direction(direction: int | str) -> int:
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """np.cross of float (..., 3) arrays, broadcast: the same products and differences in the same order, so the
-    same bits (signed zeros, inf and NaN included), without np.cross's generic set-up (about 5x quicker on the
-    small arrays of the moves and grasp frames)."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
+    """np.cross of (..., 3) arrays, broadcast. Where the result is float64 it does np.cross's products and
+    differences in the same order, so the same bits (signed zeros, inf and NaN included), without its generic
+    set-up (about 5x quicker on the small arrays of the moves and grasp frames); other dtypes and shapes go to
+    np.cross."""
+    a, b = np.asarray(a), np.asarray(b)
+    if np.result_type(a, b) != np.float64 or a.shape[-1:] != (3,) or b.shape[-1:] != (3,):
+        return np.cross(a, b)
     if a.shape == b.shape == (3,):  # Python floats round each product and difference as numpy does
         (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
         return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
@@ -168,10 +171,10 @@ def is_valid(vp: Viewpoint, cfg: ViewsphereConfig | None = None) -> bool:
 
 def moves_all_valid(vp: Viewpoint, step_deg: float, cfg: ViewsphereConfig | None = None) -> bool:
     """True when every compass move of `step_deg` from vp is valid, known without computing them: a move is an
-    arc of step_deg, so the polar angle grows by at most that much (by the triangle inequality on the sphere;
+    arc of |step_deg|, so the polar angle grows by at most that much (by the triangle inequality on the sphere;
     a 1e-6 deg margin covers the rounding of the move). False says only that some move may be invalid."""
     cfg = cfg or ViewsphereConfig()
-    return vp.polar + step_deg + 1e-6 <= cfg.max_polar_deg
+    return vp.polar + abs(step_deg) + 1e-6 <= cfg.max_polar_deg
 
 
 def check_valid(vp: Viewpoint, cfg: ViewsphereConfig | None = None) -> Viewpoint:

@@ -181,6 +181,8 @@ def test_cross_gives_the_bits_of_np_cross():
     with np.errstate(all="ignore"):
         pairs = [(a, b), (a, E_Z), (a[:5], b[7])] + [(a[i], b[i]) for i in range(0, 4000, 7)] + \
             [(a[i], [0, 0, 1]) for i in range(0, 1000, 3)]
+        pairs += [(a.astype(np.float32), b.astype(np.float32)), (a[:9].astype(int), b[:9].astype(int) * 0 + 2),
+                  (a[:9].astype(np.float32), E_Z)]
         for x, y in pairs:
             want, got = np.cross(x, y), cross(x, y)
             assert got.shape == want.shape and got.dtype == want.dtype and got.tobytes() == want.tobytes()
@@ -201,6 +203,12 @@ def test_moves_all_valid_only_when_every_move_is():
             n_true += 1
             assert every, vp
     assert 0 < n_true < 3000
+    for step in (-20.0, 35.0):  # a negative step is an arc of the same length
+        for pol in (40.0, 49.0, 60.0, 64.0, 70.0):
+            vp = Viewpoint(180.0, pol)
+            if moves_all_valid(vp, step, cfg):
+                assert all(is_valid(move(vp, d, step), cfg) for d in range(8)), (step, pol)
+    assert not moves_all_valid(Viewpoint(180.0, 70.0), -20.0, cfg)
     # the bound is tight: straight south from just inside the limit lands just inside it
     edge = Viewpoint(10.0, cfg.max_polar_deg - cfg.step_deg - 1e-5)
     assert moves_all_valid(edge, cfg.step_deg, cfg)
