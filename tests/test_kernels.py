@@ -575,9 +575,10 @@ def test_the_rectangle_shortcut_answers_as_numpy(monkeypatch):
 
 
 
-def test_finite_spread_says_what_ptp_says():
-    """kernels.finite_spread(P) is np.isfinite(np.ptp(P, axis=0)).all(): finite points whose per-axis spread does
-    not overflow; NaN or inf anywhere (also in the first row) or a spread of 2e308 says no."""
+def test_point_bounds_say_what_min_max_and_ptp_say():
+    """kernels.point_bounds(P) gives P's per-axis minimum and maximum, and ok = np.isfinite(np.ptp(P, axis=0)).all():
+    finite points whose per-axis spread does not overflow; NaN or inf anywhere (also in the first row) or a spread
+    of 2e308 says no."""
     rng = np.random.default_rng(5)
     cases = [rng.uniform(-1, 1, (n, 3)) for n in (1, 2, 7, 1000)]
     for v in (np.nan, np.inf, -np.inf):
@@ -590,5 +591,9 @@ def test_finite_spread_says_what_ptp_says():
     cases.append(rng.uniform(-1, 1, (50, 6))[:, ::2])  # not contiguous
     with np.errstate(over="ignore", invalid="ignore"):
         want = [bool(np.isfinite(np.ptp(P, axis=0)).all()) for P in cases]
-    got = [bool(pk.finite_spread(P)) for P in cases]
+    got = [bool(pk.point_bounds(P)[2]) for P in cases]
     assert got == want and True in want and False in want
+    for P, ok in zip(cases, want):
+        if ok:
+            lo, hi, _ = pk.point_bounds(P)
+            assert np.array_equal(lo, P.min(axis=0)) and np.array_equal(hi, P.max(axis=0))

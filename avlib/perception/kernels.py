@@ -161,44 +161,36 @@ def _voxel_sums_py(points, leaf):
     return _by_key(vkeys, sums, counts, m)
 
 
-def _finite_spread_py(pts):
-    """Whether the points pts (n,3), n >= 1, are finite and so is each axis's spread max - min: what
-    np.isfinite(np.ptp(pts, axis=0)).all() says, in one pass (np.ptp's strided column reductions took 0.3 ms on
-    20 000 points)."""
-    lo = np.empty(3)
-    hi = np.empty(3)
-    for k in range(3):
-        lo[k] = np.inf
-        hi[k] = -np.inf
-    for i in range(pts.shape[0]):
-        for k in range(3):
-            v = pts[i, k]
-            if not np.isfinite(v):
-                return False
-            lo[k] = min(lo[k], v)
-            hi[k] = max(hi[k], v)
-    for k in range(3):
-        if not np.isfinite(hi[k] - lo[k]):
-            return False
-    return True
-
-
-def _grid_build_py(pts, h):
-    """A uniform grid over the points pts (n,3), n >= 1, with cells of edge about h (m, grown when the points'
-    box would need more than 8 n + 64 cells): (lo (3,), h, dims (3,), start (cells + 1,), cell-sorted copy of pts
-    (n,3)); the points of cell c are rows start[c]:start[c+1], in their order in pts."""
-    n = pts.shape[0]
+def _point_bounds_py(pts):
+    """(lo (3,), hi (3,), ok) of the points pts (n,3), n >= 1: each axis's minimum and maximum, and whether every
+    coordinate and each spread hi - lo is finite (what np.isfinite(np.ptp(pts, axis=0)).all() says; np.ptp's
+    strided column reductions took 0.3 ms on 20 000 points). lo and hi mean nothing when ok is False."""
     lo = np.empty(3)
     hi = np.empty(3)
     for k in range(3):
         lo[k] = pts[0, k]
         hi[k] = pts[0, k]
-    for i in range(1, n):
+    for i in range(pts.shape[0]):
         for k in range(3):
-            if pts[i, k] < lo[k]:
-                lo[k] = pts[i, k]
-            if pts[i, k] > hi[k]:
-                hi[k] = pts[i, k]
+            v = pts[i, k]
+            if not np.isfinite(v):
+                return lo, hi, False
+            if v < lo[k]:
+                lo[k] = v
+            if v > hi[k]:
+                hi[k] = v
+    for k in range(3):
+        if not np.isfinite(hi[k] - lo[k]):
+            return lo, hi, False
+    return lo, hi, True
+
+
+def _grid_build_py(pts, h, lo, hi):
+    """A uniform grid over the points pts (n,3), n >= 1, of bounds lo, hi (3,) (point_bounds, ok), with cells of
+    edge about h (m, grown when the points' box would need more than 8 n + 64 cells): (lo, h, dims (3,), start
+    (cells + 1,), cell-sorted copy of pts (n,3)); the points of cell c are rows start[c]:start[c+1], in their order
+    in pts."""
+    n = pts.shape[0]
     while True:  # (finite points only)
         cells_f = 1.0
         for k in range(3):
@@ -405,6 +397,6 @@ def _abs_band(pts, a, b, c, tol):
 abs_band = None if plane_band is None else _abs_band
 z_band = njit(_z_band_py)
 voxel_sums_packed = njit(_voxel_sums_py)
-finite_spread = njit(_finite_spread_py)
+point_bounds = njit(_point_bounds_py)
 grid_build = njit(_grid_build_py)
 near_status = njit(_near_status_py)

@@ -30,9 +30,10 @@ class NearPoints:
     def __init__(self, points: np.ndarray, cell: float):
         self.points = np.asarray(points, float).reshape(-1, 3)
         self._grid = None
-        # a finite spread (finite points, finitely many cells): kernels.finite_spread
-        if kernels.grid_build is not None and len(self.points) and cell > 0 and kernels.finite_spread(self.points):
-            self._grid = kernels.grid_build(self.points, float(cell))
+        if kernels.grid_build is not None and len(self.points) and cell > 0:
+            lo, hi, ok = kernels.point_bounds(self.points)
+            if ok:  # a finite spread: finite points, finitely many cells
+                self._grid = kernels.grid_build(self.points, float(cell), lo, hi)
         self._trees: dict[float, cKDTree] = {}
 
     def __len__(self) -> int:
