@@ -25,7 +25,9 @@ _AXIS_WEIGHTS = np.array(
 )
 
 
+E_X = np.array([1.0, 0.0, 0.0])  # world x (read only, as E_Z)
 E_Z = np.array([0.0, 0.0, 1.0])  # world up
+E_X.setflags(write=False)
 E_Z.setflags(write=False)
 
 

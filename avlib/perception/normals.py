@@ -6,11 +6,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from avlib.geometry import E_Z, cross
+from avlib.geometry import E_X, E_Z, cross
 from avlib.perception import kernels
-
-_E_X = np.array([1.0, 0.0, 0.0])
-_E_X.setflags(write=False)
 
 
 def kdtree(points: np.ndarray) -> cKDTree:
@@ -166,7 +163,7 @@ def tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ny = np.linalg.norm(y, axis=1)
     bad = ny < 1e-6
     if bad.any():
-        y[bad] = cross(n[bad], _E_X)
+        y[bad] = cross(n[bad], E_X)
         ny[bad] = np.linalg.norm(y[bad], axis=1)
     y /= ny[:, None]
     z = cross(n, y)
