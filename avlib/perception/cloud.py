@@ -188,6 +188,28 @@ def _fit_plane_lstsq(pts: np.ndarray) -> tuple[float, float, float]:
     return float(sol[0]), float(sol[1]), float(sol[2])
 
 
+def fit_plane(pts: np.ndarray) -> tuple[float, float, float]:
+    """(a, b, c) of the least-squares plane z = a x + b y + c through pts (n,3), m: the centred normal equations
+    (kernels.plane_fit, compiled; numpy's sums without numba), which agree with numpy's lstsq to about 1e-15 and
+    take about a ninth of its time on a table's 20 000 points (benchmarks/table_plane.py); lstsq when x and y are
+    (nearly) collinear."""
+    pts = np.asarray(pts, float)
+    if len(pts) >= 3 and np.isfinite(pts).all():
+        if _compiled(kernels.plane_fit, pts):
+            a, b, c, det, scale = kernels.plane_fit(pts)
+        else:
+            m = pts.mean(axis=0)
+            x, y, z = (pts[:, k] - m[k] for k in range(3))
+            sxx, sxy, syy, sxz, syz = x @ x, x @ y, y @ y, x @ z, y @ z
+            det, scale = sxx * syy - sxy * sxy, sxx * syy
+            with np.errstate(divide="ignore", invalid="ignore"):
+                a, b = (sxz * syy - syz * sxy) / det, (syz * sxx - sxz * sxy) / det
+            c = (m[2] - a * m[0]) - b * m[1]
+        if det > 1e-12 * scale:
+            return float(a), float(b), float(c)
+    return _fit_plane_lstsq(pts)
+
+
 def fit_table_plane(points: np.ndarray, table_z: float, cfg: PerceptionConfig,
                     rng: np.random.Generator | None = None) -> TablePlane:
     """Find the table plane (normal within `ransac_max_tilt_deg` of +z) near the configured height.
@@ -239,7 +261,7 @@ def fit_table_plane(points: np.ndarray, table_z: float, cfg: PerceptionConfig,
         if len(inl) < min_inliers // 4:
             raise PerceptionError("no table plane found: too few points on a horizontal plane near the table "
                                   "height; check the viewpoint looks at the table")
-        a, b, c = _fit_plane_lstsq(inl)
+        a, b, c = fit_plane(inl)
     plane = TablePlane(a, b, c, float(inl[:, 2].mean()), len(inl) * step)
     if plane.tilt_deg > cfg.ransac_max_tilt_deg:
         raise PerceptionError(f"table plane tilted {plane.tilt_deg:.1f} deg from horizontal (limit "

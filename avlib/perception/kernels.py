@@ -5,7 +5,9 @@ avlib.perception.cloud (and state.py's keep mask, which compares depths in float
 order and precision, and keeping the rows in their order; so its output is bit for bit the numpy one
 (tests/test_kernels.py). One exception: `rectangle_inside_support` (extract_object's shortcut) picks the extreme
 points by its own float64 products where numpy's matrix product may round differently; both tests are sound (a True
-is proven either way), so extract_object's output is the same. World frame, metres. `grid_build` and `near_status` are the uniform grid of
+is proven either way), so extract_object's output is the same. A second: `plane_fit` (the table's least-squares
+plane) sums the centred moments in row order where numpy's sums and LAPACK's lstsq round otherwise; the planes agree
+to about 1e-15 (tests/test_kernels.py), and the rows of the training data to their last compared digit. World frame, metres. `grid_build` and `near_status` are the uniform grid of
 avlib.perception.normals.NearPoints ("within r" counts that a k-d tree would give, ambiguous queries marked).
 """
 from __future__ import annotations
@@ -94,6 +96,42 @@ def _z_band_py(pts, z0, tol):
         out[n, 2] = pts[i, 2]
         n += abs(pts[i, 2] - z0) <= tol
     return out[:n]
+
+
+def _plane_fit_py(pts):
+    """Least-squares plane z = a x + b y + c through pts (n,3) by the centred normal equations: the means, then
+    the centred second moments in one pass each (in row order), then the 2x2 solve. Returns (a, b, c, det, scale)
+    with det = Sxx Syy - Sxy^2 and scale = Sxx Syy; the caller takes lstsq when det <= 1e-12 scale (x, y nearly
+    collinear: no unique plane). Agrees with numpy's lstsq to about 1e-15 (not bit for bit; module docstring)."""
+    n = pts.shape[0]
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    for i in range(n):
+        mx += pts[i, 0]
+        my += pts[i, 1]
+        mz += pts[i, 2]
+    mx /= n
+    my /= n
+    mz /= n
+    sxx = 0.0
+    sxy = 0.0
+    syy = 0.0
+    sxz = 0.0
+    syz = 0.0
+    for i in range(n):
+        x = pts[i, 0] - mx
+        y = pts[i, 1] - my
+        z = pts[i, 2] - mz
+        sxx += x * x
+        sxy += x * y
+        syy += y * y
+        sxz += x * z
+        syz += y * z
+    det = sxx * syy - sxy * sxy
+    a = (sxz * syy - syz * sxy) / det
+    b = (syz * sxx - sxz * sxy) / det
+    return a, b, (mz - a * mx) - b * my, det, sxx * syy
 
 
 def _new_table_py(n):
@@ -386,6 +424,7 @@ keep_mask = njit(_keep_mask_py)
 indices_above = njit(_indices_above_py)
 world_crop = njit(_world_crop_py)
 plane_band = njit(_plane_band_py)
+plane_fit = njit(_plane_fit_py)
 
 
 def _abs_band(pts, a, b, c, tol):
