@@ -1,9 +1,7 @@
 """The compiled kernels (avlib.jit, numba) give bit for bit the numpy code's results: depth images, hull pixels,
-table bands, object clouds and voxel sums, on rendered views and on edge cases; the table plane's least-squares fit
-(`plane_fit`) agrees with numpy's sums and with lstsq to 1e-15 and 1e-12."""
+table bands, object clouds and voxel sums, on rendered views and on edge cases. The table plane's least-squares fit
+(`kernels.plane_fit`) is not bit for bit numpy's: tests/test_perception.py checks it against lstsq."""
 from __future__ import annotations
-
-import warnings
 
 import numpy as np
 import pytest
@@ -24,8 +22,9 @@ PERCEPTION_KERNELS = ("heights_table", "indices_above", "world_crop", "plane_ban
 
 
 def numpy_path(monkeypatch) -> None:
-    """Take the renderer's and perception's kernels away, as without numba (the grid of NearPoints and the
-    proof's pair test stay: their fallbacks have tests of their own)."""
+    """Take the renderer's and perception's kernels away, as without numba (the grid of NearPoints, the proof's
+    pair test and the table plane's fit stay: their fallbacks have tests of their own, the plane's in
+    tests/test_perception.py, since its two paths agree to 1e-15, not bit for bit)."""
     monkeypatch.setattr(scene_mod, "table_depth", None)
     monkeypatch.setattr(scene_mod, "polygon_pixels", None)
     monkeypatch.setattr(scene_mod, "pixel_rays", None)
@@ -601,40 +600,3 @@ def test_point_bounds_say_what_min_max_and_ptp_say():
             lo, hi, _ = pk.point_bounds(P)
             assert np.array_equal(lo, P.min(axis=0)) and np.array_equal(hi, P.max(axis=0))
 
-
-def _tilted_table(rng, n, noise):
-    a, b, c = rng.normal(0, 2e-3), rng.normal(0, 2e-3), 0.7 + rng.normal(0, 0.01)
-    x, y = rng.uniform(0.2, 0.8, n), rng.uniform(-0.3, 0.3, n)
-    return np.column_stack([x, y, c + a * x + b * y + rng.normal(0, noise, n)]), (a, b, c)
-
-
-@pytest.mark.parametrize("compiled", [True, False])
-def test_plane_fit_agrees_with_lstsq_and_recovers_the_plane(monkeypatch, compiled):
-    """The table's least-squares plane by the centred normal equations: within 1e-12 of numpy's lstsq on noisy
-    tables of 50-20 000 points, and the true plane to 1e-12 on noise-free ones (compiled, and numpy's sums)."""
-    if not compiled:
-        monkeypatch.setattr(pk, "plane_fit", None)
-    rng = np.random.default_rng(11)
-    for n in (50, 400, 3000, 20000):
-        pts, _ = _tilted_table(rng, n, 1e-3)
-        assert np.abs(np.subtract(cloud.fit_plane(pts), cloud._fit_plane_lstsq(pts))).max() < 1e-12
-        exact, truth = _tilted_table(rng, n, 0.0)
-        assert np.abs(np.subtract(cloud.fit_plane(exact), truth)).max() < 1e-12
-
-
-def test_plane_fit_paths_agree_and_collinear_points_take_lstsq(monkeypatch):
-    """Compiled and numpy sums give the same plane to 1e-15 (their sums round differently); points whose x, y lie
-    on one line have no unique plane: both take lstsq's minimum-norm answer, without a division warning."""
-    rng = np.random.default_rng(12)
-    pts, _ = _tilted_table(rng, 5000, 1e-3)
-    compiled = cloud.fit_plane(pts)
-    t = rng.uniform(0.2, 0.8, 300)
-    line = np.column_stack([t, 0.5 * t - 0.1, 0.7 + 1e-3 * t])
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        on_line = cloud.fit_plane(line)
-        monkeypatch.setattr(pk, "plane_fit", None)
-        assert np.abs(np.subtract(cloud.fit_plane(pts), compiled)).max() < 1e-15
-        assert cloud.fit_plane(line) == on_line
-    assert on_line == cloud._fit_plane_lstsq(line)
-    assert abs(on_line[0] * 0.3 + on_line[1] * 0.05 + on_line[2] - (0.7 + 3e-4)) < 1e-12  # fits the line itself

@@ -297,3 +297,88 @@ def test_first_view_keeps_the_hidden_back_of_a_deep_box(ycb_root, monkeypatch):
         lost[depth] = sum(tuple(p) not in unexp for p in np.round(inside, 6))
     assert lost[0.10] == 0
     assert lost[None] > 100
+
+
+# ---- the table plane's least-squares fit (cloud.fit_plane) ---------------------------------------------------
+def _tilted_table(rng, n, noise):
+    a, b, c = rng.normal(0, 2e-3), rng.normal(0, 2e-3), 0.7 + rng.normal(0, 0.01)
+    x, y = rng.uniform(0.2, 0.8, n), rng.uniform(-0.3, 0.3, n)
+    return np.column_stack([x, y, c + a * x + b * y + rng.normal(0, noise, n)]), (a, b, c)
+
+
+def _plane_paths():
+    import avlib.perception.kernels as pk
+
+    return ["compiled", "numpy"] if pk.plane_fit is not None else ["numpy"]
+
+
+@pytest.mark.parametrize("path", _plane_paths())
+def test_plane_fit_agrees_with_lstsq_and_recovers_the_plane(monkeypatch, path):
+    """On tables of 50-20 000 points the normal equations (not lstsq: it is made to fail) give lstsq's plane to
+    1e-12 with noise, and the true plane to 1e-12 without; on both paths (compiled, numpy's sums)."""
+    import avlib.perception.cloud as cloud
+    import avlib.perception.kernels as pk
+
+    lstsq = cloud._fit_plane_lstsq
+    if path == "numpy":
+        monkeypatch.setattr(pk, "plane_fit", None)
+
+    def no_lstsq(pts):
+        raise AssertionError("fit_plane fell back to lstsq on a well-posed table")
+
+    monkeypatch.setattr(cloud, "_fit_plane_lstsq", no_lstsq)
+    rng = np.random.default_rng(11)
+    for n in (50, 400, 3000, 20000):
+        pts, _ = _tilted_table(rng, n, 1e-3)
+        assert np.abs(np.subtract(cloud.fit_plane(pts), lstsq(pts))).max() < 1e-12
+        exact, truth = _tilted_table(rng, n, 0.0)
+        assert np.abs(np.subtract(cloud.fit_plane(exact), truth)).max() < 1e-12
+
+
+def test_plane_fit_paths_agree_to_1e_15():
+    import avlib.perception.cloud as cloud
+    import avlib.perception.kernels as pk
+
+    if pk.plane_fit is None:
+        pytest.skip("no compiled kernels (numba missing or AVLIB_NUMBA=0): one path only")
+    pts, _ = _tilted_table(np.random.default_rng(12), 5000, 1e-3)
+    compiled = cloud.fit_plane(pts)
+    kernel, pk.plane_fit = pk.plane_fit, None
+    try:
+        numpy_sums = cloud.fit_plane(pts)
+    finally:
+        pk.plane_fit = kernel
+    assert np.abs(np.subtract(numpy_sums, compiled)).max() < 1e-15
+
+
+def _ill_posed(rng, kind):
+    t = rng.uniform(0.2, 0.8, 300)
+    if kind == "line":  # x, y on one line: no unique plane
+        return np.column_stack([t, 0.5 * t - 0.1, 0.7 + 1e-3 * t])
+    if kind == "near_line":  # 1e-9 m off the line: collinear to rounding
+        return np.column_stack([t, 0.5 * t - 0.1 + 1e-9 * rng.normal(size=300), 0.7 + 1e-3 * t])
+    z = 0.7 + 1e-3 * rng.normal(size=300)
+    if kind == "x_constant":  # 0.3 is not exact in binary: centring leaves the same rounding on every point
+        return np.column_stack([np.full(300, 0.3), t - 0.5, z])
+    return np.column_stack([t, np.full(300, 0.1), z])  # y constant
+
+
+@pytest.mark.parametrize("path", _plane_paths())
+@pytest.mark.parametrize("kind", ["line", "near_line", "x_constant", "y_constant"])
+def test_ill_posed_planes_take_lstsq_without_warnings(monkeypatch, path, kind):
+    """No unique plane (x, y collinear, or one of them constant): both paths give lstsq's minimum-norm answer
+    exactly, which still fits the points, and no floating-point warning escapes."""
+    import warnings
+
+    import avlib.perception.cloud as cloud
+    import avlib.perception.kernels as pk
+
+    if path == "numpy":
+        monkeypatch.setattr(pk, "plane_fit", None)
+    pts = _ill_posed(np.random.default_rng(13), kind)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = cloud.fit_plane(pts)
+    assert got == cloud._fit_plane_lstsq(pts)
+    resid = pts[:, 2] - (got[0] * pts[:, 0] + got[1] * pts[:, 1] + got[2])
+    assert np.abs(resid).max() < (1e-8 if kind in ("line", "near_line") else 5e-3)

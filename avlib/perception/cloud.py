@@ -189,23 +189,22 @@ def _fit_plane_lstsq(pts: np.ndarray) -> tuple[float, float, float]:
 
 
 def fit_plane(pts: np.ndarray) -> tuple[float, float, float]:
-    """(a, b, c) of the least-squares plane z = a x + b y + c through pts (n,3), m: the centred normal equations
-    (kernels.plane_fit, compiled; numpy's sums without numba), which agree with numpy's lstsq to about 1e-15 and
-    take about a ninth of its time on a table's 20 000 points (benchmarks/table_plane.py); lstsq when x and y are
-    (nearly) collinear."""
+    """(a, b, c) of the least-squares plane z = a x + b y + c through pts (n,3), world m: the centred normal
+    equations (kernels.plane_fit, compiled; numpy's sums without numba, the same solve), 3.7e-15 at most from
+    numpy's lstsq on 68 refits of real views and 9.3-10.7x faster there (one measurement of
+    benchmarks/table_plane.py); lstsq when the plane is not well posed (x, y nearly collinear or one of them nearly
+    constant; kernels._plane_solve_py), fewer than 3 points or a non-finite one."""
     pts = np.asarray(pts, float)
     if len(pts) >= 3 and np.isfinite(pts).all():
         if _compiled(kernels.plane_fit, pts):
-            a, b, c, det, scale = kernels.plane_fit(pts)
+            a, b, c, ok = kernels.plane_fit(pts)
         else:
-            m = pts.mean(axis=0)
-            x, y, z = (pts[:, k] - m[k] for k in range(3))
-            sxx, sxy, syy, sxz, syz = x @ x, x @ y, y @ y, x @ z, y @ z
-            det, scale = sxx * syy - sxy * sxy, sxx * syy
-            with np.errstate(divide="ignore", invalid="ignore"):
-                a, b = (sxz * syy - syz * sxy) / det, (syz * sxx - sxz * sxy) / det
-            c = (m[2] - a * m[0]) - b * m[1]
-        if det > 1e-12 * scale:
+            with np.errstate(all="ignore"):
+                m = pts.mean(axis=0)
+                x, y, z = (pts[:, k] - m[k] for k in range(3))
+                a, b, c, ok = kernels._plane_solve(len(pts), *(float(v) for v in m),
+                                                   *(float(u @ v) for u, v in ((x, x), (x, y), (y, y), (x, z), (y, z))))
+        if ok:
             return float(a), float(b), float(c)
     return _fit_plane_lstsq(pts)
 

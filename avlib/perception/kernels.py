@@ -7,7 +7,8 @@ order and precision, and keeping the rows in their order; so its output is bit f
 points by its own float64 products where numpy's matrix product may round differently; both tests are sound (a True
 is proven either way), so extract_object's output is the same. A second: `plane_fit` (the table's least-squares
 plane) sums the centred moments in row order where numpy's sums and LAPACK's lstsq round otherwise; the planes agree
-to about 1e-15 (tests/test_kernels.py), and the rows of the training data to their last compared digit. World frame, metres. `grid_build` and `near_status` are the uniform grid of
+to 3.7e-15 at most on 68 refits of real views (benchmarks/table_plane.py; the tests check 1e-12), and a full
+`reproduce` gives the committed results. World frame, metres. `grid_build` and `near_status` are the uniform grid of
 avlib.perception.normals.NearPoints ("within r" counts that a k-d tree would give, ambiguous queries marked).
 """
 from __future__ import annotations
@@ -98,11 +99,28 @@ def _z_band_py(pts, z0, tol):
     return out[:n]
 
 
+def _plane_solve_py(n, mx, my, mz, sxx, sxy, syy, sxz, syz):
+    """(a, b, c, ok) of the plane z = a x + b y + c from the means and the centred second moments of n points
+    (metres). ok is False, and a, b, c NaN, when the plane is not well posed: x and y (nearly) collinear
+    (det = Sxx Syy - Sxy^2 <= 1e-8 Sxx Syy), or x or y (nearly) constant (a spread of at most 1e-6 of the
+    coordinates' mean: the centred values are then rounding, and the plane would be wrong)."""
+    det = sxx * syy - sxy * sxy
+    ok = (det > 1e-8 * (sxx * syy)) & (sxx > 1e-12 * n * (mx * mx)) & (syy > 1e-12 * n * (my * my))
+    if not ok:
+        return np.nan, np.nan, np.nan, False
+    a = (sxz * syy - syz * sxy) / det
+    b = (syz * sxx - sxz * sxy) / det
+    return a, b, (mz - a * mx) - b * my, True
+
+
+_plane_solve = njit(_plane_solve_py) or _plane_solve_py
+
+
 def _plane_fit_py(pts):
-    """Least-squares plane z = a x + b y + c through pts (n,3) by the centred normal equations: the means, then
-    the centred second moments in one pass each (in row order), then the 2x2 solve. Returns (a, b, c, det, scale)
-    with det = Sxx Syy - Sxy^2 and scale = Sxx Syy; the caller takes lstsq when det <= 1e-12 scale (x, y nearly
-    collinear: no unique plane). Agrees with numpy's lstsq to about 1e-15 (not bit for bit; module docstring)."""
+    """Least-squares plane z = a x + b y + c through finite pts (n,3), m, by the centred normal equations: the
+    means, then the centred second moments, one pass each in row order, then `_plane_solve` (a, b, c, ok). Not
+    bit for bit numpy's lstsq (module docstring): 3.7e-15 apart at most on 68 refits of real views
+    (benchmarks/table_plane.py)."""
     n = pts.shape[0]
     mx = 0.0
     my = 0.0
@@ -128,10 +146,7 @@ def _plane_fit_py(pts):
         syy += y * y
         sxz += x * z
         syz += y * z
-    det = sxx * syy - sxy * sxy
-    a = (sxz * syy - syz * sxy) / det
-    b = (syz * sxx - sxz * sxy) / det
-    return a, b, (mz - a * mx) - b * my, det, sxx * syy
+    return _plane_solve(n, mx, my, mz, sxx, sxy, syy, sxz, syz)
 
 
 def _new_table_py(n):
