@@ -3,8 +3,8 @@
 A kernel fuses several numpy passes over an image into one loop that does the same IEEE operations in the same
 order on each element (no fast-math: no reassociation, no fused multiply-add), so its output is bit for bit what the
 numpy code gives; tests/test_kernels.py checks that on real views and on edge cases. The exceptions are named in
-their modules' docstrings (the table plane's fit, avlib.perception.kernels.plane_fit: its sums are the centred
-normal equations', not lstsq's, 3.7e-15 apart on real views; tests/test_perception.py). numba is a dependency
+their modules' docstrings (e.g. the table plane's fit, avlib.perception.kernels.plane_fit: the centred normal
+equations, not lstsq). numba is a dependency
 (environment.txt); without it, or with AVLIB_NUMBA=0, `njit` returns None and the callers take their numpy path.
 Compiled code is cached on disk (numba's cache: __pycache__ beside the module, else a user cache folder).
 """

@@ -190,10 +190,10 @@ def _fit_plane_lstsq(pts: np.ndarray) -> tuple[float, float, float]:
 
 def fit_plane(pts: np.ndarray) -> tuple[float, float, float]:
     """(a, b, c) of the least-squares plane z = a x + b y + c through pts (n,3), world m: the centred normal
-    equations (kernels.plane_fit, compiled; numpy's sums without numba, the same solve), 3.7e-15 at most from
-    numpy's lstsq on 68 refits of real views and 9.3-10.7x faster there (one measurement of
-    benchmarks/table_plane.py); lstsq when the plane is not well posed (x, y nearly collinear or one of them nearly
-    constant; kernels._plane_solve_py), fewer than 3 points or a non-finite one."""
+    equations (kernels.plane_fit, compiled; numpy's sums without numba, the same solve), which agree with numpy's
+    lstsq to its last digits and are several times faster (measured: avlib.perception.kernels, docs/method.md
+    M2.5); lstsq when the plane is not well posed (x, y nearly collinear or one of them nearly constant;
+    kernels._plane_solve_py), fewer than 3 points or a non-finite one."""
     pts = np.asarray(pts, float)
     if len(pts) >= 3 and np.isfinite(pts).all():
         if _compiled(kernels.plane_fit, pts):

@@ -119,8 +119,7 @@ _plane_solve = njit(_plane_solve_py) or _plane_solve_py
 def _plane_fit_py(pts):
     """Least-squares plane z = a x + b y + c through finite pts (n,3), m, by the centred normal equations: the
     means, then the centred second moments, one pass each in row order, then `_plane_solve` (a, b, c, ok). Not
-    bit for bit numpy's lstsq (module docstring): 3.7e-15 apart at most on 68 refits of real views
-    (benchmarks/table_plane.py)."""
+    bit for bit numpy's lstsq (module docstring)."""
     n = pts.shape[0]
     mx = 0.0
     my = 0.0
