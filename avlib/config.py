@@ -120,7 +120,7 @@ class PerceptionConfig:
     seed: int = 0
 
 
-Renderer = Literal["open3d", "pybullet"]
+Renderer = Literal["open3d", "pybullet", "convex"]  # convex: open3d, a convex mesh hit by its face planes
 
 
 @dataclass(frozen=True)

@@ -198,9 +198,10 @@ def stage_timers() -> dict:
     return out
 
 
-def run(tasks: list, alone: bool = False, desc: str = "ssl poses") -> list[dict]:
+def run(tasks: list, alone: bool = False, desc: str = "ssl poses", config=None) -> list[dict]:
     """Every task's wall time, counts and rows; `alone` drops the worker's scene before each task, so that no pose
-    shares the views and view-set grasps of an earlier pose of its scene (rows are the same either way)."""
+    shares the views and view-set grasps of an earlier pose of its scene (rows are the same either way). config:
+    one AvConfig for every task (None: the generator's default)."""
     from tqdm import tqdm
 
     _, generate_task, layout = generator()
@@ -219,7 +220,7 @@ def run(tasks: list, alone: bool = False, desc: str = "ssl poses") -> list[dict]
         shared = current and not alone and scene == previous
         previous = scene
         t0 = time.perf_counter()
-        res = generate_task(t)
+        res = generate_task(t) if config is None else generate_task(t, config=config)
         out.append({"object": t.object, "pose_number": t.pose_number, "wall_s": time.perf_counter() - t0,
                     "views": res["n_views"], "syntheses": res["n_syntheses"],
                     "shared": shared, "layout": layout,
@@ -291,6 +292,9 @@ def main() -> None:
                     help="run every pose on a fresh scene (no sharing with the poses of its scene run before it)")
     ap.add_argument("--stages", action="store_true",
                     help="also time rendering, perception, the keep mask and grasp synthesis per call")
+    ap.add_argument("--renderer", default=None, choices=("open3d", "convex", "pybullet"),
+                    help="the scenes' renderer (default: the configuration's, open3d); convex: convex meshes (the "
+                         "prisms) hit by their face planes instead of Embree (other rows' bits)")
     a = ap.parse_args()
     import avlib
 
@@ -301,9 +305,19 @@ def main() -> None:
         print(f"avlib from {avlib.__file__} ({layout} layout)")
     if a.stages and layout != "current":
         raise SystemExit("--stages needs the current package layout (avlib.learning.selfsup)")
-    if a.rows and (a.stages or a.json or a.alone or a.scenes or a.sample_scenes):
-        raise SystemExit("--rows reads a finished run: --stages, --json, --alone, --scenes and --sample-scenes need "
-                         "a run")
+    if a.renderer and layout != "current":
+        raise SystemExit("--renderer needs the current package layout (avlib.learning.selfsup)")
+    config = None
+    if a.renderer:
+        from dataclasses import replace
+
+        from avlib.config import paper
+
+        config = paper()
+        config = config.with_(sim=replace(config.sim, renderer=a.renderer))
+    if a.rows and (a.stages or a.json or a.alone or a.scenes or a.sample_scenes or a.renderer):
+        raise SystemExit("--rows reads a finished run: --stages, --json, --alone, --scenes, --sample-scenes and "
+                         "--renderer need a run")
     if a.scenes < 0 or a.sample_scenes < 0 or a.sample_seed < 0 or a.poses < 1:
         raise SystemExit("need --poses >= 1 and --scenes, --sample-scenes, --sample-seed >= 0")
     if a.scenes and a.sample_scenes:
@@ -314,7 +328,7 @@ def main() -> None:
         rows = load_run(a.rows)
     else:
         rows = run(select([o.strip() for o in a.objects.split(",") if o.strip()], a.poses, a.scenes,
-                          a.sample_scenes, a.sample_seed), a.alone)
+                          a.sample_scenes, a.sample_seed), a.alone, config=config)
     total = time.perf_counter() - t0
     summary(rows)
     if timers is not None:

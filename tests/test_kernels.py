@@ -3,6 +3,8 @@ table bands, object clouds and voxel sums, on rendered views and on edge cases. 
 (`kernels.plane_fit`) is not bit for bit numpy's: tests/test_perception.py checks it against lstsq."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -28,6 +30,7 @@ def numpy_path(monkeypatch) -> None:
     monkeypatch.setattr(scene_mod, "table_depth", None)
     monkeypatch.setattr(scene_mod, "polygon_pixels", None)
     monkeypatch.setattr(scene_mod, "pixel_rays", None)
+    monkeypatch.setattr(scene_mod, "convex_merge", None)
     for name in PERCEPTION_KERNELS:
         monkeypatch.setattr(pk, name, None)
 
@@ -42,7 +45,7 @@ def test_kernels_are_compiled_and_avlib_numba_0_disables_them(monkeypatch):
     from avlib.grasp import kernels as gk
 
     assert all(getattr(scene_mod, n) is not None for n in ("table_depth", "polygon_pixels", "pixel_rays",
-                                                           "scatter_clipped"))
+                                                           "scatter_clipped", "convex_merge"))
     assert all(getattr(pk, n) is not None for n in PERCEPTION_KERNELS + ("grid_build", "near_status"))
     assert gk.pair_may_exist is not None
     monkeypatch.setenv(jit.DISABLE_ENV, "0")
@@ -87,6 +90,21 @@ def test_rendered_and_perceived_views_are_the_numpy_ones_bit_for_bit(prism_scene
     for vp, a, b in zip(vps, compiled, reference):
         assert a == b, vp
     assert len({c[0] for c in compiled}) == len(vps)  # the views differ from each other
+
+
+def test_convex_renderer_views_are_the_numpy_ones_bit_for_bit(monkeypatch):
+    """The renderer "convex" (the prism's face planes instead of Embree): kernel and numpy path alike."""
+    from avlib.sim.scene import Scene
+
+    cfg = paper()
+    cfg = cfg.with_(sim=dataclasses.replace(cfg.sim, renderer="convex"))
+    vps = _views()
+    with Scene("prism_20x6x5", 77.0, pose_index=1, config=cfg) as s:
+        compiled = _render_and_observe(s, vps, cfg)
+        assert s.renderer()._planes is not None
+        numpy_path(monkeypatch)
+        s._renderers.clear()
+        assert _render_and_observe(s, vps, cfg) == compiled
 
 
 def test_ycb_views_are_the_numpy_ones_bit_for_bit(ycb_root, monkeypatch):

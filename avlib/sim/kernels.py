@@ -173,3 +173,53 @@ def _scatter_clipped_py(depth, idx, t, near, far):
 
 pixel_rays = njit(_pixel_rays_py)
 scatter_clipped = njit(_scatter_clipped_py)
+
+
+
+def _convex_merge_py(depth, xs, ys, R, o, planes, u0, u1, v0, v1, near, far):
+    """In place on depth (H*W,) float32, row-major, the table box's clipped z-depth (table_depth; the caller makes
+    sure that no table hit lies nearer than `near`, so a NaN there is a miss or beyond `far`): each pixel of the
+    rectangle [u0,u1] x [v0,v1] whose ray enters the convex polyhedron `planes` (k,4 float64, world: unit outward
+    normal n, offset h, inside n.p <= h) before the table takes that entry distance, clipped to [near, far] (NaN
+    outside). The ray is o + t d with d = (R[k,0] x + R[k,1] y) + R[k,2] in float32, as _pixel_rays_py; the plane
+    arithmetic is float64 and t is rounded to float32 once. avlib.sim.scene._convex_merge_np is the same
+    operations in numpy, bit for bit."""
+    W = xs.shape[0]
+    k = planes.shape[0]
+    o0 = np.float64(o[0])
+    o1 = np.float64(o[1])
+    o2 = np.float64(o[2])
+    num = np.empty(k)
+    for i in range(k):
+        num[i] = planes[i, 3] - ((planes[i, 0] * o0 + planes[i, 1] * o1) + planes[i, 2] * o2)
+    inf = np.inf
+    nan = np.float32(np.nan)
+    for r in range(v0, v1 + 1):
+        y = ys[r]
+        base = r * W
+        for c in range(u0, u1 + 1):
+            x = xs[c]
+            dx = np.float64((R[0, 0] * x + R[0, 1] * y) + R[0, 2])
+            dy = np.float64((R[1, 0] * x + R[1, 1] * y) + R[1, 2])
+            dz = np.float64((R[2, 0] * x + R[2, 1] * y) + R[2, 2])
+            tin = -inf
+            tout = inf
+            for i in range(k):
+                nd = (planes[i, 0] * dx + planes[i, 1] * dy) + planes[i, 2] * dz
+                if nd < 0.0:
+                    t = num[i] / nd
+                    if t > tin:
+                        tin = t
+                elif nd > 0.0:
+                    t = num[i] / nd
+                    if t < tout:
+                        tout = t
+                elif num[i] < 0.0:  # parallel to the plane, outside it
+                    tout = -inf
+            if (tin <= tout) & (tout > 0.0):
+                t32 = np.float32(tin if tin > 0.0 else tout)
+                if not (depth[base + c] <= t32):  # the table is farther, or missed
+                    depth[base + c] = t32 if (t32 >= near) & (t32 <= far) else nan
+
+
+convex_merge = njit(_convex_merge_py)

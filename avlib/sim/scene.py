@@ -17,7 +17,7 @@ import numpy as np
 from avlib.config import AvConfig, CameraConfig, paper
 from avlib.geometry import Viewpoint, camera_pose, check_valid, euler_zyx, invert
 from avlib.sim.client import PybulletOwner
-from avlib.sim.kernels import pixel_rays, polygon_pixels, scatter_clipped, table_depth
+from avlib.sim.kernels import convex_merge, pixel_rays, polygon_pixels, scatter_clipped, table_depth
 from avlib.sim.objects import (
     ObjectError,
     ObjectSpec,
@@ -54,12 +54,18 @@ class Open3DRenderer:
     analytic ray-box hit, then only the pixels inside the image rectangle that bounds the projected mesh AABB
     are cast through Embree (against box + meshes, so occlusion stays exact). Rays outside that rectangle
     cannot meet the meshes, so the result equals casting every ray (`render_full`).
+
+    convex=True (the renderer "convex"): when the meshes are one closed convex mesh, the rectangle's pixels take
+    the nearer of the table box's analytic hit and the entry point into the mesh's face planes (float64, one
+    rounding to float32), and nothing is cast. Embree's float32 triangle test differs from that by up to a few
+    float32 steps on faces and more at silhouette edges (docs/method.md M1.4), so this path does not give the bits
+    the committed results were made with; it is about 2.7x quicker per view. Other meshes render as without it.
     """
 
     name = "open3d"
 
     def __init__(self, meshes: list[tuple[np.ndarray, np.ndarray]], cam: CameraConfig, nthreads: int = 1,
-                 box: tuple[np.ndarray, np.ndarray] | None = None):
+                 box: tuple[np.ndarray, np.ndarray] | None = None, convex: bool = False):
         import open3d as o3d
 
         self._o3d = o3d
@@ -88,10 +94,15 @@ class Open3DRenderer:
         else:
             self._corners = None
             self._hull = None
+        # convex: one closed convex mesh (the training prisms) is hit where its face planes say, without Embree
+        self._planes = convex_planes(*meshes[0]) if convex and len(meshes) == 1 and box is not None else None
+        if convex:
+            self.name = "convex"
         self._dirs = camera_rays(cam).reshape(-1, 3).astype(np.float32)
         # the x factor depends only on the column, the y factor only on the row (float32, as in _dirs)
         self._xs = np.ascontiguousarray(self._dirs[:cam.width, 0])
         self._ys = np.ascontiguousarray(self._dirs[::cam.width, 1])
+        self._dmax = float(np.sqrt(1.0 + np.max(self._xs.astype(float) ** 2) + np.max(self._ys.astype(float) ** 2)))
 
     def _cast(self, origin: np.ndarray, dirs_w: np.ndarray) -> np.ndarray:
         rays = np.empty((len(dirs_w), 6), np.float32)
@@ -135,12 +146,18 @@ class Open3DRenderer:
         # the kernels' clip limits; far at most float32's largest: `d <= far` then also rejects an infinite depth,
         # as clip_depth does
         near, far = np.float32(cam.near), np.float32(min(cam.far, float(np.finfo(np.float32).max)))
+        # the convex path needs every table hit beyond `near` (then a clipped table pixel is a miss or beyond far):
+        # a hit at distance s along the box lies at z-depth >= s / |d|, |d| at most the image corners' _dmax
+        gap = np.linalg.norm(np.maximum(np.maximum(self.box[0] - o, o - self.box[1]), 0.0))
+        convex = self._planes is not None and gap > 1.001 * cam.near * self._dmax
         if table_depth is not None:  # compiled: the box's clipped depth in one pass
             depth = table_depth(xs, ys, R, o, *self.box, near, far)
         else:  # world ray directions R (x, y, 1), the products taken once per column and per row
             dw = [((R[k, 0] * xs)[None, :] + (R[k, 1] * ys)[:, None] + R[k, 2]).reshape(-1) for k in range(3)]
             depth = clip_depth(_ray_box_top_first(o, dw, *self.box), cam)
-        if u0 <= u1 and v0 <= v1:  # then the pixels whose rays may meet the meshes, cast through Embree
+        if convex:  # the polyhedron's entry points over the table in the rectangle, nothing cast
+            (convex_merge or _convex_merge_np)(depth, xs, ys, R, o, self._planes, u0, u1, v0, v1, near, far)
+        elif u0 <= u1 and v0 <= v1:  # the pixels whose rays may meet the meshes, cast through Embree
             idx = self._hull_pixels(Tinv, u0, u1, v0, v1)
             if idx is None:  # no usable hull: every pixel of the rectangle
                 idx = (np.arange(v0, v1 + 1)[:, None] * cam.width + np.arange(u0, u1 + 1)).reshape(-1)
@@ -202,6 +219,60 @@ def _polygon_pixels(poly: np.ndarray, u0: int, u1: int, v0: int, v1: int, width:
     inside = (cols[None, :] >= left[:, None]) & (cols[None, :] <= right[:, None])
     r, c = np.nonzero(inside)
     return (r + v0) * width + (c + u0)
+
+
+def convex_planes(verts: np.ndarray, faces: np.ndarray, tol: float = 1e-9) -> np.ndarray | None:
+    """(k,4) float64 face planes (unit outward normal n, offset h; inside n.p <= h, coplanar faces once) of a
+    closed, consistently oriented convex triangle mesh, or None when the mesh is not one (open, a degenerate
+    face, or a vertex more than tol x its extent outside a face plane)."""
+    v = np.asarray(verts, float)
+    f = np.asarray(faces, np.int64)
+    if f.ndim != 2 or f.shape[1] != 3 or len(f) < 4:
+        return None
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    fwd = {tuple(x) for x in e.tolist()}
+    if len(fwd) != len(e) or fwd != {(b, a) for a, b in fwd}:  # every edge once each way: closed, oriented
+        return None
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    n = np.cross(b - a, c - a)
+    size = float(np.ptp(v, axis=0).max())
+    norm = np.linalg.norm(n, axis=1)
+    if size <= 0 or norm.min() <= 1e-12 * size * size:
+        return None
+    n /= norm[:, None]
+    if np.einsum("ij,ij->i", a, np.cross(b, c)).sum() < 0:  # inward-facing: flip
+        n = -n
+    h = np.einsum("ij,ij->i", n, a)
+    if (v @ n.T - h).max() > tol * size:
+        return None
+    _, first = np.unique(np.round(np.column_stack([n, h / size]), 9), axis=0, return_index=True)
+    return np.column_stack([n, h])[np.sort(first)]
+
+
+def _convex_merge_np(depth: np.ndarray, xs, ys, R, o, planes, u0: int, u1: int, v0: int, v1: int, near, far
+                     ) -> None:
+    """avlib.sim.kernels._convex_merge_py in numpy (depth (H*W,) float32 in place): the same float32 directions,
+    float64 plane arithmetic and clipping, bit for bit."""
+    if u0 > u1 or v0 > v1:
+        return
+    x, y = xs[u0:u1 + 1][None, :], ys[v0:v1 + 1][:, None]
+    dx, dy, dz = (((R[k, 0] * x + R[k, 1] * y) + R[k, 2]).astype(np.float64) for k in range(3))
+    o0, o1, o2 = (np.float64(q) for q in o)
+    tin = np.full(dx.shape, -np.inf)
+    tout = np.full(dx.shape, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for n0, n1, n2, h in planes:
+            num = h - ((n0 * o0 + n1 * o1) + n2 * o2)
+            nd = (n0 * dx + n1 * dy) + n2 * dz
+            t = num / nd
+            tin = np.where((nd < 0) & (t > tin), t, tin)
+            tout = np.where((nd > 0) & (t < tout), t, tout)
+            if num < 0:  # parallel to the plane, outside it
+                tout = np.where(~(nd < 0) & ~(nd > 0), -np.inf, tout)
+    t32 = np.where(tin > 0, tin, tout).astype(np.float32)
+    block = depth.reshape(len(ys), len(xs))[v0:v1 + 1, u0:u1 + 1]
+    upd = (tin <= tout) & (tout > 0) & ~(block <= t32)
+    block[upd] = np.where((t32 >= near) & (t32 <= far), t32, np.float32(np.nan))[upd]
 
 
 def _hull_points(v: np.ndarray) -> np.ndarray | None:
@@ -440,20 +511,22 @@ class Scene(PybulletOwner):
         return np.asarray(box.vertices), np.asarray(box.faces)
 
     def renderer(self, name: str | None = None):
-        """The named renderer ("open3d" or "pybullet"), built once per scene."""
+        """The named renderer ("open3d", "convex" or "pybullet"), built once per scene."""
         name = name or self.config.sim.renderer
         if name not in self._renderers:
             cam = self.config.camera
-            if name == "open3d":
+            if name in ("open3d", "convex"):
                 top = self.table_centre
                 box = (top - np.array([*self.table_half_extents[:2], 2 * self.table_half_extents[2]]),
                        top + np.array([*self.table_half_extents[:2], 0.0]))
                 self._renderers[name] = Open3DRenderer(
-                    [(self.object_vertices_world(), np.asarray(self.mesh.faces))], cam, box=box)
+                    [(self.object_vertices_world(), np.asarray(self.mesh.faces))], cam, box=box,
+                    convex=name == "convex")
             elif name == "pybullet":
                 self._renderers[name] = PybulletRenderer(self.client, cam)
             else:
-                raise ValueError(f"unknown renderer {name!r}; use 'open3d' (fast) or 'pybullet' (TinyRenderer)")
+                raise ValueError(f"unknown renderer {name!r}; use 'open3d' (fast), 'convex' (open3d, convex meshes "
+                                 "without Embree) or 'pybullet' (TinyRenderer)")
         return self._renderers[name]
 
     def render(self, vp: Viewpoint, renderer: str | None = None) -> tuple[np.ndarray, np.ndarray]:
