@@ -487,7 +487,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--views", required=True, help=VIEWS_HELP)
     s.add_argument("--out", required=True, help="output .npz")
     s.add_argument("--rrd", help="also write a rerun recording to this file")
-    s.add_argument("--renderer", choices=("open3d", "pybullet"), default=None)
+    s.add_argument("--renderer", choices=("open3d", "convex", "pybullet"), default=None)
     s.set_defaults(func=_cmd_capture)
 
     s = sub.add_parser("grasp", parents=[scene_args],
@@ -539,7 +539,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--object", default=None)
     s.add_argument("--yaw", type=float, default=30.0)
     s.add_argument("--out", default="results")
-    s.add_argument("--renderer", choices=("open3d", "pybullet"), default=None)
+    s.add_argument("--renderer", choices=("open3d", "convex", "pybullet"), default=None)
     s.add_argument("--poses", type=int, default=5, help="poses per object in the demo study (0: capture only)")
     s.add_argument("--workers", type=int, default=2)
     s.add_argument("--figures", default="figures/demo")

@@ -98,7 +98,7 @@ def test_convex_renderer_views_are_the_numpy_ones_bit_for_bit(monkeypatch):
 
     cfg = paper()
     cfg = cfg.with_(sim=dataclasses.replace(cfg.sim, renderer="convex"))
-    vps = _views()
+    vps = _views() + [Viewpoint(45.0, 85.0), Viewpoint(90.0, 80.0)]  # camera near the table: its unclipped hits
     with Scene("prism_20x6x5", 77.0, pose_index=1, config=cfg) as s:
         compiled = _render_and_observe(s, vps, cfg)
         assert s.renderer()._planes is not None

@@ -176,50 +176,70 @@ scatter_clipped = njit(_scatter_clipped_py)
 
 
 
-def _convex_merge_py(depth, xs, ys, R, o, planes, u0, u1, v0, v1, near, far):
-    """In place on depth (H*W,) float32, row-major, the table box's clipped z-depth (table_depth; the caller makes
-    sure that no table hit lies nearer than `near`, so a NaN there is a miss or beyond `far`): each pixel of the
-    rectangle [u0,u1] x [v0,v1] whose ray enters the convex polyhedron `planes` (k,4 float64, world: unit outward
-    normal n, offset h, inside n.p <= h) before the table takes that entry distance, clipped to [near, far] (NaN
-    outside). The ray is o + t d with d = (R[k,0] x + R[k,1] y) + R[k,2] in float32, as _pixel_rays_py; the plane
-    arithmetic is float64 and t is rounded to float32 once. avlib.sim.scene._convex_merge_np is the same
-    operations in numpy, bit for bit."""
+
+def _convex_merge_py(depth, raw, xs, ys, R, o, planes, u0, u1, v0, v1, near, far):
+    """In place on depth (H*W,) float32, row-major, the table box's clipped z-depth (table_depth): each pixel of
+    the rectangle [u0,u1] x [v0,v1] whose ray enters the convex polyhedron `planes` (k,4 float64, world: unit
+    outward normal n, offset h, inside n.p <= h) before the table's hit `raw` (H*W,) (unclipped, NaN or inf on a
+    miss; `depth` itself when no table hit can lie nearer than `near`) takes that entry distance, clipped to
+    [near, far] (NaN outside). The ray is o + t d, d = R (x, y, 1); per plane n.d = (A x + B y) + C with A, B, C
+    the plane normal's products with R's columns, all float64, and t = (h - n.o) / (n.d), rounded to float32
+    once. The plane loop runs over a row's pixels (so that it vectorises); avlib.sim.scene._convex_merge_np is
+    the same operations in numpy, bit for bit."""
     W = xs.shape[0]
     k = planes.shape[0]
+    if u0 > u1 or v0 > v1 or k == 0:
+        return
+    m = u1 - u0 + 1
     o0 = np.float64(o[0])
     o1 = np.float64(o[1])
     o2 = np.float64(o[2])
+    A = np.empty(k)
+    B = np.empty(k)
+    C = np.empty(k)
     num = np.empty(k)
     for i in range(k):
-        num[i] = planes[i, 3] - ((planes[i, 0] * o0 + planes[i, 1] * o1) + planes[i, 2] * o2)
+        n0 = planes[i, 0]
+        n1 = planes[i, 1]
+        n2 = planes[i, 2]
+        A[i] = (n0 * np.float64(R[0, 0]) + n1 * np.float64(R[1, 0])) + n2 * np.float64(R[2, 0])
+        B[i] = (n0 * np.float64(R[0, 1]) + n1 * np.float64(R[1, 1])) + n2 * np.float64(R[2, 1])
+        C[i] = (n0 * np.float64(R[0, 2]) + n1 * np.float64(R[1, 2])) + n2 * np.float64(R[2, 2])
+        num[i] = planes[i, 3] - ((n0 * o0 + n1 * o1) + n2 * o2)
+    x = np.empty(m)
+    for j in range(m):
+        x[j] = np.float64(xs[u0 + j])
+    tin = np.empty(m)
+    tout = np.empty(m)
     inf = np.inf
     nan = np.float32(np.nan)
     for r in range(v0, v1 + 1):
-        y = ys[r]
-        base = r * W
-        for c in range(u0, u1 + 1):
-            x = xs[c]
-            dx = np.float64((R[0, 0] * x + R[0, 1] * y) + R[0, 2])
-            dy = np.float64((R[1, 0] * x + R[1, 1] * y) + R[1, 2])
-            dz = np.float64((R[2, 0] * x + R[2, 1] * y) + R[2, 2])
-            tin = -inf
-            tout = inf
-            for i in range(k):
-                nd = (planes[i, 0] * dx + planes[i, 1] * dy) + planes[i, 2] * dz
-                if nd < 0.0:
-                    t = num[i] / nd
-                    if t > tin:
-                        tin = t
-                elif nd > 0.0:
-                    t = num[i] / nd
-                    if t < tout:
-                        tout = t
-                elif num[i] < 0.0:  # parallel to the plane, outside it
-                    tout = -inf
-            if (tin <= tout) & (tout > 0.0):
-                t32 = np.float32(tin if tin > 0.0 else tout)
-                if not (depth[base + c] <= t32):  # the table is farther, or missed
-                    depth[base + c] = t32 if (t32 >= near) & (t32 <= far) else nan
+        y = np.float64(ys[r])
+        for j in range(m):
+            tin[j] = -inf
+            tout[j] = inf
+        for i in range(k):
+            a = A[i]
+            cb = B[i] * y + C[i]
+            q = num[i]
+            if q < 0.0:  # outside this plane: a ray parallel to it misses
+                for j in range(m):
+                    nd = a * x[j] + cb
+                    t = q / nd
+                    tin[j] = t if (nd < 0.0) & (t > tin[j]) else tin[j]
+                    tout[j] = t if (nd > 0.0) & (t < tout[j]) else (-inf if (nd == 0.0) | (nd != nd) else tout[j])
+            else:
+                for j in range(m):
+                    nd = a * x[j] + cb
+                    t = q / nd
+                    tin[j] = t if (nd < 0.0) & (t > tin[j]) else tin[j]
+                    tout[j] = t if (nd > 0.0) & (t < tout[j]) else tout[j]
+        base = r * W + u0
+        for j in range(m):
+            if (tin[j] <= tout[j]) & (tout[j] > 0.0):
+                t32 = np.float32(tin[j] if tin[j] > 0.0 else tout[j])
+                if not (raw[base + j] <= t32):  # the table is farther, or missed
+                    depth[base + j] = t32 if (t32 >= near) & (t32 <= far) else nan
 
 
 convex_merge = njit(_convex_merge_py)

@@ -58,8 +58,9 @@ class Open3DRenderer:
     convex=True (the renderer "convex"): when the meshes are one closed convex mesh, the rectangle's pixels take
     the nearer of the table box's analytic hit and the entry point into the mesh's face planes (float64, one
     rounding to float32), and nothing is cast. Embree's float32 triangle test differs from that by up to a few
-    float32 steps on faces and more at silhouette edges (docs/method.md M1.4), so this path does not give the bits
-    the committed results were made with; it is about 2.7x quicker per view. Other meshes render as without it.
+    float32 steps on faces and more at silhouette edges (docs/method.md M2.1, choices.md C32), so this path does
+    not give the bits the committed results were made with; it is 3-5x quicker per prism view. Other meshes
+    render as without it.
     """
 
     name = "open3d"
@@ -146,17 +147,22 @@ class Open3DRenderer:
         # the kernels' clip limits; far at most float32's largest: `d <= far` then also rejects an infinite depth,
         # as clip_depth does
         near, far = np.float32(cam.near), np.float32(min(cam.far, float(np.finfo(np.float32).max)))
-        # the convex path needs every table hit beyond `near` (then a clipped table pixel is a miss or beyond far):
-        # a hit at distance s along the box lies at z-depth >= s / |d|, |d| at most the image corners' _dmax
-        gap = np.linalg.norm(np.maximum(np.maximum(self.box[0] - o, o - self.box[1]), 0.0))
-        convex = self._planes is not None and gap > 1.001 * cam.near * self._dmax
+        convex = self._planes is not None
+        # the convex path compares the polyhedron's hits with the table's unclipped ones; the clipped depth serves
+        # unless a table hit can lie nearer than `near`: a hit at distance s lies at z-depth >= s / |d|, with |d|
+        # at most the image corners' _dmax, and s >= the camera's distance to the box
+        gap = np.linalg.norm(np.maximum(np.maximum(self.box[0] - o, o - self.box[1]), 0.0)) if convex else 0.0
+        need_raw = convex and not gap > 1.001 * cam.near * self._dmax
         if table_depth is not None:  # compiled: the box's clipped depth in one pass
             depth = table_depth(xs, ys, R, o, *self.box, near, far)
+            raw = table_depth(xs, ys, R, o, *self.box, np.float32(0), np.finfo(np.float32).max) if need_raw else depth
         else:  # world ray directions R (x, y, 1), the products taken once per column and per row
             dw = [((R[k, 0] * xs)[None, :] + (R[k, 1] * ys)[:, None] + R[k, 2]).reshape(-1) for k in range(3)]
-            depth = clip_depth(_ray_box_top_first(o, dw, *self.box), cam)
+            raw = _ray_box_top_first(o, dw, *self.box)
+            depth = clip_depth(raw.copy() if need_raw else raw, cam)
+            raw = raw if need_raw else depth
         if convex:  # the polyhedron's entry points over the table in the rectangle, nothing cast
-            (convex_merge or _convex_merge_np)(depth, xs, ys, R, o, self._planes, u0, u1, v0, v1, near, far)
+            (convex_merge or _convex_merge_np)(depth, raw, xs, ys, R, o, self._planes, u0, u1, v0, v1, near, far)
         elif u0 <= u1 and v0 <= v1:  # the pixels whose rays may meet the meshes, cast through Embree
             idx = self._hull_pixels(Tinv, u0, u1, v0, v1)
             if idx is None:  # no usable hull: every pixel of the rectangle
@@ -224,7 +230,8 @@ def _polygon_pixels(poly: np.ndarray, u0: int, u1: int, v0: int, v1: int, width:
 def convex_planes(verts: np.ndarray, faces: np.ndarray, tol: float = 1e-9) -> np.ndarray | None:
     """(k,4) float64 face planes (unit outward normal n, offset h; inside n.p <= h, coplanar faces once) of a
     closed, consistently oriented convex triangle mesh, or None when the mesh is not one (open, a degenerate
-    face, or a vertex more than tol x its extent outside a face plane)."""
+    face, no volume, or a vertex more than tol x its extent outside a face plane; a box whose vertices carry
+    float32 rounding fails that test, and the caller then casts through Embree)."""
     v = np.asarray(verts, float)
     f = np.asarray(faces, np.int64)
     if f.ndim != 2 or f.shape[1] != 3 or len(f) < 4:
@@ -240,7 +247,10 @@ def convex_planes(verts: np.ndarray, faces: np.ndarray, tol: float = 1e-9) -> np
     if size <= 0 or norm.min() <= 1e-12 * size * size:
         return None
     n /= norm[:, None]
-    if np.einsum("ij,ij->i", a, np.cross(b, c)).sum() < 0:  # inward-facing: flip
+    volume = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0
+    if abs(volume) <= 1e-6 * size ** 3:  # flat (e.g. a two-sided card): its planes bound no solid
+        return None
+    if volume < 0:  # inward-facing: flip
         n = -n
     h = np.einsum("ij,ij->i", n, a)
     if (v @ n.T - h).max() > tol * size:
@@ -249,29 +259,33 @@ def convex_planes(verts: np.ndarray, faces: np.ndarray, tol: float = 1e-9) -> np
     return np.column_stack([n, h])[np.sort(first)]
 
 
-def _convex_merge_np(depth: np.ndarray, xs, ys, R, o, planes, u0: int, u1: int, v0: int, v1: int, near, far
-                     ) -> None:
-    """avlib.sim.kernels._convex_merge_py in numpy (depth (H*W,) float32 in place): the same float32 directions,
-    float64 plane arithmetic and clipping, bit for bit."""
-    if u0 > u1 or v0 > v1:
+def _convex_merge_np(depth: np.ndarray, raw: np.ndarray, xs, ys, R, o, planes, u0: int, u1: int, v0: int, v1: int,
+                     near, far) -> None:
+    """avlib.sim.kernels._convex_merge_py in numpy (depth (H*W,) float32 in place; raw (H*W,) the table's
+    unclipped hits, inf or NaN on a miss): the same float64 plane arithmetic and clipping, bit for bit."""
+    if u0 > u1 or v0 > v1 or len(planes) == 0:
         return
-    x, y = xs[u0:u1 + 1][None, :], ys[v0:v1 + 1][:, None]
-    dx, dy, dz = (((R[k, 0] * x + R[k, 1] * y) + R[k, 2]).astype(np.float64) for k in range(3))
+    x = xs[u0:u1 + 1].astype(np.float64)[None, :]
+    y = ys[v0:v1 + 1].astype(np.float64)[:, None]
     o0, o1, o2 = (np.float64(q) for q in o)
-    tin = np.full(dx.shape, -np.inf)
-    tout = np.full(dx.shape, np.inf)
+    Rd = np.asarray(R, np.float64)
+    tin = np.full((len(y), x.shape[1]), -np.inf)
+    tout = np.full_like(tin, np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
         for n0, n1, n2, h in planes:
-            num = h - ((n0 * o0 + n1 * o1) + n2 * o2)
-            nd = (n0 * dx + n1 * dy) + n2 * dz
-            t = num / nd
+            a, b, c = ((n0 * Rd[0, col] + n1 * Rd[1, col]) + n2 * Rd[2, col] for col in range(3))
+            q = h - ((n0 * o0 + n1 * o1) + n2 * o2)
+            nd = a * x + (b * y + c)
+            t = q / nd
             tin = np.where((nd < 0) & (t > tin), t, tin)
-            tout = np.where((nd > 0) & (t < tout), t, tout)
-            if num < 0:  # parallel to the plane, outside it
-                tout = np.where(~(nd < 0) & ~(nd > 0), -np.inf, tout)
+            hit_out = (nd > 0) & (t < tout)
+            if q < 0:  # outside this plane: a ray parallel to it misses
+                tout = np.where(hit_out, t, np.where((nd == 0) | (nd != nd), -np.inf, tout))
+            else:
+                tout = np.where(hit_out, t, tout)
     t32 = np.where(tin > 0, tin, tout).astype(np.float32)
     block = depth.reshape(len(ys), len(xs))[v0:v1 + 1, u0:u1 + 1]
-    upd = (tin <= tout) & (tout > 0) & ~(block <= t32)
+    upd = (tin <= tout) & (tout > 0) & ~(raw.reshape(len(ys), len(xs))[v0:v1 + 1, u0:u1 + 1] <= t32)
     block[upd] = np.where((t32 >= near) & (t32 <= far), t32, np.float32(np.nan))[upd]
 
 
