@@ -134,12 +134,13 @@ def test_views_without_a_convex_mesh_are_embree_bit_for_bit(ycb_root):
 
 
 def test_a_table_nearer_than_near_still_hides_the_prism(prism, monkeypatch):
-    """A camera beside the table, 2 cm below its top, looking at the prism: every ray towards it enters the table's
-    side face 5-6 cm away, nearer than `near`, so Embree returns NaN everywhere (nothing else is in view). The
-    convex path compares with the table's unclipped hits and agrees; comparing with the clipped depth would show
-    the prism through the table."""
+    """A camera beside the table, 3 cm below its top, looking at the prism: every ray towards it enters the table's
+    side face about 5 cm away, nearer than `near`, so Embree returns NaN everywhere (nothing else is in view; the
+    prism's top is 7 mm below the line of sight over the table's edge). The convex path, compiled and in numpy,
+    compares with the table's unclipped hits and agrees; comparing with the clipped depth would show the prism
+    through the table."""
     lo, hi = (np.asarray(b, float) for b in prism.renderer("open3d").box)
-    o = np.array([hi[0] + 0.05, 0.5 * (lo[1] + hi[1]), hi[2] - 0.02])
+    o = np.array([hi[0] + 0.05, 0.5 * (lo[1] + hi[1]), hi[2] - 0.03])
     z = prism.object_vertices_world().mean(0) - o
     z /= np.linalg.norm(z)
     x = np.cross(z, [0.0, 0.0, 1.0])
@@ -150,6 +151,12 @@ def test_a_table_nearer_than_near_still_hides_the_prism(prism, monkeypatch):
     conv, emb = prism.renderer("convex"), prism.renderer("open3d")
     a, b = conv.render(T), emb.render(T)
     assert np.isnan(b).all() and np.isnan(a).all()
+    with monkeypatch.context() as m:  # the numpy path (as without numba) too
+        m.setattr(scene_mod, "convex_merge", None)
+        m.setattr(scene_mod, "table_depth", None)
+        assert np.isnan(conv.render(T)).all()
+        m.setattr(conv, "_dmax", 0.0)
+        assert np.isfinite(conv.render(T)).sum() > 1000
     monkeypatch.setattr(conv, "_dmax", 0.0)  # skip the unclipped table: the prism shows through it
     assert np.isfinite(conv.render(T)).sum() > 1000
 

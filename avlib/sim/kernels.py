@@ -175,8 +175,6 @@ pixel_rays = njit(_pixel_rays_py)
 scatter_clipped = njit(_scatter_clipped_py)
 
 
-
-
 def _convex_merge_py(depth, raw, xs, ys, R, o, planes, u0, u1, v0, v1, near, far):
     """In place on depth (H*W,) float32, row-major, the table box's clipped z-depth (table_depth): each pixel of
     the rectangle [u0,u1] x [v0,v1] whose ray enters the convex polyhedron `planes` (k,4 float64, world: unit
