@@ -1,9 +1,7 @@
 """The renderer "convex": a closed convex mesh (the training prisms) hit where its face planes say, not through
-Embree. Checked against an independent float64 ray-triangle test, against Embree, on the fall-backs (other meshes,
-a table nearer than `near`) and on the generator's labels."""
+Embree. Checked against an independent float64 ray-triangle test, against Embree, on other meshes and with a table
+nearer than `near`; the generator's labels with it: tests/test_ssl_committed.py."""
 from __future__ import annotations
-
-import dataclasses
 
 import numpy as np
 import pytest
@@ -164,24 +162,3 @@ def test_a_table_nearer_than_near_still_hides_the_prism(prism, monkeypatch):
 def test_unknown_renderer_names_the_three(prism):
     with pytest.raises(ValueError, match="'open3d'.*'convex'.*'pybullet'"):
         prism.renderer("embree")
-
-
-def test_the_generator_gives_the_same_labels_with_either_renderer():
-    """One seeded training pose: labels, steps and paths are those of the Embree renderer (the states differ in
-    their last bits). benchmarks/ssl_generator.py --renderer convex checks the 20 default poses."""
-    from avlib.learning import selfsup
-    from avlib.study.dispatch import drop_pose_scene
-
-    task = selfsup.make_ssl_tasks(("prism_10x8x4",), 2)[1]
-    params = selfsup.GenParams(tree="d1", rounds=1)
-    cfg = paper()
-    rows = {}
-    for name in ("open3d", "convex"):
-        drop_pose_scene()
-        c = cfg.with_(sim=dataclasses.replace(cfg.sim, renderer=name))
-        rows[name] = selfsup.generate_task(task, config=c, params=params)["rows"]
-    drop_pose_scene()
-    key = ("home_node", "label", "steps", "path_dirs")
-    assert len(rows["open3d"]) >= 3
-    assert [[r[k] for k in key] for r in rows["convex"]] == [[r[k] for k in key] for r in rows["open3d"]]
-    assert any(not np.array_equal(a["state"], b["state"]) for a, b in zip(rows["convex"], rows["open3d"]))
