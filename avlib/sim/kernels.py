@@ -220,18 +220,13 @@ def _convex_merge_py(depth, raw, xs, ys, R, o, planes, u0, u1, v0, v1, near, far
             a = A[i]
             cb = B[i] * y + C[i]
             q = num[i]
-            if q < 0.0:  # outside this plane: a ray parallel to it misses
-                for j in range(m):
-                    nd = a * x[j] + cb
-                    t = q / nd
-                    tin[j] = t if (nd < 0.0) & (t > tin[j]) else tin[j]
-                    tout[j] = t if (nd > 0.0) & (t < tout[j]) else (-inf if (nd == 0.0) | (nd != nd) else tout[j])
-            else:
-                for j in range(m):
-                    nd = a * x[j] + cb
-                    t = q / nd
-                    tin[j] = t if (nd < 0.0) & (t > tin[j]) else tin[j]
-                    tout[j] = t if (nd > 0.0) & (t < tout[j]) else tout[j]
+            par = -inf if q < 0.0 else inf  # a ray parallel to the plane: it misses when outside it (q < 0)
+            for j in range(m):
+                nd = a * x[j] + cb
+                t = q / nd
+                tin[j] = t if (nd < 0.0) & (t > tin[j]) else tin[j]
+                tout[j] = t if (nd > 0.0) & (t < tout[j]) else (min(tout[j], par) if (nd == 0.0) | (nd != nd)
+                                                                else tout[j])
         base = r * W + u0
         for j in range(m):
             if (tin[j] <= tout[j]) & (tout[j] > 0.0):

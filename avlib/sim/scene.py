@@ -278,11 +278,8 @@ def _convex_merge_np(depth: np.ndarray, raw: np.ndarray, xs, ys, R, o, planes, u
             nd = a * x + (b * y + c)
             t = q / nd
             tin = np.where((nd < 0) & (t > tin), t, tin)
-            hit_out = (nd > 0) & (t < tout)
-            if q < 0:  # outside this plane: a ray parallel to it misses
-                tout = np.where(hit_out, t, np.where((nd == 0) | (nd != nd), -np.inf, tout))
-            else:
-                tout = np.where(hit_out, t, tout)
+            par = -np.inf if q < 0 else np.inf  # a ray parallel to the plane: it misses when outside it (q < 0)
+            tout = np.where((nd > 0) & (t < tout), t, np.where((nd == 0) | (nd != nd), np.minimum(tout, par), tout))
     t32 = np.where(tin > 0, tin, tout).astype(np.float32)
     block = depth.reshape(len(ys), len(xs))[v0:v1 + 1, u0:u1 + 1]
     upd = (tin <= tout) & (tout > 0) & ~(raw.reshape(len(ys), len(xs))[v0:v1 + 1, u0:u1 + 1] <= t32)
