@@ -300,8 +300,8 @@ def main() -> None:
     ap.add_argument("--stages", action="store_true",
                     help="also time rendering, perception, the keep mask and grasp synthesis per call")
     ap.add_argument("--renderer", default=None, choices=("open3d", "convex", "pybullet"),
-                    help="the scenes' renderer (default: the configuration's, open3d); convex: convex meshes (the "
-                         "prisms) hit by their face planes instead of Embree (other rows' bits)")
+                    help="the scenes' renderer (default: the generator's, selfsup.training_config(): convex, the "
+                         "prisms hit by their face planes; open3d: Embree, other rows' bits)")
     a = ap.parse_args()
     import avlib
 
@@ -318,9 +318,9 @@ def main() -> None:
     if a.renderer:
         from dataclasses import replace
 
-        from avlib.config import paper
+        from avlib.learning.selfsup import training_config
 
-        config = paper()
+        config = training_config()
         config = config.with_(sim=replace(config.sim, renderer=a.renderer))
     if a.rows and (a.stages or a.json or a.alone or a.scenes or a.sample_scenes or a.renderer):
         raise SystemExit("--rows reads a finished run: --stages, --json, --alone, --scenes, --sample-scenes and "

@@ -1,8 +1,9 @@
 """The generator gives the committed paper-size training rows (results/models/ssl/data.parquet) on seeded poses:
-issue 11's "the same labels as the old generator on a seeded set", as a test. With the default renderer the rows
-are the committed ones (numbers to 1e-9, the tolerance of benchmarks/reproduce_check.py: last bits may differ
-between CPUs); with the opt-in renderer "convex" (docs/choices.md C32) the labels, steps, paths and known steps
-are the committed ones and the state vectors differ in their last bits."""
+issue 11's "the same labels as the old generator on a seeded set", as a test. With the generator's configuration
+(`selfsup.training_config()`, the renderer "convex", docs/choices.md C32) the rows are the committed ones (numbers to
+1e-9, the tolerance of benchmarks/reproduce_check.py: last bits may differ between CPUs); with Embree ("open3d",
+the renderer the data was generated with before C32) the labels, steps, paths and known steps are the committed
+ones and the state vectors differ in their last bits."""
 from __future__ import annotations
 
 import dataclasses
@@ -21,10 +22,12 @@ DATA = RESULTS_DIR / "models" / "ssl" / "data.parquet"
 POSES = (("prism_10x8x4", 9), ("prism_20x6x5", 7))  # two of the 20 seeded poses of benchmarks/ssl_generator.py
 
 
-def _generated(obj: str, k: int, renderer: str) -> list[dict]:
+def _generated(obj: str, k: int, renderer: str | None) -> list[dict]:
     task = next(t for t in selfsup.make_ssl_tasks((obj,), k + 1) if t.pose_number == k)
-    cfg = paper()
-    cfg = cfg.with_(sim=dataclasses.replace(cfg.sim, renderer=renderer))
+    cfg = None  # the generator's default, selfsup.training_config()
+    if renderer is not None:
+        cfg = paper()
+        cfg = cfg.with_(sim=dataclasses.replace(cfg.sim, renderer=renderer))
     drop_pose_scene()
     try:
         rows = selfsup.generate_task(task, config=cfg)["rows"]
@@ -33,7 +36,13 @@ def _generated(obj: str, k: int, renderer: str) -> list[dict]:
     return sorted(rows, key=lambda r: r["home_node"])
 
 
-@pytest.mark.parametrize("renderer", ["open3d", "convex"])
+def test_the_training_configuration_is_the_paper_one_with_the_convex_renderer():
+    cfg = selfsup.training_config()
+    assert cfg.sim.renderer == "convex" and cfg.with_(sim=paper().sim) == paper()
+    assert selfsup.training_config() is cfg  # one object: the worker's scene cache is keyed by it
+
+
+@pytest.mark.parametrize("renderer", [None, "open3d"])
 def test_seeded_poses_give_the_committed_training_rows(renderer):
     data = pd.read_parquet(DATA)
     n_rows = 0
@@ -49,11 +58,11 @@ def test_seeded_poses_give_the_committed_training_rows(renderer):
             assert list(r["known_steps"]) == [int(w[c]) for c in selfsup.KNOWN_COLUMNS], where
             state = np.asarray(r["state"], float)
             committed = w[list(selfsup.STATE_COLUMNS)].to_numpy(float)
-            if renderer == "open3d":
+            if renderer is None:
                 assert np.allclose(state, committed, rtol=0, atol=1e-9), where
                 assert r["quality"] == pytest.approx(w["quality"], abs=1e-9), where
             differ += int(not np.array_equal(state, committed))
             n_rows += 1
     assert n_rows >= 10
-    if renderer == "convex":
-        assert differ > 0  # it renders other bits: the check above is on labels, not on a copy of open3d
+    if renderer == "open3d":
+        assert differ > 0  # Embree renders other bits: the check above is on labels, not on a copy of convex

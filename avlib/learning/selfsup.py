@@ -19,7 +19,10 @@ Data generation, per random object pose (one benchmark task, policy "ssl"):
     direction of each successful walk, a child home pose's solution; 0 = none found). It is a lower bound of the
     set of directions that work (a direction a walk never tried may work too); the label is unchanged by it.
 Every viewpoint of a scene is rendered once (ViewCache) and grasp synthesis is memoised by the set of views, both
-shared between the poses of one scene (object, stable pose, yaw; `generate_task`).
+shared between the poses of one scene (object, stable pose, yaw; `generate_task`). The scenes are rendered with
+`training_config()`: the paper's configuration with the renderer "convex" (docs/choices.md C32), which hits the
+closed convex training prisms by their face planes (float64) instead of casting them through Embree, 3-5x faster per
+view; any other mesh renders as "open3d", bit for bit.
 
 Storage (``out`` = results/models/ssl by default):
   gen/            the resumable benchmark store (avlib.study.run_benchmark): one row per pose with its rows
@@ -57,6 +60,7 @@ if TYPE_CHECKING:
     from avlib.perception.state import EnvironmentState
     from avlib.study.tasks import Task
 
+TRAINING_RENDERER = "convex"  # the renderer of the training scenes (docs/choices.md C32)
 DATA_FILE = "data.parquet"
 GEN_DIR = "gen"
 PARAMS_FILE = "ssl_params.json"
@@ -340,6 +344,16 @@ def _training_row(h: _HomePose, best: _Solution) -> dict:
             "state": [round(float(v), 6) for v in x]}
 
 
+@functools.lru_cache(maxsize=1)
+def training_config() -> AvConfig:
+    """The configuration of the training scenes: `paper()` with sim.renderer = TRAINING_RENDERER ("convex"). One
+    object per process, as the scene cache is keyed by the configuration object."""
+    from avlib.config import paper
+
+    cfg = paper()
+    return cfg.with_(sim=dataclasses.replace(cfg.sim, renderer=TRAINING_RENDERER))
+
+
 def generate_task(task: Task, config: AvConfig | None = None, params: GenParams = GenParams()) -> dict:
     """avlib.study episode function: the training rows of one (object, pose_index, yaw) in one row.
 
@@ -347,9 +361,9 @@ def generate_task(task: Task, config: AvConfig | None = None, params: GenParams 
     the same (object, stable pose, yaw) (avlib.study.dispatch.pose_scene; the runner hands a worker every pose of a
     scene in a row): 2000 training poses hold about 800 distinct scenes. Rows do not depend on it (a fused state
     and its grasp depend only on the view set); n_views and n_syntheses count what this pose added."""
-    from avlib.study.dispatch import default_config, dropping_scene_on_error, pose_scene
+    from avlib.study.dispatch import dropping_scene_on_error, pose_scene
 
-    cfg = config or default_config()
+    cfg = config or training_config()
     t0 = time.perf_counter()
     _, cache = pose_scene(task, cfg)
     with dropping_scene_on_error():
@@ -377,9 +391,11 @@ def generate(n_poses: int, out: str | Path | None = None, *, objects: Sequence[s
              seed: int = 0, workers: int = 1, executor: str | None = None, params: GenParams = GenParams(),
              config: AvConfig | None = None, progress: bool = True, force: bool = False) -> pd.DataFrame:
     """Generate (resumably) the rows of poses 0..n_poses-1 of each object into <out>/gen and write the flat
-    <out>/data.parquet of every pose stored there. Returns the flat DataFrame."""
+    <out>/data.parquet of every pose stored there. Returns the flat DataFrame. `config` defaults to
+    `training_config()`; a store refuses to mix rows of another configuration."""
     from avlib.study.runner import run_benchmark
 
+    config = training_config() if config is None else config
     out = ssl_model_dir(out)
     gen_dir = out / GEN_DIR
     _check_params(gen_dir, params, objects, force)
