@@ -75,12 +75,14 @@ the filing code 8c72dcf, new / filed / filed / new, 64.9 / 147.5 / 151.4 / 51.3 
 2.38 s (2.3-3.0x), the same labels, steps and paths on 20 of 20. `--poses 5 --stages`: render 3.65 ms, perception
 3.50 ms, keep mask 0.23 ms per view, synthesis 4.44 ms per call (29 / 28 / 2 / 36 %).
 
-`--renderer convex` runs the generator with the opt-in renderer that hits the prisms by their face planes instead
-of Embree (docs/choices.md C32): other bits, so compare labels, steps and paths only. On 2026-12-25 (a slow spell),
-against 117ba05's avlib in the order default / convex / convex / default: the 20 default poses 59.2 / 44.3 / 41.0 /
-59.8 s (medians 2.91 / 1.91 / 1.89 / 2.90 s); `--scenes 5` 55.3 / 36.5 / 39.0 / 50.5 s (medians 1.76 / 1.10 / 1.39 /
-1.67 s); `--sample-scenes 6` 71.0 / 52.7 / 55.4 / 72.8 s (medians 1.59 / 1.11 / 1.17 / 1.66 s); the same labels, steps
-and paths on 20 of 20, 27 of 27 and 39 of 39 poses.
+Since d347598 the generator renders with `selfsup.training_config()`, the renderer `convex` (the prisms hit by their
+face planes instead of Embree, docs/choices.md C32), and so does this script; `--renderer open3d` runs it with
+Embree, as the generator was before (other bits: compare labels, steps and paths only). Measured before the switch,
+as `--renderer convex` on 2026-12-25 (a slow spell), against 117ba05's avlib in the order Embree / convex / convex /
+Embree: the 20 default poses 59.2 / 44.3 / 41.0 / 59.8 s (medians 2.91 / 1.91 / 1.89 / 2.90 s); `--scenes 5` 55.3 /
+36.5 / 39.0 / 50.5 s (medians 1.76 / 1.10 / 1.39 / 1.67 s); `--sample-scenes 6` 71.0 / 52.7 / 55.4 / 72.8 s (medians
+1.59 / 1.11 / 1.17 / 1.66 s); the same labels, steps and paths on 20 of 20, 27 of 27 and 39 of 39 poses. After it:
+README, "The generator's speed".
 
 Since 2026-12-24 the script runs with one BLAS/OpenMP thread (unless the environment sets another number), as the
 generator's worker processes do; the measurements above ran with the library defaults (two threads on two cores).
