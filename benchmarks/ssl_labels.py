@@ -5,7 +5,7 @@ Embree): the same 2000 poses and home poses, other depth bits. Rows are matched 
 For every row whose label, steps or path differ it says why, as far as the tables tell:
 
   tie          same steps, other label, and each table knows the other's label to reach a grasp in those steps
-               (known0..known7): two equally short directions, told apart by grasp quality (its last bits differ)
+               (known0..known7): two equally short directions, told apart by grasp quality, which moved
   other label  same steps, other label, at least one table does not know the other's label at those steps: a view
                set on the way got another grasp answer, so the seeded walks went elsewhere
   other path   same label and steps, other path after the first move

@@ -38,7 +38,7 @@ def _generated(obj: str, k: int, renderer: str | None) -> list[dict]:
 
 def test_the_training_configuration_is_the_paper_one_with_the_convex_renderer():
     cfg = selfsup.training_config()
-    assert cfg.sim.renderer == "convex" and cfg.with_(sim=paper().sim) == paper()
+    assert cfg.sim == dataclasses.replace(paper().sim, renderer="convex") and cfg.with_(sim=paper().sim) == paper()
     assert selfsup.training_config() is cfg  # one object: the worker's scene cache is keyed by it
 
 
