@@ -748,7 +748,13 @@ def test_no_grasp_proved_before_the_patch_test_is_the_full_searchs_answer():
         n, curv, _ = contact_normals(s, cfg)
         full = synthesize(s, info={})  # with info the search never takes the shortcut
         fast = synthesize(s)
-        if _axis_blocks_all(P, U, n, _height_curvature_ok(P, n, curv, cfg), cfg):
+        ok = _height_curvature_ok(P, n, curv, cfg)
+        blocked = _axis_blocks_all(P, U, n, ok, cfg)
+        # neither depends on the normals' signs (synthesis asks them before orienting the normals)
+        flipped = n * np.where(rng.random(len(n)) < 0.5, -1.0, 1.0)[:, None]
+        assert np.array_equal(_height_curvature_ok(P, flipped, curv, cfg), ok)
+        assert _axis_blocks_all(P, U, flipped, ok, cfg) == blocked
+        if blocked:
             proved += 1
             assert full is None
         assert (fast is None) == (full is None)

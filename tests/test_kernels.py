@@ -19,7 +19,7 @@ from avlib import jit  # noqa: E402
 from avlib.config import paper  # noqa: E402
 from avlib.geometry import Viewpoint  # noqa: E402
 
-PERCEPTION_KERNELS = ("heights_table", "indices_above", "world_crop", "plane_band", "abs_band", "z_band",
+PERCEPTION_KERNELS = ("heights_table", "indices_above", "world_crop", "plane_band", "abs_band", "z_band", "z_histogram",
                       "voxel_sums_packed", "merge_voxel_sums_packed", "keep_mask", "rectangle_inside_support")
 
 
@@ -277,6 +277,22 @@ def test_plane_fit_and_object_extraction_match_numpy(monkeypatch):
         results.append(out)
     assert results[0] == results[1]
     assert all(0 < len(c) for _, c in results[0])
+
+
+def test_the_table_height_histogram_counts_what_numpy_counts():
+    """kernels.z_histogram gives np.histogram's counts: heights on the edges (the last bin closed on the right),
+    outside them, NaN and infinite, and the table plane's own bins."""
+    rng = np.random.default_rng(11)
+    bins = np.arange(0.7 - 0.03, 0.7 + 0.03 + 1e-9, 0.0025)
+    z = np.concatenate([0.7 + 0.01 * rng.normal(size=5000), bins, bins[[0, -1, -1]], [0.6, 0.8, np.nan, np.inf,
+                                                                                      -np.inf],
+                        np.nextafter(bins, np.inf), np.nextafter(bins, -np.inf)])
+    pts = np.column_stack([rng.uniform(size=len(z)), rng.uniform(size=len(z)), z])
+    for edges in (bins, np.array([0.69, 0.7]), np.array([0.0, 0.5, 0.5, 1.0]), np.array([0.7])):
+        with np.errstate(invalid="ignore"):
+            want = np.histogram(pts[:, 2], bins=edges)[0]
+        assert np.array_equal(pk.z_histogram(pts, edges), want), edges
+    assert pk.z_histogram(pts, bins).sum() > 5000
 
 
 def test_float32_points_keep_the_numpy_arithmetic(monkeypatch):

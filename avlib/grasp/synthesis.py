@@ -334,14 +334,10 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
         return None
     th = float(state.table_height)
 
-    # 3.1-3.2
+    # 3.1, and the height and curvature filter of 3.3 (neither it nor the no-grasp proof depends on the normals'
+    # signs, so both run before the orientation, which a proved "no grasp" then skips)
     normals, curv = normals_and_curvature(P, cfg.k_normals)
-    centroid = object_centroid(P, U)
     near_u = NearPoints(U, 1.5 * cfg.voxel)  # the orientation's counts and the proof's axis-cube test
-    normals = _orient(P, normals, U, th, centroid, cfg, near_u)
-    t1 = time.perf_counter()
-
-    # 3.3
     ok = _height_curvature_ok(P, normals, curv, cfg)
     info["n_curvature_height_ok"] = int(ok.sum())
     if (not funnel and cfg.patch_filter and not cfg.planar_candidates
@@ -349,6 +345,12 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
         info["stage"] = "axis_boxes"  # proved without the contact-patch test (`_axis_blocks_all`)
         info["t_total"] = time.perf_counter() - t0
         return None
+    # 3.2 and the orientation
+    centroid = object_centroid(P, U)
+    normals = _orient(P, normals, U, th, centroid, cfg, near_u)
+    t1 = time.perf_counter()
+
+    # 3.3, the contact-patch test
     usable = _usable_contacts(P, normals, ok, cfg)
     info["n_usable"] = len(usable)
     t2 = time.perf_counter()
@@ -398,7 +400,7 @@ CandidateArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 def _height_curvature_ok(P: np.ndarray, normals: np.ndarray, curv: np.ndarray, cfg: GraspConfig) -> np.ndarray:
     """3.3 before the contact-patch test: a mask over the object cloud P (world m) of the points at least
     cfg.min_height above its lowest point with curvature <= curvature_factor x the mean (and, with
-    max_neighbour_offset, a centred neighbourhood)."""
+    max_neighbour_offset, a centred neighbourhood). The same mask bit for bit whatever the normals' signs."""
     ok = P[:, 2] >= P[:, 2].min() + cfg.min_height
     if cfg.curvature_filter:
         ok &= curv <= cfg.curvature_factor * curv.mean()
@@ -429,7 +431,10 @@ def _axis_blocks_all(P: np.ndarray, U: np.ndarray, normals: np.ndarray, ok: np.n
     thin candidates (a pair of usable points would be a pair of `ok` points; a thin candidate depends only on its
     point), and each is blocked in `GripperChecker.iter_free` by the same ball test, so synthesis finds no grasp:
     the same None as the full search, without the patch test. False when that cannot be shown (most often: a
-    pair exists), and then the full search runs. Not used with planar candidates (they come from P alone)."""
+    pair exists), and then the full search runs. Not used with planar candidates (they come from P alone).
+    The answer does not depend on the normals' signs (a pair's quality ignores them; flipping a normal swaps its
+    thin candidate's two contacts, which gives the same two cube centres bit for bit), so `synthesize` asks it
+    before orienting them."""
     H = np.flatnonzero(ok)
     if kernels.pair_may_exist is not None:  # compiled: every pair, with margins (False: the call below finds none)
         if len(H) >= 2 and kernels.pair_may_exist(P[H], normals[H], cfg.max_width - cfg.voxel + 1e-9, cfg.voxel,

@@ -228,7 +228,10 @@ def fit_table_plane(points: np.ndarray, table_z: float, cfg: PerceptionConfig,
     sample = near[::step]
     if cfg.table_method == "histogram":
         bins = np.arange(table_z - cfg.table_search, table_z + cfg.table_search + 1e-9, 0.0025)
-        hist, edges = np.histogram(sample[:, 2], bins=bins)
+        if _compiled(kernels.z_histogram, sample):
+            hist, edges = kernels.z_histogram(sample, bins), bins  # np.histogram's counts, without its sort
+        else:
+            hist, edges = np.histogram(sample[:, 2], bins=bins)
         k = int(np.argmax(hist))
         zc = 0.5 * (edges[k] + edges[k + 1])
         a, b, c = 0.0, 0.0, zc

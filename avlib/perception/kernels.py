@@ -431,7 +431,34 @@ def _merge_voxel_sums_py(keys, sums, counts):
     return _by_key(vkeys, out_s, out_c, m)
 
 
+def _z_histogram_py(pts, edges):
+    """np.histogram(pts[:, 2], bins=edges)[0] for increasing edges (m + 1,): per bin i the points with
+    edges[i] <= z < edges[i + 1], the last bin closed on the right (the counts numpy's sort and searchsorted give;
+    only comparisons, so the same counts; NaN and infinite z fall outside, as there). pts (n,3) float64."""
+    m = edges.shape[0] - 1
+    out = np.zeros(max(m, 0), np.int64)
+    if m < 1:
+        return out
+    lo = edges[0]
+    hi = edges[m]
+    for i in range(pts.shape[0]):
+        z = pts[i, 2]
+        if not (z >= lo and z <= hi):
+            continue
+        a = 0  # the last edge index a with edges[a] <= z (edges[0] <= z holds), by bisection over [0, m]
+        b = m
+        while b - a > 1:
+            h = (a + b) // 2
+            if edges[h] <= z:
+                a = h
+            else:
+                b = h
+        out[a] += 1  # a < m: z equal to the last edge falls in the last bin, closed on the right
+    return out
+
+
 heights_table = njit(_heights_table_py)
+z_histogram = njit(_z_histogram_py)
 merge_voxel_sums_packed = njit(_merge_voxel_sums_py)
 rectangle_inside_support = njit(_rectangle_inside_support_py)
 keep_mask = njit(_keep_mask_py)

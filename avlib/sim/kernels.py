@@ -36,7 +36,8 @@ def _table_depth_py(xs, ys, R, o, lo, hi, near, far):
     """(H*W,) float32 clipped z-depth of the box [lo, hi] alone, row-major. xs (W,), ys (H,): the camera ray's x per
     column and y per row; R (3,3), o, lo, hi (3,), near, far: all float32. Every pixel computes both the top-face
     hit and the slab test and selects one as _ray_box_top_first does (branch-free: about 4x quicker than
-    testing only the rays that miss the top, as the numpy code does)."""
+    testing only the rays that miss the top, as the numpy code does). From straight above the box only the top face
+    can be hit, and the slab tests are skipped (about 3x quicker again; about half the generator's views)."""
     W = xs.shape[0]
     H = ys.shape[0]
     out = np.empty(H * W, np.float32)
@@ -49,6 +50,22 @@ def _table_depth_py(xs, ys, R, o, lo, hi, near, far):
     above = o2 > hi2
     side = not (lo0 <= o0 and o0 <= hi0 and lo1 <= o1 and o1 <= hi1)  # not straight above: a side may be hit
     num = hi2 - o2
+    if above and not side:  # straight above the box: a ray meets the top face or nothing (the loop below's d)
+        for r in range(H):
+            a0 = r01 * ys[r]
+            a1 = r11 * ys[r]
+            a2 = r21 * ys[r]
+            base = r * W
+            for c in range(W):
+                dx = (r00 * xs[c] + a0) + r02
+                dy = (r10 * xs[c] + a1) + r12
+                dz = (r20 * xs[c] + a2) + r22
+                t = num / dz
+                x = o0 + t * dx
+                y = o1 + t * dy
+                d = t if (t > 0) & (x >= lo0) & (x <= hi0) & (y >= lo1) & (y <= hi1) else inf
+                out[base + c] = d if (d >= near) & (d <= far) else nan
+        return out
     for r in range(H):
         a0 = r01 * ys[r]
         a1 = r11 * ys[r]
