@@ -47,7 +47,7 @@ def test_kernels_are_compiled_and_avlib_numba_0_disables_them(monkeypatch):
     assert all(getattr(scene_mod, n) is not None for n in ("table_depth", "polygon_pixels", "pixel_rays",
                                                            "scatter_clipped", "convex_merge"))
     assert all(getattr(pk, n) is not None for n in PERCEPTION_KERNELS + ("grid_build", "near_status"))
-    assert gk.pair_may_exist is not None
+    assert all(getattr(gk, n) is not None for n in ("pair_may_exist", "box_neighbours", "hull_links", "scatter_max"))
     monkeypatch.setenv(jit.DISABLE_ENV, "0")
     assert not jit.enabled() and jit.njit(lambda x: x) is None
 
@@ -412,6 +412,79 @@ def test_the_no_grasp_proof_decides_the_same_without_the_pair_kernel(prism_scene
     monkeypatch.setattr(pk, "grid_build", None)  # and the axis cubes' test by k-d tree
     assert [_axis_blocks_all(P, U, n, ok, cfg) for P, U, n, ok in inputs] == compiled
     assert any(compiled) and not all(compiled), compiled
+
+
+def test_patch_box_neighbours_are_the_numpy_ones_bit_for_bit(prism_scene, monkeypatch):
+    """The compiled loops of the contact-patch test (kernels.box_neighbours, kernels.hull_links) give numpy's
+    rows and float32 tangent coordinates and its hulls bit for bit, and so the same patch verdicts, on the fused states of a walk
+    around a prism; and on made-up pairs that sit on the box's faces, where the float32 comparisons decide."""
+    import math
+
+    from avlib.geometry import move
+    from avlib.grasp import kernels as gk
+    from avlib.grasp import patch
+    from avlib.grasp.synthesis import GraspConfig, _height_curvature_ok, contact_normals
+    from avlib.perception.capture import capture
+    from avlib.perception.normals import kdtree
+
+    cfg = GraspConfig()
+    pp = cfg.patch
+    vps = [Viewpoint(180.0, 180.0 / 7.0)]
+    for d in (0, 3, 3, 5):
+        vps.append(move(vps[-1], d))
+    inputs = []
+    for s in capture(prism_scene, vps).states:
+        P = s.object_points
+        n, curv, _ = contact_normals(s, cfg)
+        idx = np.flatnonzero(_height_curvature_ok(P, n, curv, cfg))
+        r = math.sqrt(pp.half_thickness ** 2 + 2 * pp.half_size ** 2)
+        inputs.append((P, n, idx, kdtree(P).query_pairs(r, output_type="ndarray")))
+    # on the box's faces: neighbours at exactly +-half extents along the axes of a point with normal z
+    face = np.array([[0.0, 0.0, 0.0]] + [[x, y, z] for x in (-pp.half_size, 0.0, pp.half_size)
+                                          for y in (-pp.half_size, pp.half_size, 0.0)
+                                          for z in (-pp.half_thickness, pp.half_thickness, 0.1, 0.0)])[:-1] + 0.3
+    inputs.append((face, np.tile([0.0, 0.0, 1.0], (len(face), 1)), np.arange(len(face)),
+                   np.array([(i, j) for i in range(len(face)) for j in range(i + 1, len(face))], np.int64)))
+
+    def hull(P, n, idx, prs):  # the hull rounds' input as patch_ok builds it, every row's sector points
+        rows, yl, zl = patch._box_neighbours(P, n, idx, prs, pp)
+        rmax, VY, VZ = patch._sector_farthest(rows, yl, zl, len(idx), pp.sectors)
+        flat = np.flatnonzero(rmax > 0)
+        vy, vz, vrow = patch._surrounded_rows(VY[flat], VZ[flat], flat // pp.sectors)
+        live, nxt = patch._convex_hull(vy, vz, vrow, pp.sectors)
+        return live, nxt[live]
+
+    def run():
+        return [(patch._box_neighbours(P, n, idx, prs, pp), hull(P, n, idx, prs),
+                 patch.patch_ok(P, n, idx, pp, pairs=prs)) for P, n, idx, prs in inputs]
+
+    compiled = run()
+    monkeypatch.setattr(gk, "box_neighbours", None)
+    monkeypatch.setattr(gk, "hull_links", None)
+    monkeypatch.setattr(gk, "scatter_max", None)
+    for (cb, ch, cok), (nb, nh, nok) in zip(compiled, run()):
+        assert all(a.dtype == b.dtype and bits(a) == bits(b) for a, b in zip(cb, nb))
+        assert all(bits(a) == bits(b) for a, b in zip(ch, nh))
+        assert np.array_equal(cok, nok)
+    assert sum(len(b[0]) for b, _, _ in compiled) > 1000 and any(ok.any() for _, _, ok in compiled)
+    assert sum(len(h[0]) for _, h, _ in compiled) > 100 and len(compiled[-1][0][0]) > 0
+
+
+def test_scatter_max_is_numpys_maximum_at():
+    """kernels.scatter_max does what np.maximum.at does, repeated keys, zeros, infinities and NaN included."""
+    from avlib.grasp import kernels as gk
+
+    rng = np.random.default_rng(3)
+    key = rng.integers(0, 40, 2000)
+    vals = rng.normal(size=2000)
+    vals[::97] = np.nan
+    vals[::89] = np.inf
+    vals[::83] = 0.0
+    for start in (np.zeros(40), np.full(40, -np.inf), np.where(np.arange(40) % 7 == 0, np.nan, 0.5)):
+        want, got = start.copy(), start.copy()
+        np.maximum.at(want, key, vals)
+        gk.scatter_max(got, key, vals)
+        assert bits(got) == bits(want)
 
 
 def _tree_count(U, q, r, cap, zmin=-np.inf):

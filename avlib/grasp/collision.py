@@ -126,7 +126,7 @@ class CollisionCloud:
         low = self.points[:, 2] < low_z
         self.parts = []
         for sel in (~low, low):
-            pts = np.ascontiguousarray(self.points[sel])
+            pts = np.compress(sel, self.points, axis=0)  # points[sel], contiguous, quicker for tall arrays
             if len(pts):
                 self.parts.append((pts, o3d.utility.Vector3dVector(pts), float(pts[:, 2].max())))
         self.n_box_tests = 0

@@ -1,7 +1,11 @@
-"""Compiled kernel of grasp synthesis's no-grasp proof (avlib.jit; None without numba)."""
+"""Compiled kernels of grasp synthesis (avlib.jit; None without numba): the no-grasp proof's pair test, and the
+contact-patch test's box neighbours, sector maxima and hull rounds (bit for bit the numpy code of
+avlib.grasp.patch's _box_neighbours, _sector_farthest and _convex_hull)."""
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from avlib.jit import njit
 
@@ -51,3 +55,107 @@ def _pair_may_exist_py(P, N, radius, voxel, max_width, min_quality):
 
 
 pair_may_exist = njit(_pair_may_exist_py)
+
+
+def _box_neighbours_py(pairs, row_of, P32, F0, F1, F2, ht, hs):
+    """The loop of avlib.grasp.patch._box_neighbours: for each point pair (a, b) of `pairs` (K,2) whose a is a
+    candidate row (row_of[a] >= 0), then for each whose b is, the neighbour's tangent coordinates about the
+    row's point, kept when inside the patch box. P32 (3,N) float32 points by coordinate; F0, F1, F2 (3,nc) float32:
+    each row's normal and tangent axes by coordinate; ht, hs float32 half extents. The same float32 operations
+    in numpy's order per pair (d = p_b - p_a; ((d0 f0 + d1 f1) + d2 f2), times -1 for the b rows) and float32
+    comparisons (numpy compares a float32 array with a Python float in float32). Returns (rows, y, z)."""
+    K = pairs.shape[0]
+    rows = np.empty(2 * K, np.int64)
+    ys = np.empty(2 * K)
+    zs = np.empty(2 * K)
+    n = 0
+    neg = np.float32(-1.0)
+    for side in range(2):
+        for k in range(K):
+            a = pairs[k, 0]
+            b = pairs[k, 1]
+            r = row_of[a] if side == 0 else row_of[b]
+            if r < 0:
+                continue
+            d0 = P32[0, b] - P32[0, a]
+            d1 = P32[1, b] - P32[1, a]
+            d2 = P32[2, b] - P32[2, a]
+            x = (d0 * F0[0, r] + d1 * F0[1, r]) + d2 * F0[2, r]
+            if not abs(x) <= ht:
+                continue
+            y = (d0 * F1[0, r] + d1 * F1[1, r]) + d2 * F1[2, r]
+            z = (d0 * F2[0, r] + d1 * F2[1, r]) + d2 * F2[2, r]
+            if side == 1:
+                y = y * neg
+                z = z * neg
+            if abs(y) <= hs and abs(z) <= hs:
+                rows[n] = r
+                ys[n] = np.float64(y)
+                zs[n] = np.float64(z)
+                n += 1
+    return rows[:n], ys[:n], zs[:n]
+
+
+box_neighbours = njit(_box_neighbours_py)
+
+
+def _hull_links_py(vy, vz, prev, nxt, rounds):
+    """The rounds of avlib.grasp.patch._convex_hull in one loop: each round marks every live vertex whose turn
+    (prev -> it -> next, the same float64 cross product) is <= 1e-14 as reflex, drops them all, and re-links each
+    live vertex's prev and next pointers past the dropped ones; stops after a round with none. prev and nxt (n,)
+    are updated in place. Returns the live vertex indices in increasing order (nxt is valid at them)."""
+    n = vy.shape[0]
+    alive = np.ones(n, np.bool_)
+    live = np.arange(n)
+    m = n
+    reflex = np.zeros(n, np.bool_)
+    for _ in range(rounds):
+        any_reflex = False
+        for j in range(m):
+            i = live[j]
+            p = prev[i]
+            q = nxt[i]
+            y0 = vy[i]
+            z0 = vz[i]
+            cross = (y0 - vy[p]) * (vz[q] - z0) - (z0 - vz[p]) * (vy[q] - y0)
+            reflex[j] = cross <= 1e-14
+            any_reflex |= reflex[j]
+        if not any_reflex:
+            break
+        k = 0
+        for j in range(m):
+            if reflex[j]:
+                alive[live[j]] = False
+            else:
+                live[k] = live[j]
+                k += 1
+        m = k
+        for j in range(m):  # a dropped vertex keeps its pointers, so chasing them is numpy's ptr[t] jumps
+            i = live[j]
+            t = prev[i]
+            while not alive[t]:
+                t = prev[t]
+            prev[i] = t
+        for j in range(m):
+            i = live[j]
+            t = nxt[i]
+            while not alive[t]:
+                t = nxt[t]
+            nxt[i] = t
+    return live[:m].copy()
+
+
+hull_links = njit(_hull_links_py)
+
+
+def _scatter_max_py(out, key, values):
+    """np.maximum.at(out, key, values) (out (m,) float64 updated in place; NaN propagates as np.maximum's)."""
+    for i in range(key.shape[0]):
+        k = key[i]
+        a = out[k]
+        b = values[i]
+        if a == a and (b != b or b > a):
+            out[k] = b
+
+
+scatter_max = njit(_scatter_max_py)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from avlib.grasp import kernels
 from avlib.perception.normals import kdtree, tangent_frames
 
 
@@ -156,6 +157,12 @@ def _box_neighbours(P: np.ndarray, normals: np.ndarray, cand: np.ndarray, pairs:
     nc = len(cand)
     row_of = np.full(len(P), -1)
     row_of[cand] = np.arange(nc)
+    if kernels.box_neighbours is not None and pairs.dtype == np.int64 and pairs.ndim == 2 and pairs.shape[1] == 2:
+        n = np.asarray(normals, float)[cand]
+        ey, ez = tangent_frames(n)
+        return kernels.box_neighbours(pairs, row_of, np.ascontiguousarray(P.T, dtype=np.float32),
+                                      *(np.ascontiguousarray(f.T, dtype=np.float32) for f in (n, ey, ez)),
+                                      np.float32(ht), np.float32(hs))  # compiled: the loop below, bit for bit
     # directed edges (row -> neighbour) in the row's tangent frame; float32 (errors ~1e-7 m)
     pa, pb = pairs[:, 0], pairs[:, 1]
     ra, rb = np.take(row_of, pa), np.take(row_of, pb)
@@ -198,7 +205,10 @@ def _sector_farthest(rows: np.ndarray, yl: np.ndarray, zl: np.ndarray, nc: int,
     sec = np.minimum(((np.arctan2(zl, yl) + math.pi) * (M / (2 * math.pi))).astype(np.int64), M - 1)
     key = rows * M + sec
     rmax = np.zeros(nc * M)
-    np.maximum.at(rmax, key, rho2)
+    if kernels.scatter_max is not None and key.dtype == np.int64 and rho2.dtype == np.float64:
+        kernels.scatter_max(rmax, key, rho2)  # compiled np.maximum.at (which takes 1-2 ms here)
+    else:
+        np.maximum.at(rmax, key, rho2)
     win = np.flatnonzero((rho2 > 0) & (rho2 == np.take(rmax, key)))
     VY = np.zeros(nc * M)
     VZ = np.zeros(nc * M)
@@ -251,6 +261,8 @@ def _convex_hull(vy: np.ndarray, vz: np.ndarray, vrow: np.ndarray, M: int) -> tu
     at live vertices).
     """
     prev, nxt, _, _ = _segments(vrow)
+    if kernels.hull_links is not None and vy.dtype == np.float64 and vz.dtype == np.float64:
+        return kernels.hull_links(vy, vz, prev, nxt, M), nxt  # compiled: the rounds below, the same hulls
     alive = np.ones(len(vrow), bool)
     live = np.arange(len(vrow))
     for _ in range(M):

@@ -274,7 +274,7 @@ def object_centroid(object_points: np.ndarray, unexplored_points: np.ndarray) ->
     U = np.asarray(unexplored_points, float).reshape(-1, 3)
     lo, hi = column_bounds(P)
     inside = in_bounds(U, lo, hi)
-    return np.concatenate([P, U[inside]]).mean(axis=0)
+    return np.concatenate([P, np.compress(inside, U, axis=0)]).mean(axis=0)
 
 
 def contact_normals(state: GraspInput, config: GraspConfig | None = None
@@ -542,7 +542,7 @@ def _first_collision_free(P, U, p1s, p2s, ws, qs, cfg: GraspConfig, accept, info
     cloud = np.concatenate([U, P])
     lo, hi = column_bounds(centres)
     lo, hi = lo - reach, hi + reach
-    cloud = cloud[in_bounds(cloud, lo, hi)]
+    cloud = np.compress(in_bounds(cloud, lo, hi), cloud, axis=0)  # cloud[mask], quicker for tall arrays
     checker = GripperChecker(cloud, sz, fz, cfg.finger_allowance, cfg.approach_pitches_deg, low_z)
     checker.classify = classify
     R_all, valid = base_frames(p1s, p2s)

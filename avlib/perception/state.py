@@ -283,7 +283,7 @@ class EnvironmentState:
     @cached_property
     def unexplored_points(self) -> np.ndarray:
         """(M,3) unexplored lattice points (including the layers below the table), world m."""
-        return self.lattice.candidates[self.unexplored_mask]
+        return np.compress(self.unexplored_mask, self.lattice.candidates, axis=0)  # = candidates[mask], 4x quicker
 
     @property
     def table_height(self) -> float:
