@@ -7,6 +7,7 @@ u = fx X / Z + cx, v = fy Y / Z + cy.
 """
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from dataclasses import dataclass
@@ -37,6 +38,14 @@ def camera_rays(cam: CameraConfig) -> np.ndarray:
     v = np.arange(cam.height, dtype=np.float64)
     uu, vv = np.meshgrid(u, v)
     return np.stack([(uu - cam.cx) / cam.fx, (vv - cam.cy) / cam.fy, np.ones_like(uu)], axis=-1)
+
+
+@functools.lru_cache(maxsize=4)
+def _camera_dirs32(cam: CameraConfig) -> np.ndarray:
+    """camera_rays(cam) as (H*W, 3) float32, read-only, built once per camera (7 ms each; one renderer per scene)."""
+    d = camera_rays(cam).reshape(-1, 3).astype(np.float32)
+    d.flags.writeable = False
+    return d
 
 
 def clip_depth(depth: np.ndarray, cam: CameraConfig) -> np.ndarray:
@@ -99,7 +108,7 @@ class Open3DRenderer:
         self._planes = convex_planes(*meshes[0]) if convex and len(meshes) == 1 and box is not None else None
         if convex:
             self.name = "convex"
-        self._dirs = camera_rays(cam).reshape(-1, 3).astype(np.float32)
+        self._dirs = _camera_dirs32(cam)
         # the x factor depends only on the column, the y factor only on the row (float32, as in _dirs)
         self._xs = np.ascontiguousarray(self._dirs[:cam.width, 0])
         self._ys = np.ascontiguousarray(self._dirs[::cam.width, 1])
