@@ -47,7 +47,8 @@ def test_kernels_are_compiled_and_avlib_numba_0_disables_them(monkeypatch):
     assert all(getattr(scene_mod, n) is not None for n in ("table_depth", "polygon_pixels", "pixel_rays",
                                                            "scatter_clipped", "convex_merge"))
     assert all(getattr(pk, n) is not None for n in PERCEPTION_KERNELS + ("grid_build", "near_status"))
-    assert all(getattr(gk, n) is not None for n in ("pair_may_exist", "box_neighbours", "hull_links", "scatter_max"))
+    assert all(getattr(gk, n) is not None for n in ("pair_may_exist", "box_neighbours", "hull_links", "scatter_max",
+                                                "base_frames", "first_distinct"))
     monkeypatch.setenv(jit.DISABLE_ENV, "0")
     assert not jit.enabled() and jit.njit(lambda x: x) is None
 
@@ -485,6 +486,43 @@ def test_scatter_max_is_numpys_maximum_at():
         np.maximum.at(want, key, vals)
         gk.scatter_max(got, key, vals)
         assert bits(got) == bits(want)
+
+
+def test_base_frames_are_the_numpy_ones_bit_for_bit(monkeypatch):
+    """The compiled base frames give numpy's rotations and validity bit for bit (signed zeros and NaN included):
+    random pairs at every scale, axes along the world axes and their negatives, vertical and near-vertical closing
+    axes (invalid), and a pair of equal points."""
+    from avlib.grasp import collision
+    from avlib.grasp import kernels as gk
+
+    rng = np.random.default_rng(8)
+    p2 = rng.normal(size=(3000, 3)) * rng.uniform(1e-4, 1.0, (3000, 1))
+    d = rng.normal(size=(3000, 3)) * rng.uniform(1e-4, 0.1, (3000, 1))
+    axes = np.concatenate([np.eye(3), -np.eye(3), [[0.0, 1e-4, 1.0], [1e-3, 0.0, -1.0], [0.0, -0.0, 1.0],
+                                                   [0.0, 0.0, 0.0], [-0.0, 0.5, 0.0]]]) * 0.03
+    d = np.concatenate([d, axes])
+    p2 = np.concatenate([p2, np.zeros((len(axes), 3))])
+    p1 = p2 + d
+    with np.errstate(invalid="ignore", divide="ignore"):
+        got = collision.base_frames(p1, p2)
+        monkeypatch.setattr(gk, "base_frames", None)
+        want = collision.base_frames(p1, p2)
+    assert bits(got[0]) == bits(want[0]) and bits(got[1]) == bits(want[1])
+    assert 0 < int((~want[1]).sum()) < 10
+
+
+def test_first_distinct_rows_are_numpys_unique_first_rows():
+    """kernels.first_distinct keeps what np.unique(axis=0, return_index=True) keeps, in order of first occurrence
+    and capped: repeated rows, rows equal but for the sign of a zero, rows differing in one coordinate."""
+    from avlib.grasp import kernels as gk
+
+    rng = np.random.default_rng(4)
+    base = np.round(rng.normal(size=(60, 3)), 1)
+    w = np.concatenate([base, base[::-1], base[:5] * [1.0, 1.0, -1.0], [[0.0, 0.0, 0.0], [-0.0, 0.0, -0.0]],
+                        base[:7] + [0.0, 0.0, 1e-12]])
+    for cap in (1, 5, 40, 96, 1000):
+        want = np.sort(np.unique(w, axis=0, return_index=True)[1])[:cap]
+        assert np.array_equal(gk.first_distinct(w, cap), want), cap
 
 
 def _tree_count(U, q, r, cap, zmin=-np.inf):

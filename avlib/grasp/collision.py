@@ -13,6 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from avlib.geometry import E_Z, cross
+from avlib.grasp import kernels
 from avlib.perception.normals import kdtree
 
 # ---------------------------------------------------------------------------------------------------------
@@ -28,6 +29,9 @@ def base_frames(p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     produced a degenerate frame).
     """
     p1, p2 = np.atleast_2d(p1), np.atleast_2d(p2)
+    if (kernels.base_frames is not None and p1.shape == p2.shape and p1.ndim == 2 and p1.shape[1] == 3
+            and p1.dtype == p2.dtype == np.float64):  # compiled: the numpy below, bit for bit
+        return kernels.base_frames(np.ascontiguousarray(p1), np.ascontiguousarray(p2))
     y = p1 - p2
     y = y / np.linalg.norm(y, axis=1, keepdims=True)
     z = cross(y, E_Z)
@@ -241,6 +245,9 @@ class GripperChecker:
     def _add_witnesses(self, pts: np.ndarray) -> None:
         """Most recent first, no duplicates (the finger allowance counts distinct points)."""
         w = np.concatenate([pts, self._wit])
+        if kernels.first_distinct is not None and w.dtype == np.float64 and np.isfinite(w).all():
+            self._wit = w[kernels.first_distinct(w, self.max_witnesses)]  # compiled: the same rows
+            return
         _, first = np.unique(w, axis=0, return_index=True)
         self._wit = w[np.sort(first)[:self.max_witnesses]]
 

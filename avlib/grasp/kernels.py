@@ -1,6 +1,7 @@
-"""Compiled kernels of grasp synthesis (avlib.jit; None without numba): the no-grasp proof's pair test, and the
-contact-patch test's box neighbours, sector maxima and hull rounds (bit for bit the numpy code of
-avlib.grasp.patch's _box_neighbours, _sector_farthest and _convex_hull)."""
+"""Compiled kernels of grasp synthesis (avlib.jit; None without numba): the no-grasp proof's pair test, the
+contact-patch test's box neighbours, sector maxima and hull rounds, and the candidates' base frames (bit for bit the
+numpy code of avlib.grasp.patch's _box_neighbours, _sector_farthest and _convex_hull, and of
+avlib.grasp.collision.base_frames)."""
 from __future__ import annotations
 
 import math
@@ -159,3 +160,78 @@ def _scatter_max_py(out, key, values):
 
 
 scatter_max = njit(_scatter_max_py)
+
+
+def _base_frames_py(p1, p2):
+    """avlib.grasp.collision.base_frames in one loop over the pairs p1, p2 (K,3) float64: the same float64
+    operations per pair in numpy's order (y = p1 - p2 over sqrt((y0^2 + y1^2) + y2^2), np.cross's products and
+    differences with (0, 0, 1) written out, the flips as products with -1), so the same bits, signed zeros
+    included. Returns ((K,3,3) rotations, columns x, y, z; (K,) validity)."""
+    K = p1.shape[0]
+    R = np.empty((K, 3, 3))
+    ok = np.empty(K, np.bool_)
+    for k in range(K):
+        y0 = p1[k, 0] - p2[k, 0]
+        y1 = p1[k, 1] - p2[k, 1]
+        y2 = p1[k, 2] - p2[k, 2]
+        n = math.sqrt((y0 * y0 + y1 * y1) + y2 * y2)
+        y0 = y0 / n
+        y1 = y1 / n
+        y2 = y2 / n
+        z0 = y1 * 1.0 - y2 * 0.0  # cross(y, (0, 0, 1))
+        z1 = y2 * 0.0 - y0 * 1.0
+        z2 = y0 * 0.0 - y1 * 0.0
+        nz = math.sqrt((z0 * z0 + z1 * z1) + z2 * z2)
+        good = nz > 1e-3
+        d = nz if good else 1.0
+        z0 = z0 / d
+        z1 = z1 / d
+        z2 = z2 / d
+        x0 = y1 * z2 - y2 * z1  # cross(y, z)
+        x1 = y2 * z0 - y0 * z2
+        x2 = y0 * z1 - y1 * z0
+        if z0 < 0:
+            x0, x1, x2 = x0 * -1.0, x1 * -1.0, x2 * -1.0
+            z0, z1, z2 = z0 * -1.0, z1 * -1.0, z2 * -1.0
+        if x2 < 0:
+            x0, x1, x2 = x0 * -1.0, x1 * -1.0, x2 * -1.0
+            y0, y1, y2 = y0 * -1.0, y1 * -1.0, y2 * -1.0
+        R[k, 0, 0] = x0
+        R[k, 1, 0] = x1
+        R[k, 2, 0] = x2
+        R[k, 0, 1] = y0
+        R[k, 1, 1] = y1
+        R[k, 2, 1] = y2
+        R[k, 0, 2] = z0
+        R[k, 1, 2] = z1
+        R[k, 2, 2] = z2
+        ok[k] = good
+    return R, ok
+
+
+base_frames = njit(_base_frames_py)
+
+
+def _first_distinct_py(w, cap):
+    """Indices of the first `cap` distinct rows of w (n,3) float64 in order of first occurrence, rows compared by
+    value (-0.0 equals 0.0; a row holding NaN equals none): np.sort(np.unique(w, axis=0, return_index=True)[1])
+    [:cap] for finite rows."""
+    n = w.shape[0]
+    keep = np.empty(min(n, cap), np.int64)
+    m = 0
+    for i in range(n):
+        if m == cap:
+            break
+        new = True
+        for j in range(m):
+            k = keep[j]
+            if w[i, 0] == w[k, 0] and w[i, 1] == w[k, 1] and w[i, 2] == w[k, 2]:
+                new = False
+                break
+        if new:
+            keep[m] = i
+            m += 1
+    return keep[:m]
+
+
+first_distinct = njit(_first_distinct_py)
