@@ -201,11 +201,16 @@ def _voxel_sums_py(points, leaf):
     table, mask, vkeys, sums, counts = _new_table(n)
     m = 0
     off = np.int64(1 << 20)
+    last = np.int64(0)  # the previous point's key and voxel j: neighbouring pixels mostly share a voxel
+    j = 0
     for i in range(n):
         k0 = np.int64(np.floor(points[i, 0] / leaf)) + off
         k1 = np.int64(np.floor(points[i, 1] / leaf)) + off
         k2 = np.int64(np.floor(points[i, 2] / leaf)) + off
-        j, m = _slot(table, mask, vkeys, (k0 << 42) | (k1 << 21) | k2, m)
+        key = (k0 << 42) | (k1 << 21) | k2
+        if i == 0 or key != last:
+            j, m = _slot(table, mask, vkeys, key, m)
+            last = key
         sums[j, 0] += points[i, 0]
         sums[j, 1] += points[i, 1]
         sums[j, 2] += points[i, 2]
