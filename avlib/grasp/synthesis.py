@@ -334,8 +334,7 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
         return None
     th = float(state.table_height)
 
-    # 3.1, and the height and curvature filter of 3.3 (neither it nor the no-grasp proof depends on the normals'
-    # signs, so both run before the orientation, which a proved "no grasp" then skips)
+    # 3.1, the height and curvature filter of 3.3 and the no-grasp proof: none depends on the normals' signs
     normals, curv = normals_and_curvature(P, cfg.k_normals)
     near_u = NearPoints(U, 1.5 * cfg.voxel)  # the orientation's counts and the proof's axis-cube test
     ok = _height_curvature_ok(P, normals, curv, cfg)
@@ -345,11 +344,9 @@ def synthesize(state: GraspInput, config: GraspConfig | None = None,
         info["stage"] = "axis_boxes"  # proved without the contact-patch test (`_axis_blocks_all`)
         info["t_total"] = time.perf_counter() - t0
         return None
-    # 3.2 and the orientation
-    centroid = object_centroid(P, U)
+    centroid = object_centroid(P, U)  # 3.2, and the orientation (skipped by a proved "no grasp")
     normals = _orient(P, normals, U, th, centroid, cfg, near_u)
     t1 = time.perf_counter()
-
     # 3.3, the contact-patch test
     usable = _usable_contacts(P, normals, ok, cfg)
     info["n_usable"] = len(usable)
@@ -432,9 +429,7 @@ def _axis_blocks_all(P: np.ndarray, U: np.ndarray, normals: np.ndarray, ok: np.n
     point), and each is blocked in `GripperChecker.iter_free` by the same ball test, so synthesis finds no grasp:
     the same None as the full search, without the patch test. False when that cannot be shown (most often: a
     pair exists), and then the full search runs. Not used with planar candidates (they come from P alone).
-    The answer does not depend on the normals' signs (a pair's quality ignores them; flipping a normal swaps its
-    thin candidate's two contacts, which gives the same two cube centres bit for bit), so `synthesize` asks it
-    before orienting them."""
+    The normals' signs do not matter (docs/method.md M3.7): `synthesize` asks before orienting them."""
     H = np.flatnonzero(ok)
     if kernels.pair_may_exist is not None:  # compiled: every pair, with margins (False: the call below finds none)
         if len(H) >= 2 and kernels.pair_may_exist(P[H], normals[H], cfg.max_width - cfg.voxel + 1e-9, cfg.voxel,
