@@ -39,6 +39,11 @@ ssl_generator.py, 1.25-1.27x, are the measurement to quote). Earlier the same da
 synthesis 3.033 -> 1.800 s with f44dd83's grid alone (1.69x; drift may have flattered it: timing both
 versions in one process, alternately, gave 2.78-2.95 -> 2.25-2.30 s, about 1.25x).
 
+c41ff3f-04bd223 (the proof before the orientation, the patch test's and frames' compiled loops, the voxel sums'
+previous-voxel check; docs/generator_speed.md) against 2e0f5cf on 2026-12-25: 146 of 146 views and 482 of 482
+grasps bit for bit after each change; one pair of runs gave synthesis 2.245 -> 1.775 s and perception 0.299 ->
+0.223 s, but the whole-pose runs of ssl_generator.py side by side (1.11-1.20x) are again the figure to quote.
+
 Usage: python benchmarks/ssl_pieces.py [--poses 1] [--repeat 3] [--views-only] [--json FILE] [--against FILE]
 """
 from __future__ import annotations
