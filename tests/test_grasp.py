@@ -729,9 +729,13 @@ def test_no_grasp_proved_before_the_patch_test_is_the_full_searchs_answer():
     """`_axis_blocks_all` (no antipodal pair among the pre-patch contacts and every thin candidate's axis cube
     holds a point) skips the contact-patch test only where the full search finds no grasp either; synthesis
     returns the same grasp with and without it, on rendered prism states of growing view sets."""
+    from dataclasses import replace
+
     from avlib.grasp.synthesis import _axis_blocks_all, _height_curvature_ok
 
     cfg = GraspConfig()
+    with pytest.raises(ValueError, match="normal_orientation"):  # refused up front, not only where it is used
+        replace(cfg, normal_orientation="inward")
     rng = np.random.default_rng(5)
     states = []
     for obj, yaw in (("prism_10x8x4", 20.0), ("prism_20x6x5", 75.0)):
@@ -752,7 +756,9 @@ def test_no_grasp_proved_before_the_patch_test_is_the_full_searchs_answer():
         blocked = _axis_blocks_all(P, U, n, ok, cfg)
         # neither depends on the normals' signs (synthesis asks them before orienting the normals)
         flipped = n * np.where(rng.random(len(n)) < 0.5, -1.0, 1.0)[:, None]
-        assert np.array_equal(_height_curvature_ok(P, flipped, curv, cfg), ok)
+        offset_cfg = replace(cfg, max_neighbour_offset=0.002)  # the filter that reads the normals
+        assert np.array_equal(_height_curvature_ok(P, flipped, curv, offset_cfg),
+                              _height_curvature_ok(P, n, curv, offset_cfg))
         assert _axis_blocks_all(P, U, flipped, ok, cfg) == blocked
         if blocked:
             proved += 1
@@ -766,8 +772,6 @@ def test_no_grasp_proved_before_the_patch_test_is_the_full_searchs_answer():
     assert proved >= len(states) // 4 and found >= 1, (proved, found, len(states))
     # other settings the proof must respect: no thin candidates, no curvature filter, the neighbour-offset filter,
     # normals oriented by the centroid only
-    from dataclasses import replace
-
     for other in (replace(cfg, thin_candidates=False), replace(cfg, curvature_filter=False),
                   replace(cfg, max_neighbour_offset=0.004), replace(cfg, normal_orientation="centroid")):
         for s in states:

@@ -446,6 +446,12 @@ def test_patch_box_neighbours_are_the_numpy_ones_bit_for_bit(prism_scene, monkey
                                           for z in (-pp.half_thickness, pp.half_thickness, 0.1, 0.0)])[:-1] + 0.3
     inputs.append((face, np.tile([0.0, 0.0, 1.0], (len(face), 1)), np.arange(len(face)),
                    np.array([(i, j) for i in range(len(face)) for j in range(i + 1, len(face))], np.int64)))
+    # half extents whose float32 rounds up (0.1): a neighbour at exactly float32(0.1) is inside for numpy's float32
+    # comparison and outside for a float64 one
+    h32 = float(np.float32(0.1))
+    wide = dataclasses.replace(pp, half_thickness=0.1, half_size=0.1)
+    edge = np.array([[0.0, 0.0, 0.0], [h32, 0.0, 0.0], [0.0, h32, 0.0], [0.0, 0.0, h32], [h32, h32, h32]])
+    edge_in = (edge, np.tile([0.0, 0.0, 1.0], (5, 1)), np.arange(5), np.array([(0, j) for j in range(1, 5)], np.int64))
 
     def hull(P, n, idx, prs):  # the hull rounds' input as patch_ok builds it, every row's sector points
         rows, yl, zl = patch._box_neighbours(P, n, idx, prs, pp)
@@ -460,9 +466,12 @@ def test_patch_box_neighbours_are_the_numpy_ones_bit_for_bit(prism_scene, monkey
                  patch.patch_ok(P, n, idx, pp, pairs=prs)) for P, n, idx, prs in inputs]
 
     compiled = run()
+    edge_compiled = patch._box_neighbours(*edge_in, wide)
+    assert len(edge_compiled[0]) == 8  # every neighbour on the faces, in both directions
     monkeypatch.setattr(gk, "box_neighbours", None)
     monkeypatch.setattr(gk, "hull_links", None)
     monkeypatch.setattr(gk, "scatter_max", None)
+    assert all(bits(a) == bits(b) for a, b in zip(edge_compiled, patch._box_neighbours(*edge_in, wide)))
     for (cb, ch, cok), (nb, nh, nok) in zip(compiled, run()):
         assert all(a.dtype == b.dtype and bits(a) == bits(b) for a, b in zip(cb, nb))
         assert all(bits(a) == bits(b) for a, b in zip(ch, nh))
@@ -481,9 +490,11 @@ def test_scatter_max_is_numpys_maximum_at():
     vals[::97] = np.nan
     vals[::89] = np.inf
     vals[::83] = 0.0
-    for start in (np.zeros(40), np.full(40, -np.inf), np.where(np.arange(40) % 7 == 0, np.nan, 0.5)):
+    vals[::79] = -0.0  # ties of +0.0 and -0.0: numpy takes the incoming value
+    for start in (np.zeros(40), -np.zeros(40), np.full(40, -np.inf), np.where(np.arange(40) % 7 == 0, np.nan, 0.5)):
         want, got = start.copy(), start.copy()
-        np.maximum.at(want, key, vals)
+        with np.errstate(invalid="ignore"):  # NaN in, NaN out
+            np.maximum.at(want, key, vals)
         gk.scatter_max(got, key, vals)
         assert bits(got) == bits(want)
 

@@ -150,12 +150,13 @@ hull_links = njit(_hull_links_py)
 
 
 def _scatter_max_py(out, key, values):
-    """np.maximum.at(out, key, values) (out (m,) float64 updated in place; NaN propagates as np.maximum's)."""
+    """np.maximum.at(out, key, values) (out (m,) float64 updated in place): NaN propagates, and a tie takes the
+    incoming value, as np.maximum's (which tells +0.0 from -0.0 only that way)."""
     for i in range(key.shape[0]):
         k = key[i]
         a = out[k]
         b = values[i]
-        if a == a and (b != b or b > a):
+        if a == a and (b != b or b >= a):
             out[k] = b
 
 

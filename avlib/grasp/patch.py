@@ -157,7 +157,8 @@ def _box_neighbours(P: np.ndarray, normals: np.ndarray, cand: np.ndarray, pairs:
     nc = len(cand)
     row_of = np.full(len(P), -1)
     row_of[cand] = np.arange(nc)
-    if kernels.box_neighbours is not None and pairs.dtype == np.int64 and pairs.ndim == 2 and pairs.shape[1] == 2:
+    if (kernels.box_neighbours is not None and pairs.dtype == np.int64 and pairs.ndim == 2 and pairs.shape[1] == 2
+            and type(ht) is float and type(hs) is float):  # Python floats: numpy compares float32 with them in float32
         n = np.asarray(normals, float)[cand]
         ey, ez = tangent_frames(n)
         return kernels.box_neighbours(pairs, row_of, np.ascontiguousarray(P.T, dtype=np.float32),

@@ -124,6 +124,10 @@ class GraspConfig:
     sort_distance_tol: float = 0.01  # m
     check_reachability: bool = False  # reachability is not done here: pass `accept=` to synthesize
 
+    def __post_init__(self) -> None:  # checked here: a state proved grasp-less never reaches the orientation
+        if self.normal_orientation not in ("outward", "centroid", "origin"):
+            raise ValueError(f"unknown normal_orientation {self.normal_orientation!r}; use outward, centroid or origin")
+
     @property
     def standoff(self) -> float:
         """Hand origin -> grasp centre along the approach (0.1031 m)."""
@@ -199,11 +203,7 @@ def grasp_before(a, b, line_tol: float = 0.01, z_tol: float = 0.06, dist_tol: fl
 
 def compare_candidates(a, b, line_tol: float = 0.01, z_tol: float = 0.06, dist_tol: float = 0.01) -> int:
     """cmp-style wrapper of `grasp_before` for functools.cmp_to_key (-1: a first, 1: b first, 0: neither)."""
-    if grasp_before(a, b, line_tol, z_tol, dist_tol):
-        return -1
-    if grasp_before(b, a, line_tol, z_tol, dist_tol):
-        return 1
-    return 0
+    return -1 if grasp_before(a, b, line_tol, z_tol, dist_tol) else int(grasp_before(b, a, line_tol, z_tol, dist_tol))
 
 
 def _before_vec(L1, z1, d1, q1, L2, z2, d2, q2, lt, zt, dt) -> np.ndarray:
