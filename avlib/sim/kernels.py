@@ -50,22 +50,7 @@ def _table_depth_py(xs, ys, R, o, lo, hi, near, far):
     above = o2 > hi2
     side = not (lo0 <= o0 and o0 <= hi0 and lo1 <= o1 and o1 <= hi1)  # not straight above: a side may be hit
     num = hi2 - o2
-    if above and not side:  # straight above the box: a ray meets the top face or nothing (the loop below's d)
-        for r in range(H):
-            a0 = r01 * ys[r]
-            a1 = r11 * ys[r]
-            a2 = r21 * ys[r]
-            base = r * W
-            for c in range(W):
-                dx = (r00 * xs[c] + a0) + r02
-                dy = (r10 * xs[c] + a1) + r12
-                dz = (r20 * xs[c] + a2) + r22
-                t = num / dz
-                x = o0 + t * dx
-                y = o1 + t * dy
-                d = t if (t > 0) & (x >= lo0) & (x <= hi0) & (y >= lo1) & (y <= hi1) else inf
-                out[base + c] = d if (d >= near) & (d <= far) else nan
-        return out
+    top_only = above and not side  # straight above the box: a ray meets the top face or nothing
     for r in range(H):
         a0 = r01 * ys[r]
         a1 = r11 * ys[r]
@@ -79,14 +64,17 @@ def _table_depth_py(xs, ys, R, o, lo, hi, near, far):
             x = o0 + t * dx
             y = o1 + t * dy
             top = (t > 0) & (x >= lo0) & (x <= hi0) & (y >= lo1) & (y <= hi1)
-            tmin, tmax = _slab(o0, lo0, hi0, dx, zero, inf)  # the slab test (the rays that miss the top)
-            tmin, tmax = _slab(o1, lo1, hi1, dy, tmin, tmax)
-            tmin, tmax = _slab(o2, lo2, hi2, dz, tmin, tmax)
-            slab = tmin if (tmax >= tmin) & (tmin > 0) else inf
-            if above:  # a ray from above that misses the top meets a side only going down, and not from over the box
-                d = t if top else (slab if (dz < 0) & side else inf)
+            if top_only:  # side is False: the formula below gives inf wherever the top is missed
+                d = t if top else inf
             else:
-                d = slab
+                tmin, tmax = _slab(o0, lo0, hi0, dx, zero, inf)  # the slab test (the rays that miss the top)
+                tmin, tmax = _slab(o1, lo1, hi1, dy, tmin, tmax)
+                tmin, tmax = _slab(o2, lo2, hi2, dz, tmin, tmax)
+                slab = tmin if (tmax >= tmin) & (tmin > 0) else inf
+                if above:  # a ray from above that misses the top meets a side only going down, not from over the box
+                    d = t if top else (slab if (dz < 0) & side else inf)
+                else:
+                    d = slab
             out[base + c] = d if (d >= near) & (d <= far) else nan
     return out
 
