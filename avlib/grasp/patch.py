@@ -157,23 +157,21 @@ def _box_neighbours(P: np.ndarray, normals: np.ndarray, cand: np.ndarray, pairs:
     nc = len(cand)
     row_of = np.full(len(P), -1)
     row_of[cand] = np.arange(nc)
+    # points and each row's frame (normal, tangent y, z) by coordinate, float32 (errors ~1e-7 m)
+    P32 = np.ascontiguousarray(P.T, dtype=np.float32)
+    n = np.asarray(normals, float)[cand]
+    ey, ez = tangent_frames(n)
+    F = [np.ascontiguousarray(f.T, dtype=np.float32) for f in (n, ey, ez)]
     if (kernels.box_neighbours is not None and pairs.dtype == np.int64 and pairs.ndim == 2 and pairs.shape[1] == 2
             and type(ht) is float and type(hs) is float):  # Python floats: numpy compares float32 with them in float32
-        n = np.asarray(normals, float)[cand]
-        ey, ez = tangent_frames(n)
-        return kernels.box_neighbours(pairs, row_of, np.ascontiguousarray(P.T, dtype=np.float32),
-                                      *(np.ascontiguousarray(f.T, dtype=np.float32) for f in (n, ey, ez)),
-                                      np.float32(ht), np.float32(hs))  # compiled: the loop below, bit for bit
-    # directed edges (row -> neighbour) in the row's tangent frame; float32 (errors ~1e-7 m)
+        return kernels.box_neighbours(pairs, row_of, P32, *F, np.float32(ht),
+                                      np.float32(hs))  # compiled: the loop below, bit for bit
+    # directed edges (row -> neighbour) in the row's tangent frame
     pa, pb = pairs[:, 0], pairs[:, 1]
     ra, rb = np.take(row_of, pa), np.take(row_of, pb)
     use = (ra >= 0) | (rb >= 0)
     pa, pb, ra, rb = pa[use], pb[use], ra[use], rb[use]
-    P32 = np.ascontiguousarray(P.T, dtype=np.float32)
     d = [np.take(P32[k], pb) - np.take(P32[k], pa) for k in range(3)]  # a -> b
-    n = np.asarray(normals, float)[cand]
-    ey, ez = tangent_frames(n)
-    F = [np.ascontiguousarray(f.T, dtype=np.float32) for f in (n, ey, ez)]
     rows_l, yl_l, zl_l = [], [], []
     for r_, sgn in ((ra, 1.0), (rb, -1.0)):
         m = r_ >= 0
