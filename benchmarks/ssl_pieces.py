@@ -41,8 +41,9 @@ versions in one process, alternately, gave 2.78-2.95 -> 2.25-2.30 s, about 1.25x
 
 c41ff3f-04bd223 (the proof before the orientation, the patch test's and frames' compiled loops, the voxel sums'
 previous-voxel check; docs/generator_speed.md) against 2e0f5cf on 2026-12-25: 146 of 146 views and 482 of 482
-grasps bit for bit after c41ff3f, fec2a38, 0e24160 and 04bd223; one pair of runs gave synthesis 2.245 -> 1.775 s and perception 0.299 ->
-0.223 s, but the whole-pose runs of ssl_generator.py side by side (1.11-1.20x) are again the figure to quote.
+grasps bit for bit after c41ff3f, fec2a38, 0e24160 and 04bd223; one pair of runs gave synthesis 2.245 -> 1.775 s
+and perception 0.299 -> 0.223 s, but the whole-pose runs of ssl_generator.py side by side (1.11-1.21x) are again
+the figure to quote.
 
 Usage: python benchmarks/ssl_pieces.py [--poses 1] [--repeat 3] [--views-only] [--json FILE] [--against FILE]
 """

@@ -1,7 +1,7 @@
 """Compiled kernels of grasp synthesis (avlib.jit; None without numba): the no-grasp proof's pair test, the
-contact-patch test's box neighbours, sector maxima and hull rounds, and the candidates' base frames (bit for bit the
-numpy code of avlib.grasp.patch's _box_neighbours, _sector_farthest and _convex_hull, and of
-avlib.grasp.collision.base_frames)."""
+contact-patch test's box neighbours, sector maxima and hull rounds, the candidates' base frames and the collision
+pre-test's witness dedup (bit for bit the numpy code of avlib.grasp.patch's _box_neighbours, _sector_farthest and
+_convex_hull, and of avlib.grasp.collision's base_frames and GripperChecker._add_witnesses)."""
 from __future__ import annotations
 
 import math
